@@ -1,0 +1,101 @@
+"""Helpers shared by every CLI command: errors, JSON lines, progress bars, workers."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Keep the examples in epilogs as written."""
+
+
+def add_command(subparsers, name: str, *, help: str, description: str, example: str, func: Callable):
+    """Add a subcommand whose ``--help`` ends with an example; ``func(args) -> int``."""
+    parser = subparsers.add_parser(
+        name,
+        help=help,
+        description=description,
+        epilog="example:\n  " + "\n  ".join(example.strip().splitlines()),
+        formatter_class=HelpFormatter,
+    )
+    parser.set_defaults(func=func)
+    return parser
+
+
+def _to_jsonable(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating,)):
+        return float(value)
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def dumps(obj: Any) -> str:
+    """JSON text for ``obj`` (numpy arrays and scalars allowed); NaN becomes null."""
+    return json.dumps(_nan_to_none(obj), default=_to_jsonable, allow_nan=False)
+
+
+def _nan_to_none(obj: Any) -> Any:
+    if isinstance(obj, float) and obj != obj:
+        return None
+    if isinstance(obj, dict):
+        return {k: _nan_to_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_nan_to_none(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _nan_to_none(obj.tolist())
+    return obj
+
+
+def print_json(obj: Any) -> None:
+    """Print one JSON object on one line to stdout."""
+    print(dumps(obj), flush=True)
+
+
+class Progress:
+    """A minimal text progress bar on stderr (silent when stderr is not a TTY
+    unless ``always`` is set). Use as ``for x in Progress(items, "detect"):``."""
+
+    def __init__(self, total: int, label: str, *, always: bool = False, stream=None):
+        self.total = max(int(total), 0)
+        self.label = label
+        self.done = 0
+        self.stream = stream or sys.stderr
+        self.enabled = always or self.stream.isatty()
+        self.start = time.monotonic()
+
+    def advance(self, n: int = 1) -> None:
+        self.done += n
+        if self.enabled:
+            self._draw()
+
+    def _draw(self) -> None:
+        width = 30
+        frac = self.done / self.total if self.total else 1.0
+        filled = int(round(frac * width))
+        elapsed = time.monotonic() - self.start
+        bar = "#" * filled + "-" * (width - filled)
+        end = "\n" if self.done >= self.total else ""
+        self.stream.write(f"\r{self.label} [{bar}] {self.done}/{self.total} {elapsed:5.1f}s{end}")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.done < self.total:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+    def callback(self, done: int, total: int) -> None:
+        """Adapter for core functions that report ``progress(done, total)``."""
+        self.total = total
+        self.advance(done - self.done)

@@ -1,0 +1,9 @@
+"""Placeholder until this command group lands (owned by its issue)."""
+
+
+def register(sub) -> None:
+    pass
+
+
+def register_simulate(group) -> None:
+    pass

@@ -1,0 +1,1 @@
+"""Captured and simulated sessions: folder format, frame sources, run loop, results files."""

@@ -1,0 +1,100 @@
+"""``results.csv``: one row per frame of a session run. Read and written here only.
+
+Conventions stated in every file's header comment line and in docs/formats.md:
+pose maps board to camera (X_cam = R X_board + t, mm); angles in degrees are
+the orientation relative to the reference, R_rel = R_ref^T R decomposed as
+R_rel = Rz(roll) Ry(yaw) Rx(pitch) about the board's own axes (x horizontal
+along the columns, y up the rows, z the face normal; see
+``workbench.pose.angles``): pitch is the paper's rotation about a horizontal
+axis, positive when the top of the board tilts toward the camera; depth is z of the board centre in the camera frame.
+Errors follow the paper: Eq. 4 ``err_<angle>_deg = |true - estimate|`` and
+Eq. 5 ``err_<axis>_mm = |true - estimate|``; ``err_rot_deg`` is the geodesic
+angle between true and estimated rotation.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from workbench.errors import UserError
+from workbench.fileio import write_text_atomic
+
+#: Column name -> meaning. Order is the file's column order.
+RESULT_COLUMNS: dict[str, str] = {
+    "frame": "frame index in the session's frame source (0-based)",
+    "image": "image file name, or video name#frame",
+    "timestamp_s": "capture time of the frame, seconds (NaN when unknown)",
+    "config": "configuration label from ground_truth.csv ('' when none)",
+    "ok": "1 when a pose was estimated, else 0",
+    "n_points": "saddle points used in the pose",
+    "n_ids": "marker IDs decoded",
+    "rms_px": "RMS re-projection error of the refined pose, px",
+    "ambiguous": "1 when the planar ambiguity could not be resolved",
+    "rvec_x": "rotation vector (board to camera), rad", "rvec_y": "", "rvec_z": "",
+    "t_x_mm": "translation of the board origin in the camera frame, mm", "t_y_mm": "", "t_z_mm": "",
+    "roll_deg": "roll relative to the reference orientation, deg", "pitch_deg": "", "yaw_deg": "",
+    "x_mm": "board centre in the camera frame, mm", "y_mm": "", "depth_mm": "z of the board centre, mm",
+    "sigma_roll_deg": "1-sigma uncertainty, deg", "sigma_pitch_deg": "", "sigma_yaw_deg": "",
+    "sigma_x_mm": "1-sigma uncertainty of the board centre, mm", "sigma_y_mm": "", "sigma_depth_mm": "",
+    "true_roll_deg": "ground truth (NaN when not given)", "true_pitch_deg": "", "true_yaw_deg": "",
+    "true_x_mm": "", "true_y_mm": "", "true_depth_mm": "",
+    "err_roll_deg": "Eq. 4 absolute error, deg", "err_pitch_deg": "", "err_yaw_deg": "",
+    "err_x_mm": "Eq. 5 absolute error, mm", "err_y_mm": "", "err_depth_mm": "",
+    "err_rot_deg": "geodesic angle between true and estimated rotation, deg (needs all three true angles)",
+    "error": "why no pose was estimated ('' when ok)",
+}
+
+HEADER_COMMENT = ("# workbench results: X_cam = R X_board + t (mm); angles deg relative to the reference, "
+                  "R_rel = R_ref^T R = Rz(roll) Ry(yaw) Rx(pitch); depth = z of board centre (mm); errors |true - est|")
+
+STRING_COLUMNS = ("image", "config", "error")
+INT_COLUMNS = ("frame", "ok", "n_points", "n_ids", "ambiguous")
+
+
+def empty_row() -> dict:
+    """A row with every column present: NaN numbers, empty strings, zero flags."""
+    row = {c: np.nan for c in RESULT_COLUMNS}
+    row.update({c: "" for c in STRING_COLUMNS})
+    row.update({c: 0 for c in INT_COLUMNS})
+    return row
+
+
+def results_frame(rows: list[dict]) -> pd.DataFrame:
+    """Rows (dicts) as a DataFrame with the schema's columns in order."""
+    df = pd.DataFrame([{**empty_row(), **r} for r in rows], columns=list(RESULT_COLUMNS))
+    for c in INT_COLUMNS:
+        df[c] = df[c].astype(int)
+    return df.sort_values("frame", kind="stable").reset_index(drop=True)
+
+
+def write_results_csv(df: pd.DataFrame, path: str | Path, force: bool = True) -> Path:
+    """Write results atomically (a crash never leaves a truncated file)."""
+    buf = io.StringIO()
+    buf.write(HEADER_COMMENT + "\n")
+    df[list(RESULT_COLUMNS)].to_csv(buf, index=False, float_format="%.6g")
+    return write_text_atomic(path, buf.getvalue(), force=force)
+
+
+def read_results_csv(path: str | Path) -> pd.DataFrame:
+    """Read and validate a ``results.csv``; clear errors for missing or truncated files."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: no results; run the session first with `workbench run {path.parent}`")
+    try:
+        df = pd.read_csv(path, comment="#", keep_default_na=True, dtype={c: str for c in STRING_COLUMNS})
+    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise UserError(f"{path}: unreadable or truncated results file ({exc.__class__.__name__}); "
+                        f"rerun with `workbench run {path.parent} --force`")
+    missing = [c for c in RESULT_COLUMNS if c not in df.columns]
+    if missing:
+        raise UserError(f"{path}: missing columns {', '.join(missing[:6])}; "
+                        f"rerun with `workbench run {path.parent} --force`")
+    if df.empty:
+        raise UserError(f"{path}: has no frames; check the session's frame source and rerun")
+    for c in STRING_COLUMNS:
+        df[c] = df[c].fillna("")
+    return df
