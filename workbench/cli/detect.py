@@ -3,7 +3,3 @@
 
 def register(sub) -> None:
     pass
-
-
-def register_simulate(group) -> None:
-    pass

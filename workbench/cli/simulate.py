@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from workbench.cli import detect, session
+from workbench.cli import simulate_frame, simulate_session
 
 
 def register(sub) -> None:
     parser = sub.add_parser("simulate", help="render synthetic frames and sessions with known truth",
                             description="Render synthetic frames and sessions with known truth.")
     group = parser.add_subparsers(dest="simulate_command", metavar="WHAT")
-    detect.register_simulate(group)
-    session.register_simulate(group)
+    simulate_frame.register(group)
+    simulate_session.register(group)

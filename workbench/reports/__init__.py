@@ -1,0 +1,1 @@
+"""Figures (matplotlib) and PDF assembly (reportlab) for calibration and acceptance reports."""

@@ -1,0 +1,1 @@
+"""Scene renderer, presets and synthetic sessions: images with known truth."""
