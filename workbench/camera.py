@@ -22,7 +22,7 @@ import numpy as np
 
 from workbench import __version__
 from workbench.errors import UserError
-from workbench.fileio import atomic_output
+from workbench.fileio import atomic_output, write_text_atomic
 
 DIST_NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
 
@@ -211,3 +211,36 @@ def load_camera(path: str | Path) -> CameraModel:
     finally:
         fs.release()
     return cam
+
+
+# ---- ROS --------------------------------------------------------------------------
+def _ros_matrix(name: str, values: np.ndarray, rows: int, cols: int) -> str:
+    data = ", ".join(f"{float(v):.10g}" for v in np.asarray(values, float).ravel())
+    return f"{name}:\n  rows: {rows}\n  cols: {cols}\n  data: [{data}]\n"
+
+
+def ros_camera_info_text(cam: CameraModel, camera_name: str = "camera") -> str:
+    """The camera as a ROS ``camera_info`` YAML (camera_calibration_parsers format).
+
+    Monocular camera: identity rectification, projection matrix ``[K | 0]``.
+    5 coefficients are ``plumb_bob``, 8 ``rational_polynomial``; ROS knows no
+    other lengths, so thin-prism / tilt terms raise :class:`UserError`.
+    """
+    if cam.dist.size not in (4, 5, 8):
+        raise UserError(f"camera has {cam.dist.size} distortion coefficients; ROS camera_info takes "
+                        "5 (plumb_bob) or 8 (rational_polynomial): recalibrate without thin-prism terms")
+    dist = np.concatenate([cam.dist, np.zeros(5 - cam.dist.size)]) if cam.dist.size == 4 else cam.dist
+    model = "rational_polynomial" if dist.size == 8 else "plumb_bob"
+    P = np.hstack([cam.K, np.zeros((3, 1))])
+    return (f"image_width: {int(cam.width)}\nimage_height: {int(cam.height)}\n"
+            f"camera_name: {camera_name}\n"
+            + _ros_matrix("camera_matrix", cam.K, 3, 3)
+            + f"distortion_model: {model}\n"
+            + _ros_matrix("distortion_coefficients", dist, 1, dist.size)
+            + _ros_matrix("rectification_matrix", np.eye(3), 3, 3)
+            + _ros_matrix("projection_matrix", P, 3, 4))
+
+
+def export_ros(cam: CameraModel, path: str | Path, camera_name: str = "camera", force: bool = False) -> Path:
+    """Write :func:`ros_camera_info_text` to ``path`` atomically."""
+    return write_text_atomic(path, ros_camera_info_text(cam, camera_name), force)
