@@ -1,5 +1,20 @@
-"""Placeholder until this command group lands (owned by its issue)."""
+"""``workbench tui`` (and ``workbench`` with no arguments): the terminal UI."""
+
+from __future__ import annotations
+
+from workbench.cli.common import add_command
+
+
+def cmd_tui(args) -> int:
+    from workbench.tui.app import WorkbenchApp
+    WorkbenchApp(start_dir=args.dir).run()
+    return 0
 
 
 def register(sub) -> None:
-    pass
+    p = add_command(
+        sub, "tui", help="the terminal UI over the whole workflow (also: `workbench` alone)",
+        description="Markers, calibration, sessions and reports in one Textual app. "
+        "F1-F4 switch tabs, F5 shows or hides the log, q quits.",
+        example="workbench tui --dir sessions/\nworkbench", func=cmd_tui)
+    p.add_argument("--dir", default=None, help="folder the default paths point into (default: current folder)")

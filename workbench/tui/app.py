@@ -1,0 +1,117 @@
+"""The terminal workbench: markers, calibration, sessions and reports in one app.
+
+The app only gathers input, calls the same core functions as the CLI and shows
+their results; :class:`workbench.errors.UserError` messages appear as error
+notifications with the CLI's one-line text, and every action is recorded in
+the log panel with the files it wrote.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+from typing import Callable, Iterable
+
+from textual.app import App, ComposeResult
+from textual.binding import Binding
+from textual.widgets import Footer, Header, RichLog, TabbedContent, TabPane
+
+from workbench import __version__
+from workbench.errors import UserError
+from workbench.tui.calibration import CalibrationPane
+from workbench.tui.markers import MarkersPane
+from workbench.tui.reports import ReportsPane
+from workbench.tui.sessions import SessionsPane
+from workbench.tui.widgets import ConfirmScreen, NotAvailable, existing
+
+TABS = (("markers", "Markers"), ("calibration", "Calibration"), ("sessions", "Sessions"),
+        ("reports", "Reports"))
+
+
+class WorkbenchApp(App):
+    """``workbench`` with no arguments. ``start_dir`` is where default paths point."""
+
+    CSS_PATH = "workbench.tcss"
+    TITLE = "workbench"
+    SUB_TITLE = f"CALTag markers · calibration · sessions · reports  v{__version__}"
+    BINDINGS = [
+        Binding("q", "quit", "Quit"),
+        Binding("f1", "tab('markers')", "Markers"),
+        Binding("f2", "tab('calibration')", "Calib"),
+        Binding("f3", "tab('sessions')", "Sessions"),
+        Binding("f4", "tab('reports')", "Reports"),
+        Binding("f5", "toggle_log", "Log"),
+        Binding("ctrl+q", "quit", "Quit", show=False, priority=True),
+    ]
+
+    def __init__(self, start_dir: str | Path | None = None):
+        super().__init__()
+        self.start_dir = Path(start_dir or Path.cwd()).resolve()
+
+    def compose(self) -> ComposeResult:
+        yield Header()
+        with TabbedContent(initial="markers", id="tabs"):
+            with TabPane("Markers", id="markers"):
+                yield MarkersPane(self.start_dir, id="markers-pane")
+            with TabPane("Calibration", id="calibration"):
+                yield CalibrationPane(self.start_dir, id="calibration-pane")
+            with TabPane("Sessions", id="sessions"):
+                yield SessionsPane(self.start_dir, id="sessions-pane")
+            with TabPane("Reports", id="reports"):
+                yield ReportsPane(self.start_dir, id="reports-pane")
+        yield RichLog(id="log", wrap=True, markup=False, highlight=False, max_lines=500)
+        yield Footer()
+
+    def on_mount(self) -> None:
+        self.log_action(f"workbench {__version__} in {self.start_dir}  (F1-F4 tabs, F5 log, q quit)")
+
+    # ---- actions ---------------------------------------------------------------
+    def action_tab(self, tab_id: str) -> None:
+        self.query_one(TabbedContent).active = tab_id
+
+    def action_toggle_log(self) -> None:
+        log = self.query_one("#log", RichLog)
+        log.display = not log.display
+
+    # ---- services for the panes (safe from worker threads) ----------------------
+    def _on_ui_thread(self, func: Callable, *args) -> None:
+        if threading.get_ident() == self._thread_id:
+            func(*args)
+        else:
+            self.call_from_thread(func, *args)
+
+    def log_action(self, message: str) -> None:
+        """One line in the log panel: what an action did and where it wrote."""
+        self._on_ui_thread(self.query_one("#log", RichLog).write, message)
+
+    def show_error(self, exc: BaseException, title: str = "workbench") -> None:
+        """A UserError (same one line as the CLI) or a missing core function as a
+        notification; anything else is a bug and shows its type too."""
+        if isinstance(exc, UserError):
+            text = str(exc)
+        elif isinstance(exc, NotAvailable):
+            text = f"not available yet: {exc}"
+        else:
+            text = f"{type(exc).__name__}: {exc}"
+        self._on_ui_thread(self._notify_error, text, title)
+
+    def _notify_error(self, text: str, title: str) -> None:
+        self.notify(text, title=title, severity="error", timeout=10)
+        self.query_one("#log", RichLog).write(f"error: {text}")
+
+    def confirm_overwrite(self, paths: Iterable[str | Path], then: Callable[[bool], None]) -> None:
+        """Call ``then(force)``: at once with False when none of ``paths`` exists,
+        otherwise after asking, and only when the user says yes (force=True)."""
+        present = existing(paths)
+        if not present:
+            then(False)
+            return
+        shown = ", ".join(present[:3]) + (" ..." if len(present) > 3 else "")
+
+        def answered(yes: bool | None) -> None:
+            if yes:
+                then(True)
+            else:
+                self.log_action(f"kept {shown} (not overwritten)")
+
+        self.push_screen(ConfirmScreen(f"Overwrite {shown}?"), answered)

@@ -1,0 +1,210 @@
+"""Markers tab: the marker form, the fit table, the half-block preview, Generate.
+
+Same core calls as ``workbench marker create`` / ``marker fit``:
+:func:`workbench.caltag.layout.create_layout`, :func:`save_layout` and the
+printing package's PDF writer and fit candidates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from textual import on, work
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical, VerticalScroll
+from textual.validation import Integer, Number
+from textual.widgets import Button, DataTable, Input, Label, Select
+
+from workbench.caltag.codes import SUPPORTED_BITS
+from workbench.caltag.layout import LAYOUT_KINDS, create_layout, save_layout
+from workbench.errors import UserError
+from workbench.tui.widgets import Field, MarkerPreview, NotAvailable, core_function, text_value
+
+# (id, label, default, validator): the form of `workbench marker create` and `marker fit`.
+FIT_FIELDS = (
+    ("manipulator-width-mm", "Manipulator mm", "300", Number(minimum=1)),
+    ("margin-mm", "Margin mm", "20", Number(minimum=0)),
+)
+GRID_FIELDS = (
+    ("rows", "Rows", "4", Integer(minimum=1)),
+    ("cols", "Cols", "4", Integer(minimum=1)),
+    ("square-mm", "Square mm", "45.6", Number(minimum=0.1)),
+)
+CODE_FIELDS = (
+    ("crc-bits", "CRC bits", "6", Integer(minimum=1)),
+    ("min-hamming", "Min Hamming", "2", Integer(minimum=1, maximum=4)),
+    ("offset", "ID offset", "0", Integer(minimum=0)),
+)
+
+
+def _number(text: str, name: str, kind=float):
+    try:
+        return kind(text)
+    except ValueError:
+        raise UserError(f"--{name} must be a number (got {text!r})")
+
+
+def candidate_dict(candidate) -> dict:
+    """A fit candidate (dataclass, dict or object) as a flat dict for the table."""
+    if dataclasses.is_dataclass(candidate):
+        data = dataclasses.asdict(candidate)
+    elif isinstance(candidate, dict):
+        data = dict(candidate)
+    else:
+        data = dict(vars(candidate))
+    return {k: v for k, v in data.items() if isinstance(v, (int, float, str, bool)) or v is None}
+
+
+def _cell(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return "" if value is None else str(value)
+
+
+class MarkersPane(VerticalScroll):
+    """Design a marker: form on the left, preview and fit table on the right."""
+
+    BINDINGS = [Binding("ctrl+g", "generate", "Generate"), Binding("ctrl+f", "fit", "Fit")]
+
+    def __init__(self, start_dir: Path, **kwargs):
+        super().__init__(**kwargs)
+        self.start_dir = start_dir
+        self.marker_layout = None
+        self.status_message = ""
+        self.candidates: list[dict] = []
+
+    def compose(self) -> ComposeResult:
+        with Horizontal(classes="columns"):
+            with Vertical(classes="form"):
+                for fid, label, default, validator in FIT_FIELDS + GRID_FIELDS:
+                    yield Field(label, Input(default, id=fid, validators=[validator]))
+                yield Field("Layout", Select([(k, k) for k in LAYOUT_KINDS], value="checker",
+                                             allow_blank=False, id="kind"))
+                yield Field("Page", Input("a4", id="page", placeholder="a4|a3|letter|WxHmm"))
+                yield Field("Code bits", Select([(str(b), b) for b in SUPPORTED_BITS], value=16,
+                                                allow_blank=False, id="bits"))
+                for fid, label, default, validator in CODE_FIELDS:
+                    yield Field(label, Input(default, id=fid, validators=[validator]))
+                yield Field("Output prefix", Input(str(self.start_dir / "markers" / "marker"), id="out"))
+                yield Label("", id="marker-status")
+                with Horizontal(classes="buttons"):
+                    yield Button("Fit ^F", id="fit")
+                    yield Button("Generate ^G", id="generate", variant="primary")
+            with Vertical(classes="side"):
+                yield MarkerPreview(id="preview")
+                yield Label("Fit candidates (Enter on a row fills the form)", classes="caption")
+                yield DataTable(id="fit-table", cursor_type="row", zebra_stripes=True)
+
+    def on_mount(self) -> None:
+        self.refresh_layout()
+
+    # ---- form -> layout --------------------------------------------------------
+    def value(self, fid: str) -> str:
+        return text_value(self.query_one(f"#{fid}"))
+
+    def layout_from_form(self):
+        """The layout the form describes (UserError with the CLI's message if not)."""
+        return create_layout(
+            _number(self.value("rows"), "rows", int), _number(self.value("cols"), "cols", int),
+            _number(self.value("square-mm"), "square-mm"), kind=self.query_one("#kind", Select).value,
+            bits=int(self.query_one("#bits", Select).value),
+            crc_bits=_number(self.value("crc-bits"), "crc-bits", int),
+            min_hamming=_number(self.value("min-hamming"), "min-hamming", int),
+            offset=_number(self.value("offset"), "offset", int))
+
+    def refresh_layout(self) -> None:
+        """Validate as you type: show the core's message or the new layout."""
+        status = self.query_one("#marker-status", Label)
+        try:
+            self.marker_layout = self.layout_from_form()
+        except UserError as exc:
+            self.marker_layout = None
+            self.status_message = str(exc)
+            status.update(self.status_message)
+            status.set_class(True, "error")
+            self.query_one("#generate", Button).disabled = True
+            return
+        lay = self.marker_layout
+        self.status_message = (f"{lay.rows}x{lay.cols} {lay.kind}, {lay.width_mm:.1f} x {lay.height_mm:.1f} mm, "
+                      f"dot {lay.dot_mm:.2f} mm, IDs {int(lay.ids.min())}-{int(lay.ids.max())}")
+        status.update(self.status_message)
+        status.set_class(False, "error")
+        self.query_one("#generate", Button).disabled = False
+        self.query_one("#preview", MarkerPreview).show_layout(lay)
+
+    @on(Input.Changed)
+    @on(Select.Changed)
+    def _form_changed(self, event) -> None:
+        if getattr(event, "input", None) is not None and event.input.id in ("out", "page"):
+            return
+        if getattr(event, "input", None) is not None and event.input.id in ("manipulator-width-mm", "margin-mm"):
+            return
+        self.refresh_layout()
+
+    # ---- fit -------------------------------------------------------------------
+    @on(Button.Pressed, "#fit")
+    def action_fit(self) -> None:
+        try:
+            fit = core_function("workbench.printing", "fit_candidates")
+            width = _number(self.value("manipulator-width-mm"), "manipulator-width-mm")
+            margin = _number(self.value("margin-mm"), "margin-mm")
+            result = fit(width, margin_mm=margin)
+        except (UserError, NotAvailable) as exc:
+            self.app.show_error(exc, "marker fit")
+            return
+        self.show_candidates(result)
+        self.app.log_action(f"marker fit: {len(self.candidates)} candidates for a {width:g} mm "
+                            f"manipulator with {margin:g} mm margin")
+
+    def show_candidates(self, result) -> None:
+        items = getattr(result, "candidates", result)
+        self.candidates = [candidate_dict(c) for c in items]
+        table = self.query_one("#fit-table", DataTable)
+        table.clear(columns=True)
+        if not self.candidates:
+            return
+        keys = list(self.candidates[0])
+        table.add_columns(*keys)
+        for cand in self.candidates:
+            table.add_row(*(_cell(cand.get(k)) for k in keys))
+
+    @on(DataTable.RowSelected, "#fit-table")
+    def _use_candidate(self, event: DataTable.RowSelected) -> None:
+        cand = self.candidates[event.cursor_row]
+        for key, fid in (("rows", "rows"), ("cols", "cols"), ("square_mm", "square-mm")):
+            if key in cand:
+                self.query_one(f"#{fid}", Input).value = _cell(cand[key])
+        self.app.log_action(f"marker fit: using {cand.get('rows')}x{cand.get('cols')} "
+                            f"of {cand.get('square_mm')} mm squares")
+
+    # ---- generate --------------------------------------------------------------
+    def output_paths(self) -> tuple[Path, Path]:
+        prefix = Path(self.value("out")).expanduser()
+        if not prefix.is_absolute():
+            prefix = self.start_dir / prefix
+        return prefix.with_name(prefix.name + ".pdf"), prefix.with_name(prefix.name + ".json")
+
+    @on(Button.Pressed, "#generate")
+    def action_generate(self) -> None:
+        self.refresh_layout()
+        if self.marker_layout is None:
+            self.app.show_error(UserError(self.status_message),
+                                "marker create")
+            return
+        pdf, js = self.output_paths()
+        layout, page = self.marker_layout, self.value("page")
+        self.app.confirm_overwrite([pdf, js], lambda force: self._generate(layout, page, pdf, js, force))
+
+    @work(thread=True, exclusive=True, group="marker")
+    def _generate(self, layout, page: str, pdf: Path, js: Path, force: bool) -> None:
+        try:
+            write_pdf = core_function("workbench.printing", "write_marker_pdf")
+            pdf_out = write_pdf(layout, pdf, page=page, force=force)
+            js_out = save_layout(layout, js, force=force)
+        except (UserError, NotAvailable) as exc:
+            self.app.show_error(exc, "marker create")
+            return
+        self.app.log_action(f"marker create: wrote {pdf_out or pdf} and {js_out}")
+        self.app.call_from_thread(self.app.notify, f"wrote {pdf} and {js}", title="marker create")

@@ -1,0 +1,18 @@
+"""Reports tab (wired to its core package as it lands)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from textual.app import ComposeResult
+from textual.containers import VerticalScroll
+from textual.widgets import Label
+
+
+class ReportsPane(VerticalScroll):
+    def __init__(self, start_dir: Path, **kwargs):
+        super().__init__(**kwargs)
+        self.start_dir = start_dir
+
+    def compose(self) -> ComposeResult:
+        yield Label("Reports: not available yet")

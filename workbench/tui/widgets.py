@@ -1,0 +1,140 @@
+"""Widgets shared by the tabs: the confirm dialog, the half-block marker preview,
+labelled form fields and the lookup of core functions that may not exist yet.
+
+Presentation only: every number shown comes from a core function.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Callable
+
+import numpy as np
+from rich.text import Text
+from textual.app import ComposeResult
+from textual.containers import Grid, Horizontal
+from textual.screen import ModalScreen
+from textual.widget import Widget
+from textual.widgets import Button, Input, Label, Static
+
+HALF_BLOCK = "▀"  # top half in the foreground colour, bottom half in the background colour
+
+
+class NotAvailable(Exception):
+    """A core function this action needs has not landed in the library yet."""
+
+
+def core_function(module: str, *names: str) -> Callable:
+    """The first of ``names`` found in ``module``; :class:`NotAvailable` otherwise.
+
+    Core modules are written in parallel with the TUI, so a missing one must
+    give a clear notification, not a traceback.
+    """
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as exc:
+        raise NotAvailable(f"{module} is not available yet ({exc})") from exc
+    for name in names:
+        func = getattr(mod, name, None)
+        if callable(func):
+            return func
+    raise NotAvailable(f"{module}.{names[0]} is not available yet")
+
+
+def half_block_text(image: np.ndarray) -> Text:
+    """Rich text drawing a grey image (floats 0..1, rows top to bottom) with one
+    character per 1 x 2 pixels: ``▀`` with the top pixel as foreground colour
+    and the bottom pixel as background colour."""
+    img = np.clip(np.asarray(image, dtype=float), 0.0, 1.0)
+    if img.shape[0] % 2:
+        img = np.vstack([img, np.ones((1, img.shape[1]))])
+    grey = np.round(img * 255).astype(int)
+    text = Text(no_wrap=True, overflow="crop")
+    for top, bottom in zip(grey[0::2], grey[1::2]):
+        for t, b in zip(top.tolist(), bottom.tolist()):
+            text.append(HALF_BLOCK, style=f"rgb({t},{t},{t}) on rgb({b},{b},{b})")
+        text.append("\n")
+    text.rstrip()
+    return text
+
+
+def fit_pixels_per_mm(width_mm: float, height_mm: float, cols: int, rows: int) -> float:
+    """Scale that fits a ``width_mm x height_mm`` drawing into ``cols`` characters
+    by ``rows`` lines of half blocks (2 pixels per line)."""
+    return max(min(cols / width_mm, 2 * rows / height_mm), 1e-6)
+
+
+class MarkerPreview(Static):
+    """A layout drawn in the terminal with half blocks, redrawn on resize."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__("(no marker yet)", *args, **kwargs)
+        self._layout = None
+
+    def show_layout(self, layout) -> None:
+        self._layout = layout
+        self._redraw()
+
+    def on_resize(self) -> None:
+        self._redraw()
+
+    def _redraw(self) -> None:
+        if self._layout is None:
+            return
+        from workbench.caltag.raster import rasterize
+        cols, rows = max(self.content_size.width, 8), max(self.content_size.height, 4)
+        margin_mm = self._layout.square_mm / 2
+        w = self._layout.width_mm + 2 * margin_mm
+        h = self._layout.height_mm + 2 * margin_mm
+        scale = fit_pixels_per_mm(w, h, cols, rows)
+        self.update(half_block_text(rasterize(self._layout, scale, margin_mm=margin_mm, supersample=3)))
+
+
+class Field(Horizontal):
+    """A label and a compact (one line) input or select, so forms fit 80 x 24."""
+
+    def __init__(self, label: str, input_widget: Widget, **kwargs):
+        super().__init__(**kwargs)
+        input_widget.compact = True
+        self._label = label
+        self._input = input_widget
+
+    def compose(self) -> ComposeResult:
+        yield Label(self._label)
+        yield self._input
+
+
+class ConfirmScreen(ModalScreen[bool]):
+    """Ask before overwriting: ``y``/Enter confirms, ``n``/Escape cancels."""
+
+    BINDINGS = [("y", "answer(True)", "Yes"), ("n", "answer(False)", "No"),
+                ("escape", "answer(False)", "Cancel")]
+
+    def __init__(self, question: str):
+        super().__init__()
+        self.question = question
+
+    def compose(self) -> ComposeResult:
+        with Grid(id="confirm-dialog"):
+            yield Label(self.question, id="confirm-question")
+            yield Button("Overwrite (y)", variant="error", id="confirm-yes")
+            yield Button("Cancel (n)", variant="primary", id="confirm-no")
+
+    def on_mount(self) -> None:
+        self.query_one("#confirm-no", Button).focus()
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        self.dismiss(event.button.id == "confirm-yes")
+
+    def action_answer(self, value: bool) -> None:
+        self.dismiss(value)
+
+
+def existing(paths) -> list[str]:
+    """The paths among ``paths`` that already exist (for the overwrite question)."""
+    from pathlib import Path
+    return [str(p) for p in paths if Path(p).exists()]
+
+
+def text_value(widget: Widget) -> str:
+    return str(getattr(widget, "value", "")).strip()
