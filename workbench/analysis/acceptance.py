@@ -1,0 +1,188 @@
+"""Site-acceptance criteria: thresholds (session.toml or a TOML/JSON file)
+-> one PASS/FAIL row per criterion with the measured value and the margin.
+
+Accuracy criteria are measured over the detected frames of the
+configurations inside the working range: true depth <= ``required_depth_mm``
+when it is set, else up to each pitch group's maximum detectable depth.
+The margin is positive when the criterion passes (threshold - measured for
+"<=" criteria, measured - threshold for ">=").
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from workbench.analysis.configs import config_labels, group_label
+from workbench.analysis.maxdepth import MaxDepth, MaxDepthRule
+from workbench.errors import UserError
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Acceptance thresholds. Defaults: the paper's results (max pitch error
+    8.5 deg, max depth error 22 mm) and a 7 m working depth. ``None`` turns a
+    criterion off. The last three feed the maximum-depth rule."""
+
+    max_pitch_error_deg: float | None = 8.5
+    max_depth_error_mm: float | None = 22.0
+    required_depth_mm: float | None = 7000.0
+    mean_pitch_error_deg: float | None = None
+    mean_depth_error_mm: float | None = None
+    max_roll_error_deg: float | None = None
+    max_yaw_error_deg: float | None = None
+    min_detection_rate: float = 0.8
+    depth_tolerance_mm: float = 100.0
+    k_mad: float = 6.0
+
+    def rule(self) -> MaxDepthRule:
+        return MaxDepthRule(min_detection_rate=self.min_detection_rate, tolerance_mm=self.depth_tolerance_mm,
+                            k_mad=self.k_mad)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+#: other spellings accepted in session.toml / threshold files
+ALIASES = {
+    "max_orientation_error_deg": "max_pitch_error_deg",
+    "pitch_error_deg": "max_pitch_error_deg",
+    "depth_error_mm": "max_depth_error_mm",
+    "working_depth_mm": "required_depth_mm",
+    "required_working_depth_mm": "required_depth_mm",
+    "max_depth_tolerance_mm": "depth_tolerance_mm",
+}
+FIELDS = {f.name for f in fields(Thresholds)}
+
+
+def thresholds_from_mapping(data: dict, source: str, base: Thresholds = Thresholds(),
+                            strict: bool = True) -> Thresholds:
+    """Thresholds from a mapping (``[thresholds]`` table or top level).
+
+    Values are numbers, or ``false``/``"none"`` to turn a criterion off.
+    With ``strict`` an unknown key is an error (a typo must not silently
+    keep a default).
+    """
+    if isinstance(data.get("thresholds"), dict):
+        data = data["thresholds"]
+    changes = {}
+    for key, value in data.items():
+        name = ALIASES.get(key, key)
+        if name not in FIELDS:
+            if strict:
+                raise UserError(f"{source}: unknown threshold '{key}'; use one of {', '.join(sorted(FIELDS))}")
+            continue
+        if value is False or (isinstance(value, str) and value.strip().lower() in ("none", "off", "")):
+            if name in ("min_detection_rate", "depth_tolerance_mm", "k_mad"):
+                raise UserError(f"{source}: threshold '{key}' needs a number")
+            changes[name] = None
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise UserError(f"{source}: threshold '{key}' must be a number (got {value!r})")
+        changes[name] = float(value)
+    if "min_detection_rate" in changes and changes["min_detection_rate"] > 1:
+        changes["min_detection_rate"] /= 100.0  # given in percent
+    return replace(base, **changes)
+
+
+def load_thresholds(path: str | Path, base: Thresholds = Thresholds()) -> Thresholds:
+    """Read a thresholds file: TOML, or JSON when it ends in ``.json``."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: no such thresholds file; give a TOML or JSON file (see docs/reports.md)")
+    text = path.read_text(encoding="utf-8", errors="replace")
+    try:
+        data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        kind = "JSON" if path.suffix.lower() == ".json" else "TOML"
+        raise UserError(f"{path}: not valid {kind} ({str(exc).splitlines()[0]}); fix the file (see docs/reports.md)")
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: expected a table of thresholds, e.g. max_depth_error_mm = 22")
+    return thresholds_from_mapping(data, str(path), base)
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """One acceptance row: ``measured <comparison> threshold``."""
+
+    name: str
+    measured: float
+    threshold: float
+    comparison: str  # "<=" or ">="
+    unit: str
+    margin: float
+    passed: bool
+    note: str = ""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _criterion(name, measured, threshold, comparison, unit, note="") -> Criterion:
+    measured = float(measured) if measured is not None else float("nan")
+    if not np.isfinite(measured):
+        return Criterion(name, measured, threshold, comparison, unit, float("nan"), False,
+                         note or "nothing measured")
+    margin = threshold - measured if comparison == "<=" else measured - threshold
+    return Criterion(name, measured, threshold, comparison, unit, float(margin), bool(margin >= 0), note)
+
+
+def in_range_frames(frames: pd.DataFrame, configs: pd.DataFrame, max_depths: list[MaxDepth],
+                    thresholds: Thresholds) -> pd.DataFrame:
+    """Detected frames of the configurations inside the working range (module docstring)."""
+    if thresholds.required_depth_mm is not None:
+        keep = configs["depth_mm"] <= thresholds.required_depth_mm * (1 + 1e-9)
+    else:
+        limit = {m.pitch_group_deg: (np.inf if m.beyond_tested else m.depth_mm) for m in max_depths}
+        keep = [np.isfinite(d) and d <= limit.get(p, -np.inf) for d, p in
+                zip(configs["depth_mm"], configs["pitch_group_deg"])]
+    names = set(configs.loc[keep, "config"])
+    labels = config_labels(frames)
+    return frames[labels.isin(names) & (frames["ok"].astype(int) == 1)]
+
+
+def _worst(frames: pd.DataFrame, col: str) -> str:
+    v = frames[col].astype(float)
+    if not v.notna().any():
+        return ""
+    i = v.idxmax()
+    return f"worst frame {int(frames.at[i, 'frame'])} ({config_labels(frames.loc[[i]]).iloc[0]})"
+
+
+def evaluate_acceptance(frames: pd.DataFrame, configs: pd.DataFrame, max_depths: list[MaxDepth],
+                        thresholds: Thresholds) -> list[Criterion]:
+    """PASS/FAIL rows for every criterion that is switched on."""
+    sel = in_range_frames(frames, configs, max_depths, thresholds)
+    rows = []
+    for field_name, col, stat, label, unit in (
+            ("max_pitch_error_deg", "err_pitch_deg", "max", "max |pitch error|", "deg"),
+            ("max_depth_error_mm", "err_depth_mm", "max", "max |depth error|", "mm"),
+            ("mean_pitch_error_deg", "err_pitch_deg", "mean", "mean |pitch error|", "deg"),
+            ("mean_depth_error_mm", "err_depth_mm", "mean", "mean |depth error|", "mm"),
+            ("max_roll_error_deg", "err_roll_deg", "max", "max |roll error|", "deg"),
+            ("max_yaw_error_deg", "err_yaw_deg", "max", "max |yaw error|", "deg")):
+        threshold = getattr(thresholds, field_name)
+        if threshold is None:
+            continue
+        values = sel[col].astype(float).dropna()
+        measured = getattr(values, stat)() if len(values) else float("nan")
+        note = f"{len(values)} frames in range; " + (_worst(sel, col) if stat == "max" else "")
+        rows.append(_criterion(label, measured, threshold, "<=", unit, note.strip("; ")))
+    if thresholds.required_depth_mm is not None:
+        for m in max_depths:
+            note = f"ended by {m.ended_by}: {m.reason}" if not m.beyond_tested else \
+                "no configuration failed: at least the deepest tested"
+            rows.append(_criterion(f"max detectable depth, {group_label(m.pitch_group_deg)}", m.depth_mm,
+                                   thresholds.required_depth_mm, ">=", "mm", note))
+    return rows
+
+
+def overall_pass(criteria: list[Criterion]) -> bool:
+    """PASS only when there is at least one criterion and every one passes."""
+    return bool(criteria) and all(c.passed for c in criteria)

@@ -1,0 +1,148 @@
+"""The whole analysis of one session folder (session.toml, ground_truth.csv,
+results.csv), as one :class:`Analysis` that reports and the CLI present."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from workbench import __version__
+from workbench.analysis.acceptance import (Criterion, Thresholds, evaluate_acceptance, in_range_frames,
+                                           load_thresholds, overall_pass, thresholds_from_mapping)
+from workbench.analysis.configs import config_table
+from workbench.analysis.errors import ERROR_QUANTITIES, frame_errors
+from workbench.analysis.maxdepth import MaxDepth, max_detectable_depth
+from workbench.errors import UserError
+from workbench.sessions.results import read_results_csv
+
+INFO_KEYS = ("name", "site", "machine", "operator", "date", "description")
+
+
+def _find(data: dict, *keys):
+    """First value found under any of ``keys`` at the top level or one table down."""
+    for key in keys:
+        if key in data and not isinstance(data[key], dict):
+            return data[key]
+    for value in data.values():
+        if isinstance(value, dict):
+            for key in keys:
+                if key in value and not isinstance(value[key], dict):
+                    return value[key]
+    return None
+
+
+def read_session_info(session_dir: str | Path) -> dict:
+    """Title-page facts of a session from its ``session.toml``: name, site,
+    machine, operator, date, camera and marker files (resolved against the
+    folder) and the raw ``[thresholds]`` table (``{}`` when absent)."""
+    session_dir = Path(session_dir)
+    toml_path = session_dir / "session.toml"
+    if not session_dir.is_dir():
+        raise UserError(f"{session_dir}: no such session folder; create one with `workbench session new`")
+    if not toml_path.is_file():
+        raise UserError(f"{toml_path}: missing; {session_dir} is not a session folder "
+                        "(create one with `workbench session new`)")
+    try:
+        data = tomllib.loads(toml_path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise UserError(f"{toml_path}: not valid TOML ({str(exc).splitlines()[0]}); fix the file")
+    info = {k: str(_find(data, k) or "") for k in INFO_KEYS}
+    info["name"] = info["name"] or session_dir.name
+    for key, names in (("camera", ("camera", "camera_file")), ("marker", ("marker", "layout", "marker_layout", "marker_file"))):
+        value = _find(data, *names)
+        info[key] = str((session_dir / value).resolve()) if value else ""
+    th = data.get("thresholds", {})
+    if not th and isinstance(data.get("acceptance"), dict):
+        th = data["acceptance"]
+    info["thresholds"] = th if isinstance(th, dict) else {}
+    info["session_dir"] = str(session_dir.resolve())
+    return info
+
+
+@dataclass
+class Analysis:
+    """Everything the report shows. ``frames``: results with Eq. 4/5 errors;
+    ``configs``: :func:`config_table`; ``max_depths``: per pitch group."""
+
+    info: dict
+    frames: pd.DataFrame
+    configs: pd.DataFrame
+    max_depths: list[MaxDepth]
+    thresholds: Thresholds
+    criteria: list[Criterion]
+    results_csv: str = ""
+    created: str = field(default_factory=lambda: _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
+
+    @property
+    def passed(self) -> bool:
+        return overall_pass(self.criteria)
+
+    def max_depth(self, pitch_group_deg: float) -> MaxDepth | None:
+        return next((m for m in self.max_depths if m.pitch_group_deg == pitch_group_deg), None)
+
+    def in_range(self) -> pd.DataFrame:
+        return in_range_frames(self.frames, self.configs, self.max_depths, self.thresholds)
+
+    def summary(self) -> dict:
+        """The content of ``summary.json`` (docs/reports.md lists the fields)."""
+        ok = self.frames[self.frames["ok"].astype(int) == 1]
+        rng = self.in_range()
+        return {
+            "format": 1, "type": "workbench-acceptance-summary", "workbench_version": __version__,
+            "created": self.created, "session": {k: v for k, v in self.info.items() if k != "thresholds"},
+            "results_csv": self.results_csv, "overall": "PASS" if self.passed else "FAIL",
+            "frames": int(len(self.frames)), "detected": int(len(ok)),
+            "detection_rate": float(len(ok) / len(self.frames)), "configurations": int(len(self.configs)),
+            "errors_all_detected": _error_stats(ok), "errors_in_range": _error_stats(rng),
+            "max_detectable_depth": [m.to_dict() for m in self.max_depths],
+            "max_depth_rule": self.thresholds.rule().describe(),
+            "thresholds": self.thresholds.to_dict(), "criteria": [c.to_dict() for c in self.criteria],
+        }
+
+
+def _error_stats(frames: pd.DataFrame) -> dict:
+    out = {}
+    for q, (_, _, err, _, unit) in ERROR_QUANTITIES.items():
+        v = frames[err].astype(float).dropna()
+        out[f"{q}_{unit}"] = {"n": int(len(v)), "mean": float(v.mean()) if len(v) else None,
+                              "median": float(v.median()) if len(v) else None,
+                              "max": float(v.max()) if len(v) else None,
+                              "std": float(v.std(ddof=1)) if len(v) > 1 else None}
+    return out
+
+
+def analyse_frames(results: pd.DataFrame, thresholds: Thresholds = Thresholds(), info: dict | None = None,
+                   results_csv: str = "", source: str = "results") -> Analysis:
+    """Analyse a results DataFrame (``workbench.sessions.results`` schema)."""
+    truth = results[["true_depth_mm", "true_pitch_deg"]].astype(float)
+    if not truth.notna().any().any():
+        raise UserError(f"{source}: no ground truth (true_depth_mm / true_pitch_deg are empty); add "
+                        "ground_truth.csv to the session and rerun `workbench run SESSION --force`")
+    frames = frame_errors(results)
+    configs = config_table(frames)
+    max_depths = max_detectable_depth(configs, thresholds.rule())
+    criteria = evaluate_acceptance(frames, configs, max_depths, thresholds)
+    return Analysis(info or {}, frames, configs, max_depths, thresholds, criteria, results_csv)
+
+
+def analyse_session(session_dir: str | Path, thresholds_path: str | Path | None = None) -> Analysis:
+    """Analyse a session folder that has been run. Thresholds: defaults, then
+    ``[thresholds]`` of session.toml, then ``thresholds_path`` (if given)."""
+    session_dir = Path(session_dir)
+    info = read_session_info(session_dir)
+    thresholds = thresholds_from_mapping(info["thresholds"], str(session_dir / "session.toml"), strict=False)
+    if thresholds_path is not None:
+        thresholds = load_thresholds(thresholds_path, thresholds)
+    results_csv = session_dir / "results.csv"
+    results = read_results_csv(results_csv)
+    has_truth = results[["true_depth_mm", "true_pitch_deg"]].astype(float).notna().any().any()
+    if not has_truth and not (session_dir / "ground_truth.csv").is_file():
+        raise UserError(f"{session_dir}: no ground_truth.csv and results.csv holds no truth; add "
+                        "ground_truth.csv (frame/image, config, true_depth_mm, true_pitch_deg) and rerun "
+                        f"`workbench run {session_dir} --force`")
+    return analyse_frames(results, thresholds, info, str(results_csv.resolve()), str(results_csv))
