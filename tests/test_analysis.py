@@ -110,9 +110,9 @@ def test_thresholds_files(tmp_path):
 
 def test_session_thresholds_and_bad_sessions(tmp_path):
     df = synthetic_results(seed=6, frames_per_config=4)
-    s = write_synthetic_session(tmp_path / "s1", df, thresholds="max_depth_error_mm = 12.5\n")
+    s = write_synthetic_session(tmp_path / "s1", df, thresholds="depth_mm = 12.5\norientation_deg = 6.0\n")
     a = analyse_session(s)
-    assert a.thresholds.max_depth_error_mm == 12.5 and a.info["site"] == "Test yard"
+    assert a.thresholds.max_depth_error_mm == 12.5 and a.thresholds.max_pitch_error_deg == 6 and a.info["site"] == "Test yard"
     assert a.info["camera"].endswith("camera.yaml")
     (s / "results.csv").unlink()
     with pytest.raises(UserError, match="run the session first"):

@@ -51,6 +51,8 @@ class Thresholds:
 
 #: other spellings accepted in session.toml / threshold files
 ALIASES = {
+    "orientation_deg": "max_pitch_error_deg",  # session.toml [acceptance] (workbench.sessions.config)
+    "depth_mm": "max_depth_error_mm",
     "max_orientation_error_deg": "max_pitch_error_deg",
     "pitch_error_deg": "max_pitch_error_deg",
     "depth_error_mm": "max_depth_error_mm",
@@ -63,14 +65,16 @@ FIELDS = {f.name for f in fields(Thresholds)}
 
 def thresholds_from_mapping(data: dict, source: str, base: Thresholds = Thresholds(),
                             strict: bool = True) -> Thresholds:
-    """Thresholds from a mapping (``[thresholds]`` table or top level).
+    """Thresholds from a mapping (a ``[thresholds]`` or ``[acceptance]`` table, or the top level).
 
     Values are numbers, or ``false``/``"none"`` to turn a criterion off.
     With ``strict`` an unknown key is an error (a typo must not silently
     keep a default).
     """
-    if isinstance(data.get("thresholds"), dict):
-        data = data["thresholds"]
+    for table in ("thresholds", "acceptance"):
+        if isinstance(data.get(table), dict):
+            data = data[table]
+            break
     changes = {}
     for key, value in data.items():
         name = ALIASES.get(key, key)

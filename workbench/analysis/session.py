@@ -21,7 +21,7 @@ from workbench.analysis.maxdepth import MaxDepth, max_detectable_depth
 from workbench.errors import UserError
 from workbench.sessions.results import read_results_csv
 
-INFO_KEYS = ("name", "site", "machine", "operator", "date", "description")
+INFO_KEYS = ("name", "site", "machine", "operator", "created", "notes")
 
 
 def _find(data: dict, *keys):
@@ -38,9 +38,10 @@ def _find(data: dict, *keys):
 
 
 def read_session_info(session_dir: str | Path) -> dict:
-    """Title-page facts of a session from its ``session.toml``: name, site,
-    machine, operator, date, camera and marker files (resolved against the
-    folder) and the raw ``[thresholds]`` table (``{}`` when absent)."""
+    """Title-page facts of a session from its ``session.toml`` (format of
+    :mod:`workbench.sessions.config`): name, site, machine, operator, created,
+    notes, camera / marker / ground-truth files (resolved against the folder)
+    and the raw ``[acceptance]`` table (``{}`` when absent)."""
     session_dir = Path(session_dir)
     toml_path = session_dir / "session.toml"
     if not session_dir.is_dir():
@@ -57,9 +58,8 @@ def read_session_info(session_dir: str | Path) -> dict:
     for key, names in (("camera", ("camera", "camera_file")), ("marker", ("marker", "layout", "marker_layout", "marker_file"))):
         value = _find(data, *names)
         info[key] = str((session_dir / value).resolve()) if value else ""
-    th = data.get("thresholds", {})
-    if not th and isinstance(data.get("acceptance"), dict):
-        th = data["acceptance"]
+    th = data.get("acceptance", data.get("thresholds", {}))
+    info["ground_truth"] = str((session_dir / str(data.get("ground_truth") or "ground_truth.csv")).resolve())
     info["thresholds"] = th if isinstance(th, dict) else {}
     info["session_dir"] = str(session_dir.resolve())
     return info
@@ -145,7 +145,7 @@ def _check_complete(path: Path) -> None:
 
 def analyse_session(session_dir: str | Path, thresholds_path: str | Path | None = None) -> Analysis:
     """Analyse a session folder that has been run. Thresholds: defaults, then
-    ``[thresholds]`` of session.toml, then ``thresholds_path`` (if given)."""
+    ``[acceptance]`` of session.toml, then ``thresholds_path`` (if given)."""
     session_dir = Path(session_dir)
     info = read_session_info(session_dir)
     thresholds = thresholds_from_mapping(info["thresholds"], str(session_dir / "session.toml"), strict=False)
@@ -155,7 +155,7 @@ def analyse_session(session_dir: str | Path, thresholds_path: str | Path | None 
     results = read_results_csv(results_csv)
     _check_complete(results_csv)
     has_truth = results[["true_depth_mm", "true_pitch_deg"]].astype(float).notna().any().any()
-    if not has_truth and not (session_dir / "ground_truth.csv").is_file():
+    if not has_truth and not Path(info["ground_truth"]).is_file():
         raise UserError(f"{session_dir}: no ground_truth.csv and results.csv holds no truth; add "
                         "ground_truth.csv (frame/image, config, true_depth_mm, true_pitch_deg) and rerun "
                         f"`workbench run {session_dir} --force`")

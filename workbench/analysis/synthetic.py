@@ -66,9 +66,13 @@ name = "{name}"
 site = "Test yard"
 machine = "5-ton excavator"
 operator = "A. Engineer"
-date = "2026-12-14"
+created = "2026-12-14T09:00:00Z"
 camera = "{camera}"
 marker = "marker.json"
+ground_truth = "ground_truth.csv"
+
+[frames]
+images = "frames/*.png"
 """
 
 
@@ -78,7 +82,7 @@ def write_synthetic_session(folder: str | Path, results: pd.DataFrame, camera_fi
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     text = SESSION_TOML.format(name=folder.name, camera=camera_file)
-    (folder / "session.toml").write_text(text + ("\n[thresholds]\n" + thresholds if thresholds else ""))
+    (folder / "session.toml").write_text(text + ("\n[acceptance]\n" + thresholds if thresholds else ""))
     if with_ground_truth:
         gt = results[["frame", "image", "config", "true_depth_mm", "true_pitch_deg"]]
         gt.to_csv(folder / "ground_truth.csv", index=False)
