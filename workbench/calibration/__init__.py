@@ -1,0 +1,13 @@
+"""Zhang calibration (``cv2.calibrateCameraExtended``) with diagnostics.
+
+``detect_views(paths, target)`` finds a target in images (both cores);
+``calibrate_views(views, image_size, options)`` calibrates, drops outlier
+views, and measures parameter sigmas, cross-validation, projection
+uncertainty and coverage, with plain-words recommendations.
+"""
+
+from workbench.calibration.core import CalibrationResult, calibrate_views, detect_views, recommendations
+from workbench.calibration.fit import CalibrationOptions, View, fit_views, outlier_mask
+
+__all__ = ["CalibrationOptions", "CalibrationResult", "View", "calibrate_views", "detect_views",
+           "fit_views", "outlier_mask", "recommendations"]
