@@ -1,0 +1,176 @@
+"""The scene renderer agrees with the camera model's forward projection."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from workbench.camera import from_values, paper_camera
+from workbench.caltag.layout import create_layout, save_layout
+from workbench.cli import main
+from workbench.errors import UserError
+from workbench.pose.angles import pose_looking_at_centre
+from workbench.simulate.scene import (BENCHMARK_OPTIONS, NOISELESS_OPTIONS, Occluder, SceneOptions,
+                                      normalized_rays, rays_to_board, render_at, render_scene)
+
+
+def small_camera():
+    """A 400 x 300 camera with strong distortion, so that geometry errors show."""
+    return from_values(900.0, 905.0, 203.3, 148.7, 400, 300, k1=-0.25, k2=0.12, p1=0.002, p2=-0.001, k3=-0.05)
+
+
+@pytest.mark.parametrize("camera", [paper_camera(), small_camera()], ids=["paper", "distorted"])
+def test_rays_invert_the_forward_projection(camera):
+    """Pixels of projected board points, back through the renderer's rays, land
+    on the same board points: < 0.005 px after re-projection."""
+    rng = np.random.default_rng(3)
+    R, t = pose_looking_at_centre((100.0, 80.0), 900.0, 12.0, 35.0, -20.0)
+    board = np.column_stack([rng.uniform(-150, 350, 400), rng.uniform(-150, 300, 400), np.zeros(400)])
+    px = camera.project(board, R, t)
+    keep = (px[:, 0] > -2) & (px[:, 0] < camera.width + 2) & (px[:, 1] > -2) & (px[:, 1] < camera.height + 2)
+    assert keep.sum() > 50
+    px = px[keep]
+    xn = np.array([normalized_rays(camera, [x], [y])[0][0, 0] for x, y in px])
+    yn = np.array([normalized_rays(camera, [x], [y])[1][0, 0] for x, y in px])
+    bx, by, front = rays_to_board(R, t, xn, yn)
+    assert front.all()
+    back = camera.project(np.column_stack([bx, by, np.zeros(len(bx))]), R, t)
+    assert np.abs(back - px).max() < 0.005
+
+
+def _edge_x_at_row(camera, R, t, x_mm, y_mm_range, row):
+    """Image x where the board line x = x_mm crosses image row ``row``."""
+    ys = np.linspace(*y_mm_range, 2000)
+    px = camera.project(np.column_stack([np.full_like(ys, x_mm), ys, np.zeros_like(ys)]), R, t)
+    order = np.argsort(px[:, 1])
+    return float(np.interp(row, px[order, 1], px[order, 0]))
+
+
+def test_rendered_edges_sit_where_the_geometry_says():
+    """On a noiseless, blur-free, 16x super-sampled 16-bit render, the
+    intensity-weighted position of vertical edges between squares matches the
+    projected edge within 0.05 px on every row (mean within 0.02 px)."""
+    camera = small_camera()
+    layout = create_layout(3, 3, 40.0)
+    R, t = pose_looking_at_centre(layout.centre_mm(), 520.0, roll_deg=6.0, pitch_deg=25.0, yaw_deg=15.0)
+    options = NOISELESS_OPTIONS.with_(supersample=16, bit_depth=16)
+    render = render_scene(layout, camera, R, t, options)
+    img = render.image.astype(float) / 65535.0
+    black, white = options.paper_black, options.paper_white
+    s, unit = layout.square_mm, layout.dot_mm
+    errors = []
+    for r in range(3):
+        for c in range(2):  # the edge between marker (r, c) and (r, c + 1)
+            x_mm = (c + 1) * s
+            y_band = (r * s + 1.5 * unit, (r + 1) * s - 1.5 * unit)
+            top_bottom = camera.project(np.array([[x_mm, y, 0.0] for y in y_band]), R, t)
+            left_is_white = (r + c) % 2 == 0
+            for row in range(int(np.ceil(top_bottom[:, 1].min())) + 1, int(np.floor(top_bottom[:, 1].max())) - 1):
+                x_true = _edge_x_at_row(camera, R, t, x_mm, (r * s, (r + 1) * s), row)
+                half = 0.6 * unit * camera.fx / t[2]  # stays inside the dot-free strip
+                ja, jb = int(np.floor(x_true - half)), int(np.ceil(x_true + half))
+                frac_white = (img[row, ja:jb + 1] - black) / (white - black)
+                frac_left = frac_white if left_is_white else 1.0 - frac_white
+                errors.append((ja - 0.5 + frac_left.sum()) - x_true)
+    errors = np.array(errors)
+    assert len(errors) > 100
+    assert np.abs(errors).max() < 0.05
+    assert abs(errors.mean()) < 0.02
+
+
+def test_points_are_the_projected_saddles_and_visibility():
+    layout = create_layout(4, 4, 57.0)
+    render = render_at(layout, 3000.0, pitch_deg=30.0, yaw_deg=-10.0, seed=4)
+    R, t = pose_looking_at_centre(layout.centre_mm(), 3000.0, 0.0, 30.0, -10.0)
+    np.testing.assert_allclose(render.points_px, paper_camera().project(layout.points_3d_mm(), R, t), atol=1e-9)
+    rows, cols = layout.grid_indices()
+    assert (render.rows == rows).all() and (render.cols == cols).all()
+    assert render.visible.all() and render.image.dtype == np.uint8 and render.image.shape == (960, 1280)
+    # Shifted so the left columns fall outside the image: those points are not visible.
+    cut = render_at(layout, 3000.0, offset_mm=(-520.0, 0.0), options=NOISELESS_OPTIONS)
+    outside = cut.points_px[:, 0] < 3.0
+    assert outside.any() and (~outside).any()
+    assert not cut.visible[outside].any() and cut.visible[~outside].all()
+
+
+def test_occluded_points_are_flagged():
+    layout = create_layout(4, 4, 57.0)
+    disc = Occluder.disc((57.0, 57.0), 20.0, colour=0.5)  # covers saddle (1, 1) only
+    bar = Occluder.bar((0.0, 0.0), (1279.0, 0.0), 10.0, frame="image")  # nowhere near the marker
+    render = render_at(layout, 2500.0, options=NOISELESS_OPTIONS.with_(occluders=(disc, bar)))
+    hidden = (render.rows == 1) & (render.cols == 1)
+    assert not render.visible[hidden].any() and render.occluded[hidden].all()
+    assert render.visible[~hidden].all()
+    # The disc is painted: the saddle's pixel shows the occluder's grey.
+    x, y = np.round(render.points_px[hidden][0]).astype(int)
+    assert abs(render.image[y, x] / 255.0 - 0.5) < 0.01
+    # An image-frame disc over a point hides it, and a point 3 px outside its rim does not.
+    p = render.points_px[(render.rows == 3) & (render.cols == 2)][0]
+    q = render.points_px[(render.rows == 0) & (render.cols == 4)][0]
+    occ = (Occluder.disc(p, 4.0, frame="image"), Occluder.disc(q + (7.0, 0.0), 4.0, frame="image"))
+    r2 = render_at(layout, 2500.0, options=NOISELESS_OPTIONS.with_(occluders=occ))
+    assert not r2.visible[(r2.rows == 3) & (r2.cols == 2)].any()
+    assert r2.visible[(r2.rows == 0) & (r2.cols == 4)].all()
+    assert r2.visible.sum() == layout.n_points - 1
+
+
+def test_same_seed_same_image_other_seed_differs():
+    layout = create_layout(4, 4, 57.0)
+    a = render_at(layout, 6000.0, pitch_deg=20.0, seed=11)
+    b = render_at(layout, 6000.0, pitch_deg=20.0, seed=11)
+    c = render_at(layout, 6000.0, pitch_deg=20.0, seed=12)
+    assert np.array_equal(a.image, b.image)
+    assert np.mean(a.image != c.image) > 0.5
+
+
+def test_noise_level_and_sixteen_bit_output():
+    layout = create_layout(4, 4, 57.0)
+    opts = SceneOptions(blur_px=0.0, noise=0.01, lighting=0.0, clutter=False, jpeg_quality=None, bit_depth=16)
+    render = render_at(layout, 8000.0, options=opts, seed=2)
+    assert render.image.dtype == np.uint16
+    corner = render.image[:200, :200].astype(float) / 65535.0  # plain background
+    assert abs(corner.mean() - opts.background) < 0.002
+    assert abs(corner.std() - 0.01) < 0.001
+    # Square interiors hit the paper levels: ink 0.08, paper 0.85 of full scale.
+    clean = render_at(layout, 2000.0, options=NOISELESS_OPTIONS.with_(bit_depth=16))
+    img = clean.image.astype(float) / 65535.0
+    assert abs(np.percentile(img, 99.5) - 0.85) < 0.002
+    assert np.isclose(np.percentile(img[img < 0.3], 50), 0.08, atol=0.002)
+
+
+def test_back_facing_board_shows_no_pattern_and_no_points():
+    layout = create_layout(2, 2, 57.0)
+    render = render_at(layout, 2000.0, yaw_deg=180.0, options=NOISELESS_OPTIONS)
+    assert not render.visible.any()
+    assert render.image.min() >= round(NOISELESS_OPTIONS.background * 255) - 1
+
+
+def test_bad_options_are_user_errors():
+    with pytest.raises(UserError):
+        SceneOptions(bit_depth=12)
+    with pytest.raises(UserError):
+        SceneOptions(jpeg_quality=0)
+    with pytest.raises(UserError):
+        Occluder.bar((0, 0), (1, 1), 0.0)
+
+
+def test_cli_writes_image_and_truth(tmp_path):
+    layout = create_layout(4, 4, 57.0)
+    marker = tmp_path / "m.json"
+    save_layout(layout, marker)
+    out = tmp_path / "f.png"
+    args = ["simulate", "frame", "--marker", str(marker), "--depth-mm", "7000", "--pitch-deg", "40",
+            "--seed", "5", "--out", str(out)]
+    assert main(args) == 0
+    truth = json.loads(out.with_suffix(".json").read_text())
+    img = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    again = render_at(layout, 7000.0, pitch_deg=40.0, seed=5)
+    assert np.array_equal(img, again.image)
+    pts = np.array([[p["x"], p["y"]] for p in truth["points"]])
+    np.testing.assert_allclose(pts, again.points_px, atol=1e-9)
+    assert [p["row"] for p in truth["points"]] == again.rows.tolist()
+    assert truth["pose"]["depth_mm"] == pytest.approx(7000.0)
+    assert truth["pose"]["pitch_deg"] == pytest.approx(40.0)
+    assert main(args) == 2  # refuses to overwrite without --force
+    assert main(args + ["--force"]) == 0

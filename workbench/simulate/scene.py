@@ -1,0 +1,521 @@
+"""The scene renderer: a CALTag layout seen by a camera, with known truth.
+
+Model (every step in this order; see docs/simulation.md):
+
+1. Geometry. Each image sample (``supersample`` x ``supersample`` per pixel
+   inside the box covering the marker sheet and board-frame occluders) is
+   turned into a ray by exact undistortion of the camera model, the ray meets
+   the board plane ``X_cam = R X_board + t`` and the printed pattern is read
+   there with :func:`workbench.caltag.raster.pattern_intensity`. Sample
+   ``k`` of pixel ``j`` sits at ``j - 0.5 + (k + 0.5) / n`` (OpenCV pixels:
+   (0, 0) is the centre of the top-left pixel).
+2. Radiance. Ink and paper map to ``paper_black`` / ``paper_white``; outside
+   the printed sheet the background (plain grey or clutter) shows; occluders
+   paint their ``colour`` on top; a smooth multiplicative lighting field
+   (amplitude ``lighting``) covers the whole scene.
+3. Camera. Gaussian optical blur (sigma ``blur_px``), additive Gaussian
+   sensor noise (std ``noise`` of full scale), quantisation to 8 or 16 bit,
+   then JPEG at ``jpeg_quality`` (8-bit only).
+
+Rays come from a cached grid of exactly undistorted pixel positions (every
+``_NODE_STEP_PX`` px, OpenCV's iterative undistortion run to convergence)
+interpolated bilinearly, which keeps rendering and ``camera.project`` of the
+true points within ~1e-4 px for ordinary lenses (checked in tests).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from workbench.camera import CameraModel, paper_camera
+from workbench.caltag.layout import Layout
+from workbench.caltag.raster import pattern_intensity
+from workbench.errors import UserError
+from workbench.pose.angles import pose_looking_at_centre
+
+_NODE_STEP_PX = 4
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-14)
+OCCLUDER_KINDS = ("polygon", "disc", "bar")
+OCCLUDER_FRAMES = ("board", "image")
+
+
+# ---- options ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class Occluder:
+    """A shape hiding part of the scene, painted in grey ``colour`` (0..1).
+
+    ``frame = "board"``: coordinates are board-frame mm on the board plane (it
+    moves with the marker); ``frame = "image"``: OpenCV pixels. ``points`` are
+    the polygon vertices ``(K, 2)``, a disc's centre ``(1, 2)`` or a bar's two
+    end points ``(2, 2)``; ``size`` is the disc radius or bar width (same unit).
+    Use the constructors :meth:`polygon`, :meth:`disc` and :meth:`bar`.
+    """
+
+    kind: str
+    points: tuple
+    size: float = 0.0
+    frame: str = "board"
+    colour: float = 0.3
+
+    def __post_init__(self):
+        pts = np.asarray(self.points, dtype=float).reshape(-1, 2)
+        need = {"polygon": 3, "disc": 1, "bar": 2}
+        if self.kind not in OCCLUDER_KINDS or self.frame not in OCCLUDER_FRAMES:
+            raise UserError(f"occluder: kind must be one of {OCCLUDER_KINDS} and frame one of "
+                            f"{OCCLUDER_FRAMES} (got {self.kind!r}, {self.frame!r})")
+        if len(pts) < need[self.kind] or (self.kind != "polygon" and len(pts) != need[self.kind]):
+            raise UserError(f"occluder: a {self.kind} needs {need[self.kind]} point(s) (got {len(pts)})")
+        if self.kind != "polygon" and not self.size > 0:
+            raise UserError(f"occluder: a {self.kind} needs a positive size (radius or width)")
+        object.__setattr__(self, "points", tuple(map(tuple, pts.tolist())))
+
+    @classmethod
+    def polygon(cls, vertices, frame: str = "board", colour: float = 0.3) -> "Occluder":
+        return cls("polygon", tuple(map(tuple, np.asarray(vertices, float).reshape(-1, 2))), 0.0, frame, colour)
+
+    @classmethod
+    def disc(cls, centre, radius: float, frame: str = "board", colour: float = 0.3) -> "Occluder":
+        return cls("disc", (tuple(np.asarray(centre, float).ravel()),), float(radius), frame, colour)
+
+    @classmethod
+    def bar(cls, start, end, width: float, frame: str = "board", colour: float = 0.3) -> "Occluder":
+        pts = (tuple(np.asarray(start, float).ravel()), tuple(np.asarray(end, float).ravel()))
+        return cls("bar", pts, float(width), frame, colour)
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(x_min, y_min, x_max, y_max)`` in the occluder's own frame."""
+        pts = np.asarray(self.points)
+        pad = self.size if self.kind == "disc" else self.size / 2
+        return (pts[:, 0].min() - pad, pts[:, 1].min() - pad, pts[:, 0].max() + pad, pts[:, 1].max() + pad)
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Boolean mask of the points ``(x, y)`` (this occluder's frame) inside the shape."""
+        pts = np.asarray(self.points)
+        if self.kind == "disc":
+            return (x - pts[0, 0]) ** 2 + (y - pts[0, 1]) ** 2 <= self.size ** 2
+        if self.kind == "bar":
+            (x0, y0), (x1, y1) = pts
+            dx, dy = x1 - x0, y1 - y0
+            length2 = max(dx * dx + dy * dy, 1e-300)
+            u = np.clip(((x - x0) * dx + (y - y0) * dy) / length2, 0.0, 1.0)
+            return (x - x0 - u * dx) ** 2 + (y - y0 - u * dy) ** 2 <= (self.size / 2) ** 2
+        inside = np.zeros(np.broadcast(x, y).shape, dtype=bool)
+        for (xa, ya), (xb, yb) in zip(pts, np.roll(pts, -1, axis=0)):  # even-odd rule
+            crosses = (ya > y) != (yb > y)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x_cross = xa + (y - ya) * (xb - xa) / (yb - ya)
+            inside ^= crosses & (x < x_cross)
+        return inside
+
+
+@dataclass(frozen=True)
+class SceneOptions:
+    """How a scene is rendered. Grey levels are fractions of full scale (0..1).
+
+    supersample: samples per pixel side inside the marker box (anti-aliasing).
+    blur_px: Gaussian optical blur sigma, px (0 = none).
+    noise: additive Gaussian sensor noise std, fraction of full scale.
+    paper_black / paper_white: radiance of printed ink / paper (before lighting).
+    lighting: amplitude of the smooth multiplicative lighting field (0 = even).
+    clutter: textured background with edges (False: plain ``background`` grey).
+    occluders: :class:`Occluder` shapes painted over the scene.
+    jpeg_quality: None or 1..100 (8-bit output only; 16-bit is never JPEG).
+    bit_depth: 8 (uint8) or 16 (uint16).
+    sheet_margin_mm: white paper around the printed pattern (None: half a square).
+    edge_margin_px: points closer than this to the image border are not visible.
+    background: grey of the plain background when ``clutter`` is off.
+    """
+
+    supersample: int = 4
+    blur_px: float = 0.6
+    noise: float = 0.012
+    paper_black: float = 0.08
+    paper_white: float = 0.85
+    lighting: float = 0.15
+    clutter: bool = True
+    occluders: tuple = ()
+    jpeg_quality: int | None = 90
+    bit_depth: int = 8
+    sheet_margin_mm: float | None = None
+    edge_margin_px: float = 3.0
+    background: float = 0.45
+
+    def __post_init__(self):
+        object.__setattr__(self, "occluders", tuple(self.occluders))
+        if int(self.supersample) != self.supersample or self.supersample < 1:
+            raise UserError(f"supersample must be a whole number >= 1 (got {self.supersample})")
+        if not (self.blur_px >= 0 and self.noise >= 0 and self.lighting >= 0):
+            raise UserError("--blur-px, --noise and lighting must be >= 0")
+        if self.jpeg_quality is not None and not 1 <= int(self.jpeg_quality) <= 100:
+            raise UserError(f"--jpeg-quality must be 1..100 or none (got {self.jpeg_quality})")
+        if self.bit_depth not in (8, 16):
+            raise UserError(f"bit depth must be 8 or 16 (got {self.bit_depth})")
+        if not all(isinstance(o, Occluder) for o in self.occluders):
+            raise UserError("occluders must be Occluder shapes (Occluder.polygon / disc / bar)")
+
+    def with_(self, **changes) -> "SceneOptions":
+        return replace(self, **changes)
+
+
+#: The detector benchmark's noise: blur 0.6 px, noise 1.2 %, JPEG 90, clutter, lighting 0.15.
+BENCHMARK_OPTIONS = SceneOptions()
+#: Exact geometry for truth checks: no blur, noise, lighting, clutter or JPEG.
+NOISELESS_OPTIONS = SceneOptions(blur_px=0.0, noise=0.0, lighting=0.0, clutter=False, jpeg_quality=None)
+
+
+@dataclass
+class Render:
+    """A rendered frame and its truth.
+
+    image: H x W grey, uint8 (or uint16 with bit_depth 16).
+    points_px: (N, 2) true OpenCV pixel positions of every saddle point in
+        ``layout.grid_indices()`` order (NaN when behind the camera).
+    rows, cols: (N,) grid indices; visible: (N,) in front of the camera, facing
+        it, inside the image by ``edge_margin_px`` and not within 2 px of an occluder.
+    occluded: (N,) covered (or nearly) by an occluder. R, t: the pose (mm).
+    """
+
+    image: np.ndarray
+    points_px: np.ndarray
+    rows: np.ndarray
+    cols: np.ndarray
+    visible: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    camera: CameraModel
+    options: SceneOptions
+    occluded: np.ndarray = field(default=None, repr=False)
+
+
+# ---- rays ------------------------------------------------------------------------
+@lru_cache(maxsize=8)
+def _node_grid(K_bytes: bytes, dist_bytes: bytes, width: int, height: int) -> np.ndarray:
+    """Normalised undistorted coordinates ``(ny, nx, 2)`` at pixel nodes
+    ``(-2g + i g)``, ``i = 0..``, covering the image plus two nodes each side."""
+    K = np.frombuffer(K_bytes).reshape(3, 3)
+    dist = np.frombuffer(dist_bytes)
+    g = _NODE_STEP_PX
+    xs = np.arange(-2 * g, width + 2 * g + 1, g, dtype=float)
+    ys = np.arange(-2 * g, height + 2 * g + 1, g, dtype=float)
+    px = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 1, 2)
+    n = cv2.undistortPoints(px, K, dist, criteria=_UNDISTORT_CRITERIA)
+    out = n.reshape(len(ys), len(xs), 2)
+    out.setflags(write=False)
+    return out
+
+
+def camera_nodes(camera: CameraModel) -> np.ndarray:
+    return _node_grid(camera.K.tobytes(), camera.dist.tobytes(), int(camera.width), int(camera.height))
+
+
+def normalized_rays(camera: CameraModel, x_px: np.ndarray, y_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Undistorted normalised coordinates ``(xn, yn)`` of the rays through
+    pixel positions ``x_px`` (1-D, columns) x ``y_px`` (1-D, rows), as 2-D
+    arrays ``(len(y_px), len(x_px))``. Positions must lie within 2 nodes of the image."""
+    nodes = camera_nodes(camera)
+    g = _NODE_STEP_PX
+    fx = (np.asarray(x_px, float) + 2 * g) / g
+    fy = (np.asarray(y_px, float) + 2 * g) / g
+    ix = np.clip(np.floor(fx).astype(int), 0, nodes.shape[1] - 2)
+    iy = np.clip(np.floor(fy).astype(int), 0, nodes.shape[0] - 2)
+    wx = (fx - ix)[None, :, None]
+    wy = (fy - iy)[:, None, None]
+    along_x = nodes[:, ix] * (1 - wx) + nodes[:, ix + 1] * wx  # separable bilinear: x first
+    out = along_x[iy] * (1 - wy) + along_x[iy + 1] * wy
+    return out[..., 0], out[..., 1]
+
+
+def rays_to_board(R: np.ndarray, t: np.ndarray, xn: np.ndarray, yn: np.ndarray):
+    """Board-frame ``(x_mm, y_mm, in_front)`` where normalised rays meet the board plane."""
+    H_inv = np.linalg.inv(np.column_stack([R[:, 0], R[:, 1], t]))
+    a = H_inv[0, 0] * xn + H_inv[0, 1] * yn + H_inv[0, 2]
+    b = H_inv[1, 0] * xn + H_inv[1, 1] * yn + H_inv[1, 2]
+    c = H_inv[2, 0] * xn + H_inv[2, 1] * yn + H_inv[2, 2]
+    in_front = c > 1e-12  # c = 1 / z_cam of the hit point
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(in_front, 1.0 / np.where(in_front, c, 1.0), np.nan)
+    return a * inv, b * inv, in_front
+
+
+# ---- scene parts -----------------------------------------------------------------
+def _sheet_extent(layout: Layout, options: SceneOptions) -> tuple[float, float, float, float]:
+    margin = layout.square_mm / 2 if options.sheet_margin_mm is None else float(options.sheet_margin_mm)
+    x0, y0, x1, y1 = layout.extent_mm()
+    return (x0 - margin, y0 - margin, x1 + margin, y1 + margin)
+
+
+def _marker_box(camera: CameraModel, R, t, regions) -> tuple[int, int, int, int] | None:
+    """Pixel box ``(x0, y0, x1, y1)`` (inclusive-exclusive) covering every node
+    whose ray hits one of the board-frame ``regions`` (x0, y0, x1, y1 mm), padded."""
+    nodes = camera_nodes(camera)
+    bx, by, front = rays_to_board(R, t, nodes[..., 0], nodes[..., 1])
+    hit = np.zeros(front.shape, dtype=bool)
+    for x0, y0, x1, y1 in regions:
+        hit |= front & (bx >= x0) & (bx <= x1) & (by >= y0) & (by <= y1)
+    g = _NODE_STEP_PX
+    if not hit.any():
+        # A sheet smaller than a node cell: take its projected corners.
+        pts = [(x, y) for x0, y0, x1, y1 in regions for x in (x0, x1) for y in (y0, y1)]
+        cam_pts = (R @ np.column_stack([pts, np.zeros(len(pts))]).T).T + t
+        if np.any(cam_pts[:, 2] <= 0):
+            return None
+        px = camera.project(np.column_stack([pts, np.zeros(len(pts))]), R, t)
+        xs, ys = px[:, 0], px[:, 1]
+    else:
+        iy, ix = np.nonzero(hit)
+        xs, ys = ix * g - 2 * g, iy * g - 2 * g
+    pad = 2 * g
+    x0 = int(max(0, np.floor(xs.min() - pad)))
+    y0 = int(max(0, np.floor(ys.min() - pad)))
+    x1 = int(min(camera.width, np.ceil(xs.max() + pad) + 1))
+    y1 = int(min(camera.height, np.ceil(ys.max() + pad) + 1))
+    return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+
+def _sample_positions(start: int, stop: int, n: int) -> np.ndarray:
+    offs = (np.arange(n) + 0.5) / n - 0.5
+    return (np.arange(start, stop)[:, None] + offs[None, :]).ravel()
+
+
+def _clutter(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
+    """A textured background with edges: smooth shading, fine texture, shapes, text."""
+    low = rng.standard_normal((height // 64 + 3, width // 64 + 3)).astype(np.float32)
+    low = cv2.resize(low, (width, height), interpolation=cv2.INTER_CUBIC)
+    fine = cv2.GaussianBlur(rng.standard_normal((height, width), dtype=np.float32), (0, 0), 1.2)
+    img = np.clip(rng.uniform(0.3, 0.6) + 0.08 * low + 0.08 * fine, 0, 1)
+    canvas = np.round(img * 255).astype(np.uint8)
+    size = np.array([width, height])
+    for _ in range(int(rng.integers(18, 36))):
+        grey = int(rng.integers(10, 245))
+        kind = rng.integers(0, 5)
+        c = rng.uniform(0, 1, 2) * size
+        if kind == 0:  # rotated rectangle
+            rect = (tuple(c), tuple(rng.uniform(10, 0.3 * width, 2)), float(rng.uniform(0, 180)))
+            cv2.fillPoly(canvas, [np.round(cv2.boxPoints(rect) * 16).astype(np.int32)], grey, cv2.LINE_AA, 4)
+        elif kind == 1:  # line
+            d = rng.uniform(-0.4, 0.4, 2) * size
+            p0, p1 = np.round((c - d) * 16).astype(int), np.round((c + d) * 16).astype(int)
+            cv2.line(canvas, tuple(map(int, p0)), tuple(map(int, p1)), grey, int(rng.integers(1, 8)), cv2.LINE_AA, 4)
+        elif kind == 2:  # disc or ring
+            cv2.circle(canvas, tuple(int(v) for v in np.round(c * 16)), int(rng.uniform(5, 120) * 16), grey,
+                       -1 if rng.random() < 0.6 else int(rng.integers(1, 6)), cv2.LINE_AA, 4)
+        elif kind == 3:  # irregular polygon
+            pts = c + rng.uniform(-80, 80, (int(rng.integers(3, 7)), 2))
+            cv2.fillPoly(canvas, [np.round(pts * 16).astype(np.int32)], grey, cv2.LINE_AA, 4)
+        else:  # text
+            text = "".join(rng.choice(list("ABCDEFGHKMNPRSTUVWXYZ0123456789 -"), int(rng.integers(3, 12))))
+            cv2.putText(canvas, text, (int(c[0]), int(c[1])), cv2.FONT_HERSHEY_SIMPLEX,
+                        float(rng.uniform(0.4, 2.5)), grey, int(rng.integers(1, 4)), cv2.LINE_AA)
+    return canvas.astype(np.float32) / 255.0
+
+
+def _lighting_field(rng: np.random.Generator, width: int, height: int, amplitude: float) -> np.ndarray:
+    """``1 + amplitude * g`` with g a smooth field in about [-1, 1]: a ramp in a
+    random direction plus a soft blob."""
+    theta = rng.uniform(0, 2 * np.pi)
+    x = (np.arange(width, dtype=np.float32) - width / 2) / (0.5 * np.hypot(width, height))
+    y = (np.arange(height, dtype=np.float32) - height / 2) / (0.5 * np.hypot(width, height))
+    ramp = np.cos(theta) * x[None, :] + np.sin(theta) * y[:, None]
+    bx, by = rng.uniform(-0.6, 0.6, 2)
+    blob = np.exp(-((x[None, :] - bx) ** 2 + (y[:, None] - by) ** 2) / 0.3) * 2 - 1
+    return (1.0 + amplitude * (0.7 * ramp + 0.3 * blob)).astype(np.float32)
+
+
+def _paint_image_occluders(img: np.ndarray, cover: np.ndarray, occluders, n: int) -> None:
+    """Paint image-frame occluders into ``img`` in place, super-sampled over their boxes."""
+    h, w = img.shape
+    for occ in occluders:
+        x0, y0, x1, y1 = occ.bounds()
+        j0, i0 = max(0, int(np.floor(x0))), max(0, int(np.floor(y0)))
+        j1, i1 = min(w, int(np.ceil(x1)) + 1), min(h, int(np.ceil(y1)) + 1)
+        if j1 <= j0 or i1 <= i0:
+            continue
+        sx, sy = _sample_positions(j0, j1, n), _sample_positions(i0, i1, n)
+        inside = occ.contains(sx[None, :], sy[:, None])
+        alpha = inside.reshape(i1 - i0, n, j1 - j0, n).mean(axis=(1, 3)).astype(np.float32)
+        region = img[i0:i1, j0:j1]
+        region += alpha * (np.float32(occ.colour) - region)
+        np.maximum(cover[i0:i1, j0:j1], alpha, out=cover[i0:i1, j0:j1])
+
+
+_CHUNK_SAMPLES = 1 << 20  # samples per band: bounds memory, keeps arrays in cache
+
+
+def _render_marker(img: np.ndarray, cover: np.ndarray, layout: Layout, camera: CameraModel, R, t,
+                   options: SceneOptions) -> None:
+    """Composite the printed sheet (and board-frame occluders) into ``img`` in place."""
+    sheet = _sheet_extent(layout, options)
+    board_occ = [o for o in options.occluders if o.frame == "board"]
+    box = _marker_box(camera, R, t, [sheet] + [o.bounds() for o in board_occ])
+    if box is None:
+        return
+    j0, i0, j1, i1 = box
+    n = int(options.supersample)
+    band = max(1, _CHUNK_SAMPLES // ((j1 - j0) * n * n))
+    sx = _sample_positions(j0, j1, n)
+    for b0 in range(i0, i1, band):
+        b1 = min(i1, b0 + band)
+        value, known, occ = _band_samples(layout, camera, R, t, options, sheet, board_occ, sx,
+                                          _sample_positions(b0, b1, n))
+        shape = (b1 - b0, n, j1 - j0, n)
+        bg_frac = 1.0 - known.reshape(shape).mean(axis=(1, 3))
+        img[b0:b1, j0:j1] = value.reshape(shape).mean(axis=(1, 3)) + bg_frac * img[b0:b1, j0:j1]
+        if occ is not None:
+            cover[b0:b1, j0:j1] = np.maximum(cover[b0:b1, j0:j1], occ.reshape(shape).mean(axis=(1, 3)))
+
+
+def _band_samples(layout, camera, R, t, options, sheet, board_occ, sx, sy):
+    """Per-sample radiance where known (sheet or occluder), the known mask and
+    the board-occluder mask (None without board occluders)."""
+    xn, yn = normalized_rays(camera, sx, sy)
+    bx, by, front = rays_to_board(R, t, xn, yn)
+    on_sheet = front & (bx >= sheet[0]) & (bx < sheet[2]) & (by >= sheet[1]) & (by < sheet[3])
+    facing = float(R[:, 2] @ t) < 0  # camera on the printed side of the plane
+    if facing:
+        lo, hi = layout.black_level, layout.white_level
+        printed = lo + (hi - lo) * pattern_intensity(layout, np.where(on_sheet, bx, 0.0), np.where(on_sheet, by, 0.0))
+    else:
+        printed = 1.0  # the blank back of the sheet
+    level = options.paper_black + (options.paper_white - options.paper_black) * printed
+    value = np.where(on_sheet, level, 0.0)
+    if not board_occ:
+        return value, on_sheet, None
+    known = on_sheet.copy()
+    occ_mask = np.zeros(on_sheet.shape, dtype=bool)
+    for occ in board_occ:
+        inside = front & occ.contains(bx, by)
+        value = np.where(inside, occ.colour, value)
+        known |= inside
+        occ_mask |= inside
+    return value, known, occ_mask
+
+
+def _true_points(layout: Layout, camera: CameraModel, R, t, cover: np.ndarray, options: SceneOptions):
+    """``(points_px, visible, occluded)`` of every saddle point."""
+    pts3 = layout.points_3d_mm()
+    z = (pts3 @ R.T + t)[:, 2]
+    px = camera.project(pts3, R, t)
+    px[z <= 0] = np.nan
+    facing = float(R[:, 2] @ t) < 0
+    m = options.edge_margin_px
+    with np.errstate(invalid="ignore"):
+        inside = (px[:, 0] >= m) & (px[:, 0] <= camera.width - 1 - m) & (px[:, 1] >= m) & (px[:, 1] <= camera.height - 1 - m)
+    near = cv2.dilate((cover > 1e-3).astype(np.uint8), np.ones((5, 5), np.uint8))  # within 2 px
+    occluded = np.zeros(len(px), dtype=bool)
+    ij = np.round(np.nan_to_num(px[inside], nan=-1)).astype(int)
+    occluded[np.flatnonzero(inside)] = near[ij[:, 1], ij[:, 0]] > 0
+    visible = (z > 0) & facing & inside & ~occluded
+    return px, visible, occluded
+
+
+def _sensor(img: np.ndarray, rng: np.random.Generator, options: SceneOptions) -> np.ndarray:
+    if options.blur_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), float(options.blur_px), borderType=cv2.BORDER_REFLECT)
+    if options.noise > 0:
+        img = img + np.float32(options.noise) * rng.standard_normal(img.shape, dtype=np.float32)
+    img = np.clip(img, 0.0, 1.0)
+    if options.bit_depth == 16:
+        return np.round(img * 65535.0).astype(np.uint16)
+    out = np.round(img * 255.0).astype(np.uint8)
+    if options.jpeg_quality is not None:
+        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(options.jpeg_quality)])
+        out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+    return out
+
+
+# ---- public ----------------------------------------------------------------------
+def render_scene(layout: Layout, camera: CameraModel | None = None, R=None, t=None,
+                 options: SceneOptions = SceneOptions(), seed: int = 0) -> Render:
+    """Render ``layout`` under pose ``X_cam = R X_board + t`` (mm) seen by ``camera``
+    (default: :func:`workbench.camera.paper_camera`). Deterministic for a ``seed``."""
+    camera = camera or paper_camera()
+    if R is None or t is None:
+        raise UserError("render_scene needs a pose R, t (see workbench.pose.angles.pose_looking_at_centre)")
+    R = np.asarray(R, dtype=float).reshape(3, 3)
+    t = np.asarray(t, dtype=float).ravel()
+    rng = np.random.default_rng(seed)
+    w, h = int(camera.width), int(camera.height)
+    if options.clutter:
+        img = _clutter(rng, w, h)
+    else:
+        img = np.full((h, w), options.background, dtype=np.float32)
+    cover = np.zeros((h, w), dtype=np.float32)
+    _render_marker(img, cover, layout, camera, R, t, options)
+    _paint_image_occluders(img, cover, [o for o in options.occluders if o.frame == "image"],
+                           int(options.supersample))
+    if options.lighting > 0:
+        img *= _lighting_field(rng, w, h, options.lighting)
+    points_px, visible, occluded = _true_points(layout, camera, R, t, cover, options)
+    rows, cols = layout.grid_indices()
+    image = _sensor(img, rng, options)
+    return Render(image, points_px, rows, cols, visible, R, t, camera, options, occluded)
+
+
+def render_at(layout: Layout, depth_mm: float, *, roll_deg: float = 0.0, pitch_deg: float = 0.0,
+              yaw_deg: float = 0.0, offset_mm=(0.0, 0.0), camera: CameraModel | None = None,
+              options: SceneOptions = SceneOptions(), seed: int = 0) -> Render:
+    """:func:`render_scene` with the board centre at ``depth_mm`` on the optical
+    axis (plus ``offset_mm``) and the given Euler angles (workbench.pose.angles)."""
+    R, t = pose_looking_at_centre(layout.centre_mm(), depth_mm, roll_deg, pitch_deg, yaw_deg, offset_mm)
+    return render_scene(layout, camera, R, t, options, seed)
+
+
+# ---- truth files -----------------------------------------------------------------
+def camera_summary(camera: CameraModel) -> dict:
+    """The camera's size, intrinsics (px) and distortion, for truth files."""
+    return {"width": int(camera.width), "height": int(camera.height), **camera.params(),
+            "distortion_coefficients": camera.dist.tolist(), "target": camera.target}
+
+
+def truth_dict(render: Render, layout: Layout) -> dict:
+    """JSON-ready truth of a render: pose (R, t_mm, Euler angles, depth of the
+    grid centre), camera summary, options and every saddle point (row, col, x, y px,
+    visible). Pixel positions are OpenCV's; angles follow workbench.pose.angles."""
+    from workbench.pose.angles import CONVENTION, euler_from_rotation
+    roll, pitch, yaw = euler_from_rotation(render.R)
+    centre = np.array([*layout.centre_mm(), 0.0])
+    opts = render.options
+    points = [{"row": int(r), "col": int(c), "x": float(p[0]), "y": float(p[1]), "visible": bool(v)}
+              for r, c, p, v in zip(render.rows, render.cols, render.points_px, render.visible)]
+    return {
+        "type": "workbench-render-truth",
+        "format": 1,
+        "pose": {"R": render.R.tolist(), "t_mm": render.t.tolist(), "roll_deg": roll, "pitch_deg": pitch,
+                 "yaw_deg": yaw, "depth_mm": float((render.R @ centre + render.t)[2]),
+                 "convention": "X_cam = R X_board + t (mm); " + CONVENTION},
+        "camera": camera_summary(render.camera),
+        "marker": {"kind": layout.kind, "rows": layout.rows, "cols": layout.cols,
+                   "square_mm": layout.square_mm},
+        "options": {"supersample": opts.supersample, "blur_px": opts.blur_px, "noise": opts.noise,
+                    "paper_black": opts.paper_black, "paper_white": opts.paper_white,
+                    "lighting": opts.lighting, "clutter": opts.clutter, "jpeg_quality": opts.jpeg_quality,
+                    "bit_depth": opts.bit_depth, "occluders": len(opts.occluders)},
+        "pixel_convention": "OpenCV: (0, 0) is the centre of the top-left pixel",
+        "points": points,
+        "n_visible": int(np.count_nonzero(render.visible)),
+    }
+
+
+def write_render(render: Render, layout: Layout, image_path, force: bool = False, extra: dict | None = None):
+    """Write the image (format from the suffix; PNG keeps it lossless) and its
+    truth as ``<image>.json`` beside it, both atomically; returns both paths."""
+    import json
+    from pathlib import Path
+
+    from workbench.fileio import atomic_output, check_overwrite, write_text_atomic
+    image_path = Path(image_path)
+    json_path = image_path.with_suffix(".json")
+    if image_path.suffix.lower() == ".json":
+        raise UserError(f"{image_path}: the image needs an image suffix such as .png")
+    check_overwrite(image_path, force)
+    check_overwrite(json_path, force)
+    with atomic_output(image_path, force) as tmp:
+        if not cv2.imwrite(str(tmp), render.image):
+            raise UserError(f"{image_path}: OpenCV cannot write this image type; use .png or .tif")
+    truth = {"image": image_path.name, **truth_dict(render, layout), **(extra or {})}
+    write_text_atomic(json_path, json.dumps(truth, indent=1) + "\n", force)
+    return image_path, json_path
