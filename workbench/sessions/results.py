@@ -46,13 +46,15 @@ RESULT_COLUMNS: dict[str, str] = {
     "err_x_mm": "Eq. 5 absolute error, mm", "err_y_mm": "", "err_depth_mm": "",
     "err_rot_deg": "geodesic angle between true and estimated rotation, deg (needs all three true angles)",
     "error": "why no pose was estimated ('' when ok)",
+    "refined": "1 when the whole-marker refinement replaced the corner-only pose",
+    "alt_rms_px": "RMS re-projection error of the other planar solution, px (NaN when none distinct)",
 }
 
 HEADER_COMMENT = ("# workbench results: X_cam = R X_board + t (mm); angles deg relative to the reference, "
                   "R_rel = R_ref^T R = Rz(roll) Ry(yaw) Rx(pitch); depth = z of board centre (mm); errors |true - est|")
 
 STRING_COLUMNS = ("image", "config", "error")
-INT_COLUMNS = ("frame", "ok", "n_points", "n_ids", "ambiguous")
+INT_COLUMNS = ("frame", "ok", "n_points", "n_ids", "ambiguous", "refined")
 
 
 def empty_row() -> dict:

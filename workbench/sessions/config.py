@@ -1,0 +1,203 @@
+"""``session.toml``: what a session folder holds and how to read and write it.
+
+A session is a folder (docs/sessions.md)::
+
+    SESSION/
+      session.toml        # this file: metadata, camera, marker, frame source, thresholds
+      ground_truth.csv    # optional: frames -> configuration label and true pose
+      camera.yaml         # usually inside the folder (any path relative to it works)
+      marker.json
+      frames/*.png        # or a video file
+      results.csv, summary.json, points.csv   # written by `workbench run`
+
+Paths in the file are relative to the session folder. Read with :mod:`tomllib`; written by
+the small writer below (flat tables of strings, numbers and booleans only).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from workbench.errors import UserError
+from workbench.fileio import write_text_atomic
+
+SESSION_FILE = "session.toml"
+SESSION_FORMAT = 1
+
+#: Acceptance thresholds, the paper's figures (max pitch error 8.5 deg, max depth error 22 mm).
+DEFAULT_ACCEPTANCE = {"orientation_deg": 8.5, "depth_mm": 22.0}
+
+
+@dataclass
+class SessionConfig:
+    """The content of ``session.toml``; paths as written (relative to ``folder``)."""
+
+    folder: Path
+    name: str
+    camera: str = "camera.yaml"
+    marker: str = "marker.json"
+    images: str = ""          # glob relative to the folder, e.g. "frames/*.png"
+    video: str = ""           # or a video file relative to the folder
+    frame_rate_hz: float = math.nan
+    reference_frame: str = ""  # image name or frame index whose pose is the angles' zero; "" = facing camera
+    site: str = ""
+    machine: str = ""
+    operator: str = ""
+    created: str = ""
+    notes: str = ""
+    acceptance: dict = field(default_factory=lambda: dict(DEFAULT_ACCEPTANCE))
+    robust: bool = False       # Huber-loss refinement of the corner pose
+    refine: str = "auto"       # whole-marker refinement: "auto" (when available), "on", "off"
+    ground_truth: str = "ground_truth.csv"
+
+    def path(self, rel: str) -> Path:
+        """A path of the session file resolved against the folder."""
+        p = Path(rel)
+        return p if p.is_absolute() else self.folder / p
+
+    @property
+    def camera_path(self) -> Path:
+        return self.path(self.camera)
+
+    @property
+    def marker_path(self) -> Path:
+        return self.path(self.marker)
+
+    @property
+    def truth_path(self) -> Path:
+        return self.path(self.ground_truth)
+
+    def to_tables(self) -> dict:
+        """The TOML tables of this config (see :func:`dumps_toml`)."""
+        top = {"format": SESSION_FORMAT, "name": self.name, "site": self.site, "machine": self.machine,
+               "operator": self.operator, "created": self.created, "notes": self.notes,
+               "camera": self.camera, "marker": self.marker, "ground_truth": self.ground_truth,
+               "reference_frame": self.reference_frame}
+        frames = {"images": self.images, "video": self.video}
+        if math.isfinite(self.frame_rate_hz):
+            frames["frame_rate_hz"] = self.frame_rate_hz
+        return {**top, "frames": frames, "acceptance": dict(self.acceptance),
+                "pose": {"robust": self.robust, "refine": self.refine}}
+
+
+# ---- TOML writer ----------------------------------------------------------------------
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError("TOML here holds finite numbers only")
+        return repr(v)
+    if isinstance(v, str):
+        esc = v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n").replace("\t", "\\t")
+        return f'"{esc}"'
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dumps_toml(tables: dict) -> str:
+    """TOML text of a dict of scalars and one level of sub-tables (dicts of scalars)."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in tables.items() if not isinstance(v, dict)]
+    for name, table in tables.items():
+        if isinstance(table, dict):
+            lines += ["", f"[{name}]"] + [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"
+
+
+def save_session_config(cfg: SessionConfig, force: bool = False) -> Path:
+    """Write ``session.toml`` into the session folder (atomic; no overwrite without force)."""
+    header = ("# workbench session; paths are relative to this folder; see docs/sessions.md\n")
+    return write_text_atomic(cfg.folder / SESSION_FILE, header + dumps_toml(cfg.to_tables()), force)
+
+
+# ---- reader ---------------------------------------------------------------------------
+_STR_KEYS = ("name", "site", "machine", "operator", "created", "notes", "camera", "marker",
+             "ground_truth", "reference_frame")
+
+
+def _line_of(text: str, key: str) -> int:
+    for i, line in enumerate(text.splitlines(), 1):
+        if line.strip().startswith(key):
+            return i
+    return 0
+
+
+def load_session_config(folder: str | Path) -> SessionConfig:
+    """Read and validate ``FOLDER/session.toml``; errors name the file and line."""
+    folder = Path(folder)
+    path = folder / SESSION_FILE
+    if not path.is_file():
+        hint = ("" if folder.is_dir() else " (no such folder)")
+        raise UserError(f"{path}: no session file{hint}; create one with `workbench session new {folder}` "
+                        f"or `workbench simulate session --out {folder}`")
+    text = path.read_text(encoding="utf-8")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{path}: invalid TOML ({exc}); fix that line")
+
+    def bad(key: str, why: str):
+        line = _line_of(text, key)
+        where = f" line {line}" if line else ""
+        return UserError(f"{path}{where}: {key} {why}")
+
+    cfg = SessionConfig(folder=folder, name=folder.name)
+    for key in _STR_KEYS:
+        if key in data:
+            v = data[key]
+            if key == "reference_frame" and isinstance(v, int) and not isinstance(v, bool):
+                v = str(v)
+            if not isinstance(v, str):
+                raise bad(key, "must be a quoted string")
+            setattr(cfg, key, v)
+    frames = data.get("frames", {})
+    if not isinstance(frames, dict):
+        raise bad("frames", "must be a table [frames]")
+    for key in ("images", "video"):
+        v = frames.get(key, "")
+        if not isinstance(v, str):
+            raise bad(key, "must be a quoted string")
+        setattr(cfg, key, v)
+    if bool(cfg.images) == bool(cfg.video):
+        raise bad("[frames]", "needs exactly one of images = \"frames/*.png\" or video = \"file.avi\"")
+    if "frame_rate_hz" in frames:
+        v = frames["frame_rate_hz"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 or not math.isfinite(v):
+            raise bad("frame_rate_hz", "must be a positive number (frames per second)")
+        cfg.frame_rate_hz = float(v)
+    acc = data.get("acceptance", {})
+    if not isinstance(acc, dict):
+        raise bad("acceptance", "must be a table [acceptance]")
+    for key, v in acc.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise bad(key, "must be a positive number")
+        cfg.acceptance[key] = float(v)
+    pose = data.get("pose", {})
+    if not isinstance(pose, dict):
+        raise bad("pose", "must be a table [pose]")
+    if "robust" in pose:
+        if not isinstance(pose["robust"], bool):
+            raise bad("robust", "must be true or false")
+        cfg.robust = pose["robust"]
+    if "refine" in pose:
+        if pose["refine"] not in ("auto", "on", "off"):
+            raise bad("refine", 'must be "auto", "on" or "off"')
+        cfg.refine = pose["refine"]
+    return cfg
+
+
+def new_session_config(folder: str | Path, *, name: str | None = None, camera: str = "camera.yaml",
+                       marker: str = "marker.json", images: str = "", video: str = "",
+                       **meta) -> SessionConfig:
+    """A fresh config with today's date; ``images`` defaults to ``frames/*.png``."""
+    folder = Path(folder)
+    if not images and not video:
+        images = "frames/*.png"
+    return SessionConfig(folder=folder, name=name or folder.name, camera=camera, marker=marker,
+                         images=images, video=video, created=_dt.datetime.now(_dt.timezone.utc)
+                         .strftime("%Y-%m-%dT%H:%M:%SZ"), **meta)

@@ -1,0 +1,67 @@
+"""A loaded session: config, camera, marker layout, frames and ground truth, all validated."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from workbench.camera import CameraModel, load_camera
+from workbench.caltag.layout import Layout, load_marker
+from workbench.errors import UserError
+from workbench.sessions.config import SessionConfig, load_session_config
+from workbench.sessions.frames import FrameSource, image_source, video_source
+from workbench.sessions.truth import load_ground_truth
+
+
+@dataclass
+class Session:
+    """Everything a run needs; ``truth`` maps frame index -> config label and true values."""
+
+    config: SessionConfig
+    camera: CameraModel
+    layout: Layout
+    frames: FrameSource
+    truth: dict[int, dict]
+
+    @property
+    def folder(self) -> Path:
+        return self.config.folder
+
+    def reference_index(self) -> int | None:
+        """Frame index named by ``reference_frame`` (an index or a frame name), or None."""
+        ref = self.config.reference_frame.strip()
+        if not ref:
+            return None
+        if ref in self.frames.names:
+            return self.frames.names.index(ref)
+        if ref.isdigit() and int(ref) < len(self.frames):
+            return int(ref)
+        raise UserError(f"{self.folder / 'session.toml'}: reference_frame {ref!r} is neither a frame "
+                        f"name nor an index below {len(self.frames)}")
+
+
+def load_session(folder: str | Path, check_size: bool = True) -> Session:
+    """Load and validate a session folder; refuses (UserError) rather than produce wrong numbers.
+
+    With ``check_size`` the first frame is read and its size compared to the camera's.
+    """
+    cfg = load_session_config(folder)
+    camera = load_camera(cfg.camera_path)
+    layout = load_marker(cfg.marker_path)
+    if cfg.video:
+        frames = video_source(cfg.path(cfg.video), cfg.frame_rate_hz)
+    else:
+        frames = image_source(cfg.folder, cfg.images, cfg.frame_rate_hz)
+    truth = load_ground_truth(cfg.truth_path, frames.names) if cfg.truth_path.is_file() else {}
+    session = Session(cfg, camera, layout, frames, truth)
+    session.reference_index()
+    if check_size:
+        check_frame_size(frames.read(0), camera, frames.names[0], cfg.camera_path)
+    return session
+
+
+def check_frame_size(image, camera: CameraModel, name: str, camera_path) -> None:
+    h, w = image.shape[:2]
+    if (w, h) != camera.size:
+        raise UserError(f"{name}: image is {w} x {h} px but {camera_path} is for {camera.width} x "
+                        f"{camera.height}; use the camera file calibrated for these frames")

@@ -1,0 +1,136 @@
+"""``summary.json``: per-session and per-configuration statistics, with joint estimates.
+
+Figures (docs/sessions.md): frame counts; per-frame error mean/max of the geodesic rotation
+error, pitch (Eq. 4) and depth (Eq. 5); the share of frames with |error| <= 3 sigma and the
+ratio RMS error / mean sigma for pitch and depth (the honesty of the uncertainty); per
+configuration the joint estimate of one pose from all its frames (Eq. 3 summed over
+images) and its errors; the acceptance thresholds with the maximum errors against them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from workbench import __version__
+from workbench.fileio import write_text_atomic
+from workbench.pose.angles import CONVENTION, rotation_angle_deg, rotation_from_euler
+from workbench.pose.estimate import estimate_joint_pose
+
+SUMMARY_FORMAT = 1
+
+
+def _f(v) -> float | None:
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _stats(values) -> dict:
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return {"n": 0, "mean": None, "max": None, "rms": None}
+    return {"n": int(v.size), "mean": _f(v.mean()), "max": _f(v.max()), "rms": _f(np.sqrt(np.mean(v ** 2)))}
+
+
+def honesty(err, sigma) -> dict:
+    """Share of |err| <= 3 sigma and RMS(err) / mean(sigma) over frames with both known."""
+    e, s = np.asarray(err, float), np.asarray(sigma, float)
+    m = np.isfinite(e) & np.isfinite(s)
+    if not m.any():
+        return {"n": 0, "within_3sigma": None, "rms_over_mean_sigma": None}
+    e, s = e[m], s[m]
+    ratio = np.sqrt(np.mean(e ** 2)) / s.mean() if s.mean() > 0 else math.inf
+    return {"n": int(m.sum()), "within_3sigma": _f(np.mean(np.abs(e) <= 3 * s)),
+            "rms_over_mean_sigma": _f(ratio)}
+
+
+def error_stats(df: pd.DataFrame) -> dict:
+    ok = df[df["ok"] == 1]
+    return {"rotation_deg": _stats(ok["err_rot_deg"]), "pitch_deg": _stats(ok["err_pitch_deg"]),
+            "roll_deg": _stats(ok["err_roll_deg"]), "yaw_deg": _stats(ok["err_yaw_deg"]),
+            "depth_mm": _stats(ok["err_depth_mm"])}
+
+
+def joint_estimate(frames, points: dict, session, R_ref, truth: dict) -> dict:
+    """Joint pose of one configuration from the points of its frames, with errors."""
+    views = [(points[f][2], points[f][3]) for f in frames if f in points]
+    if not views:
+        return {"ok": False, "n_frames": 0}
+    p = estimate_joint_pose(views, session.camera, robust=session.config.robust, R_ref=R_ref,
+                            centre_mm=session.layout.centre_mm())
+    if not p.ok:
+        return {"ok": False, "n_frames": len(views), "error": p.error}
+    out = {"ok": True, "n_frames": len(views), "n_points": p.n_points, "rms_px": _f(p.rms_px),
+           "roll_deg": p.roll_deg, "pitch_deg": p.pitch_deg, "yaw_deg": p.yaw_deg, "depth_mm": p.depth_mm,
+           "x_mm": float(p.centre_cam_mm[0]), "y_mm": float(p.centre_cam_mm[1]),
+           "sigma": {k: _f(v) for k, v in p.sigma.items()}, "ambiguous": bool(p.ambiguous)}
+    t = truth
+    out["err_depth_mm"] = _f(abs(t["true_depth_mm"] - p.depth_mm))
+    out["err_pitch_deg"] = _f(abs((t["true_pitch_deg"] - p.pitch_deg + 180) % 360 - 180))
+    if all(math.isfinite(t.get(f"true_{k}_deg", math.nan)) for k in ("roll", "pitch", "yaw")):
+        R_true = rotation_from_euler(t["true_roll_deg"], t["true_pitch_deg"], t["true_yaw_deg"], R_ref)
+        out["err_rot_deg"] = rotation_angle_deg(R_true, p.R)
+    return out
+
+
+def summarize(df: pd.DataFrame, session, points: dict, R_ref, complete: bool = True) -> dict:
+    """The summary dict of a run (see module docstring)."""
+    ok = df[df["ok"] == 1]
+    configs = []
+    for label, g in df[df["config"] != ""].groupby("config", sort=False):
+        frames = g["frame"].tolist()
+        truth = session.truth[frames[0]]
+        gok = g[g["ok"] == 1]
+        configs.append({
+            "config": label, "n_frames": len(g), "n_ok": len(gok), "n_ambiguous": int(gok["ambiguous"].sum()),
+            **{k: _f(truth[k]) for k in truth if k.startswith("true_")},
+            "errors": error_stats(g),
+            "joint": joint_estimate(frames, points, session, R_ref, truth),
+        })
+    acc = dict(session.config.acceptance)
+    errs = error_stats(df)
+    max_orient = errs["pitch_deg"]["max"]
+    max_depth = errs["depth_mm"]["max"]
+    return {
+        "format": SUMMARY_FORMAT, "type": "workbench-session-summary", "workbench_version": __version__,
+        "session": session.config.name, "site": session.config.site, "machine": session.config.machine,
+        "convention": CONVENTION + "; X_cam = R X_board + t (mm); depth = z of board centre (mm)",
+        "reference_frame": session.config.reference_frame or None,
+        "complete": bool(complete), "n_frames": len(session.frames), "n_processed": len(df),
+        "n_ok": len(ok), "n_ambiguous": int(ok["ambiguous"].sum()), "n_refined": int(ok["refined"].sum()),
+        "rms_px": _stats(ok["rms_px"]),
+        "errors": errs,
+        "honesty": {"pitch_deg": honesty(ok["true_pitch_deg"] - ok["pitch_deg"], ok["sigma_pitch_deg"]),
+                    "depth_mm": honesty(ok["true_depth_mm"] - ok["depth_mm"], ok["sigma_depth_mm"])},
+        "acceptance": {"thresholds": acc, "max_orientation_error_deg": max_orient,
+                       "max_depth_error_mm": max_depth,
+                       "pass": (None if max_orient is None or max_depth is None else
+                                bool(max_orient <= acc.get("orientation_deg", math.inf)
+                                     and max_depth <= acc.get("depth_mm", math.inf)))},
+        "configs": configs,
+    }
+
+
+def _plain(obj):
+    """JSON-able copy: numpy scalars to Python, NaN/inf to None."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return _f(obj)
+    return obj
+
+
+def write_summary(summary: dict, path: Path) -> Path:
+    """Write ``summary.json`` atomically (it is rewritten by every run)."""
+    return write_text_atomic(path, json.dumps(_plain(summary), indent=1) + "\n", force=True)
