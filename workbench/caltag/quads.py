@@ -1,0 +1,246 @@
+"""Candidate checker cells (quads) and the lattices they form.
+
+Pixel convention: OpenCV's ((0, 0) = centre of the top-left pixel).
+
+A *quad* is a dark or light blob whose outline is a convex quadrilateral: a
+black or white square of the checker. Its corners are ordered so that, with
+``c0`` as origin, ``c0 -> c1`` is the lattice's +a axis and ``c0 -> c3`` its +b
+axis with a negative image-space cross product, i.e. the same handedness as
+board x (columns) and board y (rows, up the page) seen from the front. Quads
+that share corners grow into a *lattice*: cells ``(a, b)`` with integer
+lattice corners, known up to a quarter turn and an offset from the board's
+own (rows, cols) - :mod:`workbench.caltag.boardmatch` finds those.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+@dataclass(frozen=True)
+class Quads:
+    """``N`` candidate cells: ``corners_px`` ``(N, 4, 2)`` ordered as in the
+    module doc, ``dark`` ``(N,)`` True for a black square."""
+
+    corners_px: np.ndarray
+    dark: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.dark)
+
+    @property
+    def centres_px(self) -> np.ndarray:
+        return self.corners_px.mean(axis=1)
+
+    @property
+    def sizes_px(self) -> np.ndarray:
+        """Side of a square of the same area, px."""
+        c = self.corners_px
+        x, y = c[..., 0], c[..., 1]
+        area = 0.5 * np.abs((x * np.roll(y, -1, 1) - np.roll(x, -1, 1) * y).sum(axis=1))
+        return np.sqrt(area)
+
+
+@dataclass(frozen=True)
+class Lattice:
+    """Cells grown from quads: ``cells`` ``(M, 2)`` int lattice (a, b) of each
+    cell's lower corner, ``dark`` ``(M,)``, and lattice points ``points``
+    ``(P, 2)`` int with their image positions ``points_px`` ``(P, 2)``."""
+
+    cells: np.ndarray
+    dark: np.ndarray
+    points: np.ndarray
+    points_px: np.ndarray
+    cell_px: float  # median cell side, px
+
+    def point_index(self) -> dict[tuple[int, int], int]:
+        return {(int(a), int(b)): i for i, (a, b) in enumerate(self.points)}
+
+
+def to_grey(image: np.ndarray) -> np.ndarray:
+    """Float32 grey image in [0, 1] from grey or colour (BGR/BGRA), 8- or 16-bit or float."""
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[..., 0]
+    if img.ndim == 3:
+        if img.shape[2] not in (3, 4):
+            raise ValueError(f"image with {img.shape[2]} channels; expected grey, BGR or BGRA")
+        img = cv2.cvtColor(img[..., :3] if img.dtype != np.float64 else img[..., :3].astype(np.float32),
+                           cv2.COLOR_BGR2GRAY)
+    if img.ndim != 2:
+        raise ValueError(f"image must be 2-D grey or 3-D colour (got shape {img.shape})")
+    if img.dtype == np.uint8:
+        return img.astype(np.float32) * (1.0 / 255.0)
+    if img.dtype == np.uint16:
+        return img.astype(np.float32) * (1.0 / 65535.0)
+    if img.dtype == bool:
+        return img.astype(np.float32)
+    return img.astype(np.float32)
+
+
+def to_uint8(grey: np.ndarray) -> np.ndarray:
+    """Contrast-stretched 8-bit copy (16-bit files often use only 10-12 bits)."""
+    small = cv2.resize(grey, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA) if min(grey.shape) > 64 else grey
+    lo, hi, _, _ = cv2.minMaxLoc(small)
+    if hi - lo < 1e-6:
+        return np.zeros(grey.shape, np.uint8)
+    return cv2.convertScaleAbs(grey, alpha=255.0 / (hi - lo), beta=-255.0 * lo / (hi - lo))
+
+
+def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 6, scale: float = 1.0,
+               min_side_px: float = 5.0) -> Quads:
+    """Dark and light convex quadrilaterals of an 8-bit image.
+
+    Binarisation is local: a pixel is dark below, light above its
+    ``block_px`` box mean by ``offset`` grey levels (uneven light shifts the
+    mean, not the test). Each mask is eroded by one pixel so that squares
+    touching at a corner come apart. ``scale`` multiplies the corners (for
+    images that were downsampled by ``1/scale``).
+    """
+    mean = cv2.blur(grey8, (block_px, block_px))
+    g = grey8.astype(np.int16)
+    m = mean.astype(np.int16)
+    kernel = np.ones((3, 3), np.uint8)
+    corners, dark = [], []
+    for is_dark, mask in ((True, g < m - offset), (False, g > m + offset)):
+        mask = cv2.erode(mask.astype(np.uint8), kernel)
+        q = _quads_of_mask(mask, min_side_px)
+        corners.append(q)
+        dark.append(np.full(len(q), is_dark))
+    c = np.concatenate(corners) if corners else np.zeros((0, 4, 2))
+    # erosion moved every edge in by ~1 px: push the corners back out
+    centre = c.mean(axis=1, keepdims=True)
+    rad = c - centre
+    norm = np.linalg.norm(rad, axis=2, keepdims=True)
+    c = centre + rad * (1 + 1.4 / np.maximum(norm, 1e-6))
+    return Quads((c + 0.5) * scale - 0.5, np.concatenate(dark))
+
+
+def _quads_of_mask(mask: np.ndarray, min_side_px: float) -> np.ndarray:
+    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is None:
+        return np.zeros((0, 4, 2))
+    top = hierarchy[0][:, 3] < 0
+    min_area = min_side_px ** 2
+    max_area = mask.shape[0] * mask.shape[1] / 4
+    out = []
+    for cnt, is_top in zip(contours, top):
+        if not is_top or len(cnt) < 4:
+            continue
+        area = cv2.contourArea(cnt)
+        if area < min_area or area > max_area:
+            continue
+        peri = cv2.arcLength(cnt, True)
+        approx = cv2.approxPolyDP(cnt, 0.06 * peri, True)
+        if len(approx) != 4 or not cv2.isContourConvex(approx):
+            continue
+        q = approx.reshape(4, 2).astype(np.float64)
+        sides = np.linalg.norm(q - np.roll(q, -1, 0), axis=1)
+        if sides.min() < 0.3 * sides.max() or cv2.contourArea(approx.astype(np.float32)) < 0.7 * area:
+            continue
+        out.append(q)
+    if not out:
+        return np.zeros((0, 4, 2))
+    q = np.stack(out)
+    # order: cross((c1 - c0), (c3 - c0)) < 0
+    e1, e3 = q[:, 1] - q[:, 0], q[:, 3] - q[:, 0]
+    cross = e1[:, 0] * e3[:, 1] - e1[:, 1] * e3[:, 0]
+    q[cross > 0] = q[cross > 0][:, ::-1]
+    return q
+
+
+def merge_quads(quads: list[Quads]) -> Quads:
+    """Concatenate quads of several binarisations, dropping near-duplicates
+    (same polarity, centre within 1/4 of the size)."""
+    corners = np.concatenate([q.corners_px for q in quads]) if quads else np.zeros((0, 4, 2))
+    dark = np.concatenate([q.dark for q in quads]) if quads else np.zeros(0, bool)
+    if len(dark) < 2:
+        return Quads(corners, dark)
+    q = Quads(corners, dark)
+    centres, sizes = q.centres_px, q.sizes_px
+    tree = cKDTree(centres)
+    keep = np.ones(len(dark), bool)
+    for i, j in sorted(tree.query_pairs(r=float(np.max(sizes)) * 0.25)):
+        if keep[i] and keep[j] and dark[i] == dark[j] and \
+                np.hypot(*(centres[i] - centres[j])) < 0.25 * min(sizes[i], sizes[j]):
+            keep[j] = False
+    return Quads(corners[keep], dark[keep])
+
+
+_NEIGHBOURS = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)]
+_UNIT = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+
+
+def _project(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    p = np.column_stack([pts, np.ones(len(pts))]) @ H.T
+    return p[:, :2] / p[:, 2:3]
+
+
+def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.25) -> list[Lattice]:
+    """Group quads into lattices by region growing.
+
+    From a seed cell, the homography of each cell's four corners predicts
+    its eight neighbours; a quad of the right polarity (opposite across an
+    edge, same across a corner) whose corners all lie within ``corner_tol``
+    of a cell side from the predicted ones joins, in whichever of its four
+    corner orders fits. Lattices with fewer than ``min_cells`` cells are dropped.
+    """
+    n = len(quads)
+    if n == 0:
+        return []
+    corners = quads.corners_px
+    centres, sizes = quads.centres_px, quads.sizes_px
+    tree = cKDTree(centres)
+    used = np.zeros(n, bool)
+    shifts = [np.roll(np.arange(4), -k) for k in range(4)]
+    lattices = []
+    for seed in np.argsort(-sizes):
+        if used[seed]:
+            continue
+        used[seed] = True
+        cells = {(0, 0): (seed, corners[seed])}
+        queue = deque([(0, 0)])
+        while queue:
+            a, b = queue.popleft()
+            qi, cc = cells[(a, b)]
+            H = cv2.getPerspectiveTransform(_UNIT.astype(np.float32), cc.astype(np.float32)).astype(np.float64)
+            size = sizes[qi]
+            for da, db in _NEIGHBOURS:
+                key = (a + da, b + db)
+                if key in cells:
+                    continue
+                pred = _project(H, _UNIT + [da, db])
+                want_dark = quads.dark[qi] if (da and db) else not quads.dark[qi]
+                best, best_err = None, corner_tol * size
+                for j in tree.query_ball_point(pred.mean(axis=0), 0.4 * size):
+                    if used[j] or quads.dark[j] != want_dark:
+                        continue
+                    for s in shifts:
+                        err = np.max(np.hypot(*(corners[j][s] - pred).T))
+                        if err < best_err:
+                            best, best_err = (j, corners[j][s]), err
+                if best is not None:
+                    used[best[0]] = True
+                    cells[key] = best
+                    queue.append(key)
+        if len(cells) >= min_cells:
+            lattices.append(_lattice_from_cells(cells, quads))
+    return lattices
+
+
+def _lattice_from_cells(cells: dict, quads: Quads) -> Lattice:
+    acc: dict[tuple[int, int], list] = {}
+    for (a, b), (_qi, cc) in cells.items():
+        for (ua, ub), p in zip(_UNIT.astype(int), cc):
+            acc.setdefault((a + ua, b + ub), []).append(p)
+    keys = sorted(acc)
+    pts = np.array(keys, dtype=int)
+    pts_px = np.array([np.mean(acc[k], axis=0) for k in keys])
+    ckeys = sorted(cells)
+    return Lattice(np.array(ckeys, dtype=int), np.array([quads.dark[cells[k][0]] for k in ckeys]),
+                   pts, pts_px, float(np.median([quads.sizes_px[cells[k][0]] for k in ckeys])))

@@ -1,0 +1,123 @@
+"""Sub-pixel saddle-point refiners for checker corners.
+
+Pixel convention: OpenCV's, (0, 0) is the centre of the top-left pixel; all
+positions are ``(N, 2)`` float64 arrays of ``(x, y)`` px.
+
+Two refiners with the same signature ``refine(grey, points_px, half_px)``:
+
+* :func:`refine_quadratic` (the default): Lucchese & Mitra's saddle fit, as
+  in the original CALTag. The image is smoothed with a Gaussian, a quadratic
+  surface ``a x^2 + b xy + c y^2 + d x + e y + f`` is fitted by weighted least
+  squares to a (2h+1)^2 patch around each estimate, and the estimate moves to
+  the surface's stationary point; repeated until it stops moving. Near a
+  blurred corner of two straight edges the intensity *is* such a hyperbolic
+  paraboloid, so the fit is unbiased whatever the edge angles.
+* :func:`refine_cornersubpix`: OpenCV's ``cv2.cornerSubPix`` (gradient
+  orthogonality), kept for comparison (benchmarks/bench_detect_subpixel.py).
+
+Both are vectorised over the points: one ``cv2.remap`` per iteration samples
+every patch, one matrix product fits every surface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SaddleFit:
+    """Result of refining ``N`` points: new positions (px), whether each
+    converged to a saddle (``ok``), and the fitted curvature ``det``
+    ``4ac - b^2`` (negative for a saddle; its magnitude scales with contrast)."""
+
+    points_px: np.ndarray
+    ok: np.ndarray
+    det: np.ndarray
+
+
+def smooth_sigma_px(half_px: int) -> float:
+    """Gaussian pre-smoothing used with a fit window of half-width ``half_px``."""
+    return max(0.7, 0.45 * half_px)
+
+
+def smoothed(grey: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Gaussian-smoothed float32 copy of ``grey``."""
+    return cv2.GaussianBlur(grey.astype(np.float32, copy=False), (0, 0), sigma_px)
+
+
+def _design(half_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Patch offsets ``(K,)`` and the weighted least-squares solver ``(6, K)``."""
+    r = np.arange(-half_px, half_px + 1, dtype=np.float64)
+    dy, dx = np.meshgrid(r, r, indexing="ij")
+    dx, dy = dx.ravel(), dy.ravel()
+    A = np.column_stack([dx * dx, dx * dy, dy * dy, dx, dy, np.ones_like(dx)])
+    sw = np.exp(-(dx * dx + dy * dy) / (2.0 * (0.6 * half_px + 0.5) ** 2)) ** 0.5
+    solver = np.linalg.pinv(A * sw[:, None]) * sw[None, :]
+    return dx, dy, solver
+
+
+def sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a float32 image at px positions (any matching shapes);
+    outside the image the border value is replicated."""
+    shape = np.shape(x)
+    mx = np.ascontiguousarray(np.reshape(x, (1, -1)), dtype=np.float32)
+    my = np.ascontiguousarray(np.reshape(y, (1, -1)), dtype=np.float32)
+    if mx.size == 0:
+        return np.zeros(shape, np.float32)
+    # remap rows are limited to 32767 samples: fold long vectors into 2-D maps
+    n = mx.shape[1]
+    width = min(n, 4096)
+    pad = (-n) % width
+    mx = np.pad(mx, ((0, 0), (0, pad)), mode="edge").reshape(-1, width)
+    my = np.pad(my, ((0, 0), (0, pad)), mode="edge").reshape(-1, width)
+    out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.ravel()[:n].reshape(shape)
+
+
+def refine_quadratic(grey: np.ndarray, points_px, half_px: int, *, smooth: np.ndarray | None = None,
+                     iterations: int = 6, max_shift_px: float | None = None) -> SaddleFit:
+    """Saddle-surface fit (see module doc). ``half_px``: fit window half-width;
+    ``smooth``: the image already smoothed with ``smooth_sigma_px(half_px)``;
+    points that end farther than ``max_shift_px`` (default ``half_px``) from
+    their start, or not on a saddle, get ``ok = False``."""
+    pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+    if smooth is None:
+        smooth = smoothed(grey, smooth_sigma_px(half_px))
+    max_shift = float(half_px if max_shift_px is None else max_shift_px)
+    dx, dy, solver = _design(int(half_px))
+    cur = pts.copy()
+    det = np.zeros(len(pts))
+    for _ in range(iterations):
+        v = sample(smooth, cur[:, 0:1] + dx[None, :], cur[:, 1:2] + dy[None, :]).astype(np.float64)
+        a, b, c, d, e, _f = (v @ solver.T).T
+        det = 4 * a * c - b * b
+        safe = np.where(np.abs(det) > 1e-12, det, 1e-12)
+        step = np.column_stack([(b * e - 2 * c * d) / safe, (b * d - 2 * a * e) / safe])
+        step = np.clip(step, -0.5 * half_px, 0.5 * half_px)
+        cur += step
+        if np.all(np.abs(step) < 1e-3):
+            break
+    moved = np.hypot(*(cur - pts).T)
+    ok = (det < 0) & (moved <= max_shift) & np.all(np.isfinite(cur), axis=1)
+    return SaddleFit(cur, ok, det)
+
+
+def refine_cornersubpix(grey: np.ndarray, points_px, half_px: int, *, max_shift_px: float | None = None,
+                        **_ignored) -> SaddleFit:
+    """OpenCV's ``cornerSubPix`` with a (2h+1)^2 window; ``det`` is not fitted (0)."""
+    pts = np.asarray(points_px, dtype=np.float32).reshape(-1, 1, 2)
+    if len(pts) == 0:
+        return SaddleFit(np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0))
+    img = grey.astype(np.float32, copy=False)
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 40, 1e-3)
+    out = cv2.cornerSubPix(img, pts.copy(), (int(half_px), int(half_px)), (-1, -1), criteria)
+    out = out.reshape(-1, 2).astype(np.float64)
+    moved = np.hypot(*(out - pts.reshape(-1, 2)).T)
+    ok = moved <= float(half_px if max_shift_px is None else max_shift_px)
+    return SaddleFit(out, ok, np.zeros(len(out)))
+
+
+REFINERS = {"quadratic": refine_quadratic, "cornersubpix": refine_cornersubpix}
