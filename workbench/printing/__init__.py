@@ -1,0 +1,52 @@
+"""Printable CALTag markers: vector PDFs at exact scale, tiling, and sizing a marker to the machine.
+
+``DEFAULT_MARKER`` is the shipped default (``markers/``): the paper's 228 mm
+wide 4 x 4 checker marker (square 45.6 mm, code dot 5.7 mm).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from workbench.printing.fit import DEFAULT_MIN_PX_PER_DOT, Candidate, FitResult, fit_candidates, recommended_layout
+from workbench.printing.pages import PAGE_SIZES_MM, PagePlan, parse_page, plan_pages
+from workbench.printing.pdf import marker_paths, render_marker_pdf, write_marker, write_marker_pdf
+
+MARKERS_DIR = Path(__file__).resolve().parents[2] / "markers"
+
+
+@dataclass(frozen=True)
+class DefaultMarker:
+    """Parameters and shipped files of the default marker."""
+
+    rows: int = 4
+    cols: int = 4
+    square_mm: float = 45.6
+    kind: str = "checker"
+    page: str = "a3"          # fits on one A3 sheet with its quiet zone; a tiled A4 copy is shipped too
+    name: str = "caltag-4x4-228mm"
+
+    @property
+    def json_path(self) -> Path:
+        return MARKERS_DIR / f"{self.name}.json"
+
+    @property
+    def pdf_path(self) -> Path:
+        return MARKERS_DIR / f"{self.name}.pdf"
+
+    @property
+    def pdf_a4_path(self) -> Path:
+        return MARKERS_DIR / f"{self.name}-a4.pdf"
+
+    def layout(self):
+        """The default :class:`workbench.caltag.layout.Layout` (code-set defaults, offset 0)."""
+        from workbench.caltag.layout import create_layout
+        return create_layout(self.rows, self.cols, self.square_mm, kind=self.kind)
+
+
+DEFAULT_MARKER = DefaultMarker()
+
+__all__ = ["DEFAULT_MARKER", "DEFAULT_MIN_PX_PER_DOT", "Candidate", "DefaultMarker", "FitResult",
+           "MARKERS_DIR", "PAGE_SIZES_MM", "PagePlan", "fit_candidates", "marker_paths", "parse_page",
+           "plan_pages", "recommended_layout", "render_marker_pdf", "write_marker", "write_marker_pdf"]

@@ -1,0 +1,154 @@
+"""Sizing a CALTag marker to the manipulator it is fixed on (`workbench marker fit`).
+
+A candidate is an n x n grid (2..6) whose printed pattern width fills the
+manipulator width minus a margin on each side. With a camera, the code dots'
+image size sets how far the marker can be decoded: a dot of ``dot_mm`` at depth
+``Z`` mm spans ``fx * dot_mm / Z`` pixels, so decoding needs
+``Z <= fx * dot_mm / min_px_per_dot``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from workbench.caltag.layout import LAYOUT_KINDS, create_layout
+from workbench.camera import CameraModel
+from workbench.errors import UserError
+
+#: Pixels per code dot below which the detector is assumed to stop decoding.
+#: Provisional; the detector's range benchmark is to tune it.
+DEFAULT_MIN_PX_PER_DOT = 1.2
+#: Headroom on the decode depth: a marker pitched by 37 deg shows its dots
+#: cos(37 deg) = 0.8 times as long, so the level-marker range must exceed the
+#: required depth by 1 / 0.8.
+DEPTH_HEADROOM = 1.25
+#: Without a camera: the smallest code dot recommended. The paper's 5.7 mm dots
+#: read beyond 11 m with fx = 3172 px; 5 mm keeps 1.2 px per dot to about 13 m.
+MIN_DOT_MM_NO_CAMERA = 5.0
+GRID_SIZES = (2, 3, 4, 5, 6)
+SQUARE_STEP_MM = 0.1  # square sizes are rounded down to this, so the pattern never exceeds the width
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One marker design: an ``rows x cols`` grid of ``square_mm`` squares."""
+
+    kind: str
+    rows: int
+    cols: int
+    square_mm: float
+    dot_mm: float
+    pattern_width_mm: float
+    pattern_height_mm: float
+    n_points: int
+    n_markers: int
+    px_per_dot: float | None = None         # at the required depth, with a camera
+    max_decode_depth_m: float | None = None  # fx * dot_mm / min_px_per_dot
+    reaches_depth: bool | None = None        # max_decode_depth_m >= depth * DEPTH_HEADROOM
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """All candidates, the recommended one and why."""
+
+    manipulator_width_mm: float
+    margin_mm: float
+    max_depth_m: float | None
+    min_px_per_dot: float
+    fx_px: float | None
+    candidates: tuple[Candidate, ...]
+    recommended: Candidate
+    reason: str
+
+    def to_dict(self) -> dict:
+        return {"manipulator_width_mm": self.manipulator_width_mm, "margin_mm": self.margin_mm,
+                "max_depth_m": self.max_depth_m, "min_px_per_dot": self.min_px_per_dot,
+                "depth_headroom": DEPTH_HEADROOM, "fx_px": self.fx_px,
+                "candidates": [c.to_dict() for c in self.candidates],
+                "recommended": self.recommended.to_dict(), "reason": self.reason}
+
+
+def _check_inputs(width_mm, margin_mm, camera, max_depth_m, min_px_per_dot, kind) -> None:
+    if kind not in LAYOUT_KINDS:
+        raise UserError(f"--layout must be one of {', '.join(LAYOUT_KINDS)} (got {kind!r})")
+    if not (math.isfinite(width_mm) and width_mm > 0):
+        raise UserError(f"--manipulator-width-mm must be a positive width in mm (got {width_mm})")
+    if not (math.isfinite(margin_mm) and margin_mm >= 0):
+        raise UserError(f"--margin-mm must be >= 0 (got {margin_mm})")
+    if width_mm - 2 * margin_mm <= 0:
+        raise UserError(f"--margin-mm {margin_mm:g} on both sides leaves no room on a {width_mm:g} mm "
+                        "manipulator; use a smaller margin")
+    if not (math.isfinite(min_px_per_dot) and min_px_per_dot > 0):
+        raise UserError(f"--min-px-per-dot must be positive (got {min_px_per_dot})")
+    if (camera is None) != (max_depth_m is None):
+        raise UserError("give --camera CAM.yaml and --max-depth-m D together (the depth the marker must "
+                        "be read at with that camera)")
+    if max_depth_m is not None and not (math.isfinite(max_depth_m) and max_depth_m > 0):
+        raise UserError(f"--max-depth-m must be a positive depth in metres (got {max_depth_m})")
+
+
+def _candidate(kind: str, n: int, usable_mm: float, fx: float | None, depth_m: float | None,
+               min_px_per_dot: float) -> Candidate | None:
+    unit = create_layout(n, n, 1.0, kind=kind)  # extent scales with the square size
+    square = math.floor(usable_mm / unit.width_mm / SQUARE_STEP_MM + 1e-9) * SQUARE_STEP_MM
+    square = round(square, 6)
+    if square <= 0:
+        return None
+    dot = square / 8
+    extra = {}
+    if fx is not None:
+        max_depth = fx * dot / min_px_per_dot / 1000.0
+        extra = {"px_per_dot": fx * dot / (depth_m * 1000.0), "max_decode_depth_m": max_depth,
+                 "reaches_depth": max_depth >= depth_m * DEPTH_HEADROOM}
+    return Candidate(kind, n, n, square, dot, unit.width_mm * square, unit.height_mm * square,
+                     (n + 1) ** 2, n * n, **extra)
+
+
+def fit_candidates(manipulator_width_mm: float, margin_mm: float = 0.0, *, camera: CameraModel | None = None,
+                   max_depth_m: float | None = None, min_px_per_dot: float = DEFAULT_MIN_PX_PER_DOT,
+                   kind: str = "checker") -> FitResult:
+    """Candidate markers for a manipulator ``manipulator_width_mm`` wide, with one recommended.
+
+    The rule: the most saddle points (more points, better pose) among the
+    grids that can still be decoded at ``max_depth_m`` x ``DEPTH_HEADROOM``
+    with ``camera`` (pixels per dot = fx * dot_mm / depth); without a camera,
+    among the grids whose code dot is at least ``MIN_DOT_MM_NO_CAMERA``. When
+    no grid qualifies, the one with the largest dots is recommended.
+    """
+    _check_inputs(manipulator_width_mm, margin_mm, camera, max_depth_m, min_px_per_dot, kind)
+    usable = manipulator_width_mm - 2 * margin_mm
+    fx = camera.fx if camera is not None else None
+    cands = [c for n in GRID_SIZES if (c := _candidate(kind, n, usable, fx, max_depth_m, min_px_per_dot))]
+    if not cands:
+        raise UserError(f"a {usable:g} mm wide marker is too small for any grid; give a wider "
+                        "--manipulator-width-mm or a smaller --margin-mm")
+    if fx is not None:
+        ok = [c for c in cands if c.reaches_depth]
+        need = max_depth_m * DEPTH_HEADROOM
+        why_ok = (f"most saddle points whose {min_px_per_dot:g} px-per-dot decode limit (fx {fx:.0f} px) "
+                  f"reaches {max_depth_m:g} m x {DEPTH_HEADROOM:g} headroom for tilt = {need:.2f} m")
+        why_none = (f"no grid decodes at {need:.2f} m ({max_depth_m:g} m x {DEPTH_HEADROOM:g}); "
+                    "the largest dots go farthest - consider a wider marker or a longer lens")
+    else:
+        ok = [c for c in cands if c.dot_mm >= MIN_DOT_MM_NO_CAMERA - 1e-9]
+        why_ok = (f"most saddle points with code dots >= {MIN_DOT_MM_NO_CAMERA:g} mm (no camera given; "
+                  "the paper's 5.7 mm dots decoded beyond 11 m); pass --camera and --max-depth-m to check the range")
+        why_none = f"no grid keeps code dots >= {MIN_DOT_MM_NO_CAMERA:g} mm; the largest dots are recommended"
+    if ok:
+        best, reason = max(ok, key=lambda c: c.n_points), why_ok
+    else:
+        best, reason = max(cands, key=lambda c: c.dot_mm), why_none
+    return FitResult(float(manipulator_width_mm), float(margin_mm), max_depth_m, float(min_px_per_dot), fx,
+                     tuple(cands), best, f"{best.rows} x {best.cols}: {reason}")
+
+
+def recommended_layout(result: FitResult, *, bits: int = 16, crc_bits: int = 6, min_hamming: int = 2,
+                       offset: int = 0):
+    """The :class:`workbench.caltag.layout.Layout` of the recommended candidate."""
+    c = result.recommended
+    return create_layout(c.rows, c.cols, c.square_mm, kind=c.kind, bits=bits, crc_bits=crc_bits,
+                         min_hamming=min_hamming, offset=offset)
