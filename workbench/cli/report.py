@@ -1,5 +1,123 @@
-"""Placeholder until this command group lands (owned by its issue)."""
+"""``workbench report``, ``workbench study marker-size`` and ``workbench demo``:
+parse, call the core (analysis, reports, study, demo), print."""
+
+from __future__ import annotations
+
+import math
+
+from workbench.cli.common import Progress, add_command, print_json
 
 
 def register(sub) -> None:
-    pass
+    p = add_command(sub, "report", help="site-acceptance PDF of a session that has been run",
+                    description="Analyse a run session (Eq. 4/5 errors, per-configuration statistics, "
+                    "maximum detectable depth, acceptance thresholds) and write the acceptance PDF with "
+                    "summary.json, configurations.csv and every figure as PNG beside it.",
+                    example="workbench report sessions/yard-1 --thresholds site.toml --out yard-1.pdf",
+                    func=cmd_report)
+    p.add_argument("session", help="session folder (session.toml, ground_truth.csv, results.csv)")
+    p.add_argument("--out", help="report PDF (default SESSION/report/acceptance.pdf)")
+    p.add_argument("--thresholds", help="TOML or JSON file of acceptance thresholds (see docs/reports.md)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing report")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+
+    study = sub.add_parser("study", help="design studies (marker size)",
+                           description="Simulated design studies.")
+    group = study.add_subparsers(dest="study_command", metavar="STUDY")
+    s = add_command(group, "marker-size", help="compare marker sizes and grids (and AprilTag, ChArUco)",
+                    description="Simulate range and accuracy sweeps for each candidate marker with the scene "
+                    "renderer and the real detector and pose pipeline; write a table, a plot and a PDF and "
+                    "recommend the marker that meets the required depth with the best accuracy.",
+                    example="workbench study marker-size --camera camera.yaml --manipulator-width-mm 300 "
+                    "--sizes-mm 150,228,300 --grids 3x3,4x4", func=cmd_study)
+    s.add_argument("--camera", help="camera file (default: the paper's camera)")
+    s.add_argument("--manipulator-width-mm", type=float, default=300.0,
+                   help="widest marker that fits the manipulator, mm (default 300)")
+    s.add_argument("--sizes-mm", default="150,228,300", help="outer marker sizes, mm (default 150,228,300)")
+    s.add_argument("--grids", default="2x2,3x3,4x4", help="CALTag grids ROWSxCOLS (default 2x2,3x3,4x4)")
+    s.add_argument("--required-depth-mm", type=float, default=7000.0, help="working depth to meet (default 7000)")
+    s.add_argument("--frames", type=int, default=None, help="frames per sweep point (default 3; more = slower)")
+    s.add_argument("--full", action="store_true", help="denser sweeps and more frames (tens of minutes)")
+    s.add_argument("--no-references", action="store_true", help="skip the AprilTag and ChArUco references")
+    s.add_argument("--out", default="reports/marker-size", help="output folder (default reports/marker-size)")
+    s.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    s.add_argument("--force", action="store_true", help="overwrite existing study files")
+    s.add_argument("--json", action="store_true", help="print the result as one JSON line")
+
+    d = add_command(sub, "demo", help="the whole pipeline on the built-in default marker",
+                    description="Default marker PDF -> the paper's camera -> simulated paper-2021 session -> "
+                    "run -> acceptance report, all into one folder; prints the paths and headline figures.",
+                    example="workbench demo --frames-per-config 4 --out reports/demo --force", func=cmd_demo)
+    d.add_argument("--frames-per-config", type=int, default=None, help="frames per configuration (default 3)")
+    d.add_argument("--out", default="reports/demo", help="output folder (default reports/demo)")
+    d.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    d.add_argument("--force", action="store_true", help="replace an earlier demo in the folder")
+    d.add_argument("--json", action="store_true", help="print the result as one JSON line")
+
+
+def _fmt_mm(v) -> str:
+    return "–" if v is None or not math.isfinite(v) else f"{v:.0f} mm"
+
+
+def _print_analysis(analysis, files) -> None:
+    print(f"report:   {files.pdf}")
+    print(f"summary:  {files.summary_json}")
+    print(f"table:    {files.configurations_csv}")
+    print(f"figures:  {files.pdf.parent}/fig-*.png")
+    for m in analysis.max_depths:
+        more = " (or more: no configuration failed)" if m.beyond_tested else f", ended by {m.ended_by}: {m.reason}"
+        label = "all" if not math.isfinite(m.pitch_group_deg) else f"{m.pitch_group_deg:g} deg"
+        print(f"max detectable depth at pitch {label}: {_fmt_mm(m.depth_mm)}{more}")
+    for c in analysis.criteria:
+        print(f"  {'PASS' if c.passed else 'FAIL'}  {c.name}: {c.measured:.4g} {c.unit} "
+              f"(required {c.comparison} {c.threshold:g}, margin {c.margin:+.4g})")
+    print(f"overall: {'PASS' if analysis.passed else 'FAIL'}")
+
+
+def cmd_report(args) -> int:
+    from workbench.reports.acceptance import write_session_report
+
+    bar = Progress(4, "report")
+    analysis, files = write_session_report(args.session, args.out, args.thresholds, args.force, bar.callback)
+    bar.close()
+    if args.json:
+        summary = analysis.summary()
+        summary["files"] = files.to_dict()
+        print_json(summary)
+    else:
+        _print_analysis(analysis, files)
+    return 0
+
+
+def cmd_study(args) -> int:
+    from workbench.study import StudyOptions, parse_grids, parse_sizes, run_marker_size_study
+
+    opts = StudyOptions(sizes_mm=parse_sizes(args.sizes_mm), grids=parse_grids(args.grids),
+                        manipulator_width_mm=args.manipulator_width_mm, required_depth_mm=args.required_depth_mm,
+                        references=not args.no_references, full=args.full, frames=args.frames)
+    bar = Progress(1, "study")
+    result = run_marker_size_study(opts, camera_file=args.camera, out_dir=args.out, force=args.force,
+                                   workers=args.workers, progress=bar.callback)
+    bar.close()
+    if args.json:
+        print_json(result.to_dict())
+        return 0
+    print(result.table_text())
+    for key, path in result.files.items():
+        print(f"{key}: {path}")
+    print(result.recommendation_text())
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from workbench.demo import run_demo
+
+    bar = Progress(1, "demo")
+    result = run_demo(args.out, frames_per_config=args.frames_per_config, force=args.force,
+                      workers=args.workers, progress=bar.callback, log=None if args.json else print)
+    bar.close()
+    if args.json:
+        print_json(result.to_dict())
+    else:
+        print(result.headline_text())
+    return 0
