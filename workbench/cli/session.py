@@ -1,5 +1,164 @@
-"""Placeholder until this command group lands (owned by its issue)."""
+"""``workbench pose | run | capture | session new``: pose of images and whole sessions."""
+
+from __future__ import annotations
+
+import threading
+
+from workbench.cli.common import Progress, add_command, print_json
 
 
 def register(sub) -> None:
-    pass
+    p = add_command(
+        sub, "pose", help="marker pose (R, t, angles, depth, sigmas) of images",
+        description="Detect the marker in each image and estimate its pose: EPnP + IPPE starts, "
+        "Levenberg-Marquardt on the re-projection error, whole-marker refinement when available. "
+        "R, t map board to camera (X_cam = R X_board + t, mm); angles: R = R_ref Rz(roll) Ry(yaw) "
+        "Rx(pitch), R_ref = board facing the camera; depth = z of the board centre (mm).",
+        example="workbench pose frames/*.png --camera camera.yaml --marker markers/m228.json --json",
+        func=cmd_pose)
+    p.add_argument("images", nargs="+", metavar="IMAGE")
+    p.add_argument("--camera", required=True, metavar="CAM.yaml", help="camera file (OpenCV YAML)")
+    p.add_argument("--marker", required=True, metavar="LAYOUT", help="layout .json or original .mat")
+    p.add_argument("--robust", action="store_true", help="Huber-loss refinement (outlier points)")
+    p.add_argument("--refine", choices=("auto", "on", "off"), default="auto",
+                   help="whole-marker refinement (default: when available)")
+    p.add_argument("--json", action="store_true", help="one JSON object per image and line")
+
+    p = add_command(
+        sub, "run", help="detection + pose on every frame of a session (resumable)",
+        description="Run a session: detection and pose on every frame on all cores; writes "
+        "results.csv, points.csv and summary.json in the session folder. A rerun skips frames "
+        "already done unless --force; Ctrl-C keeps everything done so far.",
+        example="workbench run sessions/yard-1 --workers 2\nworkbench run sessions/yard-1 --force --json",
+        func=cmd_run)
+    p.add_argument("session", metavar="SESSION", help="session folder (with session.toml)")
+    p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    p.add_argument("--force", action="store_true", help="redo every frame")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+
+    p = add_command(
+        sub, "capture", help="record frames from a camera, stream or video into a session",
+        description="Record frames through OpenCV's VideoCapture into SESSION/frames/*.png with "
+        "timestamps (frames/timestamps.csv); creates session.toml when the folder has none.",
+        example="workbench capture --source 0 --out sessions/yard-1 --every 10 --count 200\n"
+        "workbench capture --source clip.avi --out sessions/clip --every 5",
+        func=cmd_capture)
+    p.add_argument("--source", required=True, help="camera index (0), stream URL or video file")
+    p.add_argument("--out", required=True, metavar="SESSION", help="session folder")
+    p.add_argument("--every", type=int, default=1, help="keep every N-th frame")
+    p.add_argument("--count", type=int, help="stop after K saved frames")
+    p.add_argument("--force", action="store_true", help="replace frames already captured")
+
+    p = sub.add_parser("session", help="create session folders",
+                       description="Create and manage session folders.")
+    group = p.add_subparsers(dest="session_command", metavar="WHAT")
+    p = add_command(
+        group, "new", help="create a session folder with session.toml",
+        description="Create a session folder: copies of the camera file and marker layout and a "
+        "session.toml (see docs/sessions.md). Add ground_truth.csv by hand for accuracy figures.",
+        example="workbench session new sessions/yard-1 --camera camera.yaml --marker markers/m228.json "
+        "--images 'frames/*.png' --site 'Yard 1' --machine 'ZX85'",
+        func=cmd_session_new)
+    p.add_argument("folder", metavar="SESSION")
+    p.add_argument("--camera", required=True, metavar="CAM.yaml")
+    p.add_argument("--marker", required=True, metavar="LAYOUT")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--images", default="", metavar="GLOB", help="image glob inside the folder "
+                     "(default frames/*.png)")
+    src.add_argument("--video", default="", metavar="FILE", help="video file (path relative to the folder)")
+    p.add_argument("--frame-rate-hz", type=float, help="frames per second (for timestamps)")
+    p.add_argument("--reference-frame", default="", help="frame name or index whose pose is the angles' zero")
+    for key in ("name", "site", "machine", "operator", "notes"):
+        p.add_argument(f"--{key}", help=f"session {key}")
+    p.add_argument("--force", action="store_true", help="replace an existing session.toml")
+
+
+def _pose_line(name: str, res=None, error: str | None = None) -> dict:
+    if res is None:
+        from workbench.pose.estimate import failed_pose
+        d = failed_pose(error or "").to_dict()
+    else:
+        d = res.pose.to_dict()
+        d["n_ids"], d["refined"] = res.n_ids, res.refined
+    return {"image": name, **d}
+
+
+def cmd_pose(args) -> int:
+    from workbench.camera import load_camera
+    from workbench.caltag.layout import load_marker
+    from workbench.errors import UserError
+    from workbench.pose.image import pose_from_image_file, whole_marker_refiner
+
+    camera = load_camera(args.camera)
+    layout = load_marker(args.marker)
+    whole_marker_refiner(args.refine)
+    n_ok = 0
+    for name in args.images:
+        try:
+            line = _pose_line(name, pose_from_image_file(name, layout, camera, robust=args.robust,
+                                                         refine=args.refine))
+        except UserError as exc:
+            line = _pose_line(name, error=str(exc))
+        n_ok += bool(line["ok"])
+        if args.json:
+            print_json(line)
+        elif line["ok"]:
+            s = line["sigma"]
+            print(f"{name}: depth {line['depth_mm']:.1f} ± {s['depth_mm']:.1f} mm, pitch "
+                  f"{line['pitch_deg']:.2f} ± {s['pitch_deg']:.2f}°, roll {line['roll_deg']:.2f}°, yaw "
+                  f"{line['yaw_deg']:.2f}°, {line['n_points']} points, rms {line['rms_px']:.3f} px"
+                  + (" (ambiguous)" if line["ambiguous"] else ""))
+        else:
+            print(f"{name}: no pose ({line['error']})")
+    return 0 if n_ok else 1
+
+
+def cmd_run(args) -> int:
+    from workbench.sessions.run import run_session
+
+    bar = Progress(0, "run")
+    cancel = threading.Event()
+    try:
+        result = run_session(args.session, workers=args.workers, force=args.force, progress=bar.callback,
+                             cancel=cancel)
+    finally:
+        bar.close()
+    s = result.summary
+    if args.json:
+        print_json({"results": str(result.results_path), "summary": str(result.summary_path),
+                    "n_frames": result.n_frames, "n_done": result.n_done, "n_new": result.n_new, **s})
+        return 0
+    e = s["errors"]
+    print(f"{result.results_path}: {result.n_done}/{result.n_frames} frames ({result.n_new} new), "
+          f"{s['n_ok']} with a pose, {s['n_ambiguous']} ambiguous")
+    if e["depth_mm"]["n"]:
+        fmt = lambda st, u: f"mean {st['mean']:.2f} {u}, max {st['max']:.2f} {u}"  # noqa: E731
+        print(f"depth error {fmt(e['depth_mm'], 'mm')}; pitch error {fmt(e['pitch_deg'], '°')}"
+              + (f"; rotation error {fmt(e['rotation_deg'], '°')}" if e["rotation_deg"]["n"] else ""))
+    print(f"summary: {result.summary_path}")
+    return 0
+
+
+def cmd_capture(args) -> int:
+    from workbench.sessions.capture import capture
+
+    bar = Progress(args.count or 0, "capture")
+    try:
+        n = capture(args.source, args.out, every=args.every, count=args.count, force=args.force,
+                    progress=bar.callback)
+    finally:
+        bar.close()
+    print(f"{args.out}: {n} frames in frames/ with timestamps.csv")
+    return 0
+
+
+def cmd_session_new(args) -> int:
+    from workbench.sessions.session import new_session
+
+    path = new_session(args.folder, args.camera, args.marker, images=args.images, video=args.video,
+                       force=args.force, name=args.name, site=args.site, machine=args.machine,
+                       operator=args.operator, notes=args.notes, reference_frame=args.reference_frame,
+                       frame_rate_hz=args.frame_rate_hz)
+    print(f"wrote {path}; add frames (workbench capture) and ground_truth.csv, then `workbench run "
+          f"{args.folder}`")
+    return 0

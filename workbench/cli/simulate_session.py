@@ -1,5 +1,50 @@
-"""Placeholder until this command lands (owned by its issue)."""
+"""``workbench simulate session``: render a synthetic session with known truth."""
+
+from __future__ import annotations
+
+from workbench.cli.common import Progress, add_command, print_json
 
 
 def register(sub) -> None:
-    pass
+    p = add_command(
+        sub, "session", help="render a synthetic session (frames + ground truth)",
+        description="Render a session folder that `workbench run` reads: session.toml, camera.yaml, "
+        "marker.json, frames/*.png and ground_truth.csv. Preset paper-2021: the paper's camera and "
+        "228 mm 4 x 4 marker; parts depth (1963-7558 mm, 12 steps, pitch 0 and 45 deg), pitch "
+        "(0-60 deg at 4 m) and range (2-16 m, pitch 0 and 45 deg). Preset smoke: 3 configurations. "
+        "Noise: the detector benchmark's (blur 0.6 px, noise 1.2 %, JPEG 90, clutter).",
+        example="workbench simulate session --preset paper-2021 --out sessions/paper --parts depth\n"
+        "workbench simulate session --spec my_setup.toml --out sessions/custom --seed 3",
+        func=run)
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--preset", default=None, help="paper-2021 (default) or smoke")
+    src.add_argument("--spec", metavar="SETUP.toml", help="a set-up file (docs/sessions.md)")
+    p.add_argument("--out", required=True, metavar="SESSION", help="session folder to write")
+    p.add_argument("--frames-per-config", type=int, help="frames per configuration (default 5; smoke 2)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed")
+    p.add_argument("--parts", help="paper-2021 parts, comma separated: depth,pitch,range")
+    p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    p.add_argument("--force", action="store_true", help="replace an existing session")
+    p.add_argument("--json", action="store_true", help="print a one-line JSON summary")
+
+
+def run(args) -> int:
+    from workbench.simulate.presets import load_spec, preset
+    from workbench.simulate.session import simulate_session
+
+    parts = [s.strip() for s in args.parts.split(",") if s.strip()] if args.parts else None
+    spec = load_spec(args.spec) if args.spec else preset(args.preset or "paper-2021", parts)
+    fpc = args.frames_per_config or spec.frames_per_config
+    bar = Progress(len(spec.configs) * fpc, "render")
+    try:
+        out = simulate_session(spec, args.out, frames_per_config=fpc, seed=args.seed, force=args.force,
+                               workers=args.workers, progress=bar.callback)
+    finally:
+        bar.close()
+    n = len(spec.configs) * fpc
+    if args.json:
+        print_json({"session": str(out), "configs": len(spec.configs), "frames": n, "seed": args.seed})
+    else:
+        print(f"wrote {out}: {len(spec.configs)} configurations x {fpc} frames = {n} frames; "
+              f"next: workbench run {out}")
+    return 0

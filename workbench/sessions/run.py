@@ -30,7 +30,8 @@ from workbench.errors import UserError
 from workbench.fileio import write_text_atomic
 from workbench.parallel import default_workers, imap_ordered
 from workbench.pose.angles import R_FACING_CAMERA, rotation_angle_deg, rotation_from_euler
-from workbench.pose.estimate import PoseEstimate, estimate_pose, failed_pose, pose_from_rt
+from workbench.pose.estimate import PoseEstimate
+from workbench.pose.image import pose_from_image, whole_marker_refiner
 from workbench.sessions.results import (RESULT_COLUMNS, empty_row, read_results_csv, results_frame,
                                         write_results_csv)
 from workbench.sessions.session import Session, check_frame_size, load_session
@@ -82,75 +83,14 @@ class RunResult:
 
 
 # ---- per frame (runs in the workers) ---------------------------------------------------
-def whole_marker_refiner(mode: str):
-    """``refine_pose_to_image`` from :mod:`workbench.pose.marker_refine`, or None.
-
-    ``mode``: "off" never, "auto" when the module provides it, "on" required.
-    """
-    if mode == "off":
-        return None
-    try:
-        from workbench.pose import marker_refine
-        fn = getattr(marker_refine, "refine_pose_to_image", None)
-    except ImportError:
-        fn = None
-    if fn is None and mode == "on":
-        raise UserError('session.toml: [pose] refine = "on" but workbench.pose.marker_refine provides no '
-                        'refine_pose_to_image; set refine = "auto" or "off"')
-    return fn
-
-
-def refine_outcome(info) -> tuple[bool, np.ndarray | None]:
-    """``(converged, cov6 or None)`` from the refiner's info (a RefineInfo or a dict)."""
-    if info is None:
-        return True, None
-    if isinstance(info, dict):
-        ok, cov = info.get("ok", info.get("converged", True)), info.get("cov6", info.get("covariance"))
-    else:
-        ok, cov = getattr(info, "converged", True), getattr(info, "covariance", None)
-    if cov is not None:
-        cov = np.asarray(cov, float)
-        if cov.shape != (6, 6) or not np.all(np.isfinite(cov)):
-            cov = None
-    return bool(ok), cov
-
-
-def _detector():
-    try:
-        from workbench.caltag.detect import detect
-    except ImportError as exc:
-        raise UserError(f"the CALTag detector is not available ({exc}); update workbench")
-    return detect
-
-
 def process_frame(job: FrameJob) -> FrameResult:
     """Detect the marker in one frame and estimate its pose (optionally whole-marker refined)."""
     from workbench.sessions.frames import read_image
 
     image = job.image if job.image is not None else read_image(Path(job.path))
     check_frame_size(image, job.camera, job.name, job.camera_path)
-    det = _detector()(image, job.layout)
-    n_ids = len(getattr(det, "ids", []) or [])
-    if not det.ok or len(det.image_px) < 4:
-        return FrameResult(job.index, failed_pose("no marker found", len(det.image_px)), n_ids, False)
-    rows, cols = np.asarray(det.rows, int), np.asarray(det.cols, int)
-    board = job.layout.point_mm(rows, cols)
-    img = np.asarray(det.image_px, float).reshape(-1, 2)
-    centre = job.layout.centre_mm()
-    pose = estimate_pose(board, img, job.camera, robust=job.robust, R_ref=job.R_ref, centre_mm=centre)
-    refined = False
-    refine = whole_marker_refiner(job.refine)
-    if pose.ok and refine is not None:
-        R2, t2, info = refine(image, job.layout, job.camera, pose.R, pose.t_mm)
-        ok, cov6 = refine_outcome(info)
-        if ok and np.all(np.isfinite(R2)) and np.all(np.isfinite(t2)):
-            better = pose_from_rt(R2, t2, board, img, job.camera, R_ref=job.R_ref, centre_mm=centre,
-                                  cov6=cov6)
-            better.ambiguous, better.alt_rms_px = pose.ambiguous, pose.alt_rms_px
-            if cov6 is None:
-                better.sigma = pose.sigma  # corner-based sigma still bounds the refined pose
-            pose, refined = better, True
-    return FrameResult(job.index, pose, n_ids, refined, rows, cols, img)
+    res = pose_from_image(image, job.layout, job.camera, robust=job.robust, refine=job.refine, R_ref=job.R_ref)
+    return FrameResult(job.index, res.pose, res.n_ids, res.refined, res.rows, res.cols, res.image_px)
 
 
 # ---- rows ----------------------------------------------------------------------------

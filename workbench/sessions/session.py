@@ -65,3 +65,28 @@ def check_frame_size(image, camera: CameraModel, name: str, camera_path) -> None
     if (w, h) != camera.size:
         raise UserError(f"{name}: image is {w} x {h} px but {camera_path} is for {camera.width} x "
                         f"{camera.height}; use the camera file calibrated for these frames")
+
+
+def new_session(folder: str | Path, camera_file: str | Path, marker_file: str | Path, *, images: str = "",
+                video: str = "", force: bool = False, **meta) -> Path:
+    """Create a session folder: validated copies of the camera (``camera.yaml``) and the marker
+    layout (``marker.json``; a ``.mat`` pattern is converted) and a ``session.toml``.
+
+    ``meta``: name, site, machine, operator, notes, frame_rate_hz, reference_frame.
+    Refuses to replace an existing ``session.toml`` unless ``force``.
+    """
+    from workbench.camera import save_camera
+    from workbench.caltag.layout import save_layout
+    from workbench.fileio import check_overwrite
+    from workbench.sessions.config import SESSION_FILE, new_session_config, save_session_config
+
+    folder = Path(folder)
+    check_overwrite(folder / SESSION_FILE, force)
+    camera = load_camera(camera_file)
+    layout = load_marker(marker_file)
+    folder.mkdir(parents=True, exist_ok=True)
+    save_camera(camera, folder / "camera.yaml", force=True)
+    save_layout(layout, folder / "marker.json", force=True)
+    cfg = new_session_config(folder, images=images, video=video,
+                             **{k: v for k, v in meta.items() if v is not None})
+    return save_session_config(cfg, force=force)

@@ -1,0 +1,126 @@
+"""Pose from one image: CALTag detection, corner pose, optional whole-marker refinement.
+
+Used by the run loop (one call per frame, in a worker) and by ``workbench pose``.
+The whole-marker step is :func:`workbench.pose.marker_refine.refine_pose_to_image`
+(``image, layout, camera, R, t -> (R, t, info)``) when that module provides it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from workbench.camera import CameraModel
+from workbench.caltag.layout import Layout
+from workbench.errors import UserError
+from workbench.pose.estimate import PoseEstimate, estimate_pose, failed_pose, pose_from_rt
+
+REFINE_MODES = ("auto", "on", "off")
+
+
+@dataclass
+class ImagePose:
+    """Pose of one image plus what the detector found (rows, cols, image_px of the points used)."""
+
+    pose: PoseEstimate
+    n_ids: int = 0
+    refined: bool = False
+    rows: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    cols: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    image_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+def whole_marker_refiner(mode: str = "auto"):
+    """``refine_pose_to_image`` of :mod:`workbench.pose.marker_refine`, or None.
+
+    ``mode``: "off" never, "auto" when the module provides it, "on" required (UserError if not).
+    """
+    if mode not in REFINE_MODES:
+        raise UserError(f"refine must be one of {', '.join(REFINE_MODES)} (got {mode!r})")
+    if mode == "off":
+        return None
+    try:
+        from workbench.pose import marker_refine
+        fn = getattr(marker_refine, "refine_pose_to_image", None)
+    except ImportError:
+        fn = None
+    if fn is None and mode == "on":
+        raise UserError('whole-marker refinement requested (refine = "on") but workbench.pose.marker_refine '
+                        'provides no refine_pose_to_image; use refine "auto" or "off"')
+    return fn
+
+
+def refine_outcome(info) -> tuple[bool, np.ndarray | None]:
+    """``(converged, cov6 or None)`` from a refiner's info (a RefineInfo-like object or a dict)."""
+    if info is None:
+        return True, None
+    if isinstance(info, dict):
+        ok, cov = info.get("ok", info.get("converged", True)), info.get("cov6", info.get("covariance"))
+    else:
+        ok, cov = getattr(info, "converged", True), getattr(info, "covariance", None)
+    if cov is not None:
+        cov = np.asarray(cov, float)
+        if cov.shape != (6, 6) or not np.all(np.isfinite(cov)):
+            cov = None
+    return bool(ok), cov
+
+
+def detector():
+    """The CALTag detector function ``detect(image, layout)``."""
+    try:
+        from workbench.caltag.detect import detect
+    except ImportError as exc:
+        raise UserError(f"the CALTag detector is not available ({exc}); update workbench")
+    return detect
+
+
+def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, robust: bool = False,
+                    refine: str = "auto", R_ref=None) -> ImagePose:
+    """Detect ``layout`` in ``image`` (grey, camera-sized) and estimate its pose.
+
+    Depth and centre refer to the layout's grid centre. With a refiner available (see
+    :func:`whole_marker_refiner`) the corner pose is refined against the whole marker; its
+    covariance replaces the corner one when the refiner reports one. A frame without a
+    marker gives ``pose.ok = False`` with the reason, not an exception.
+    """
+    det = detector()(image, layout)
+    ids = getattr(det, "ids", None)
+    n_ids = 0 if ids is None else len(ids)
+    n = 0 if det.image_px is None else len(det.image_px)
+    if not det.ok or n < 4:
+        return ImagePose(failed_pose("no marker found" if not det.ok else f"only {n} points found", n), n_ids)
+    rows, cols = np.asarray(det.rows, int), np.asarray(det.cols, int)
+    board = layout.point_mm(rows, cols)
+    img = np.asarray(det.image_px, float).reshape(-1, 2)
+    centre = layout.centre_mm()
+    pose = estimate_pose(board, img, camera, robust=robust, R_ref=R_ref, centre_mm=centre)
+    refined = False
+    fn = whole_marker_refiner(refine)
+    if pose.ok and fn is not None:
+        R2, t2, info = fn(image, layout, camera, pose.R, pose.t_mm)
+        ok, cov6 = refine_outcome(info)
+        if ok and np.all(np.isfinite(R2)) and np.all(np.isfinite(t2)):
+            better = pose_from_rt(R2, t2, board, img, camera, R_ref=R_ref, centre_mm=centre, cov6=cov6)
+            better.ambiguous, better.alt_rms_px = pose.ambiguous, pose.alt_rms_px
+            if cov6 is None:
+                better.sigma = pose.sigma  # no refiner covariance: keep the corner-based sigma
+            pose, refined = better, True
+    return ImagePose(pose, n_ids, refined, rows, cols, img)
+
+
+def pose_from_image_file(path, layout: Layout, camera: CameraModel, **kwargs) -> ImagePose:
+    """:func:`pose_from_image` of an image file, read as greyscale and checked against the camera size."""
+    from pathlib import Path
+
+    import cv2
+
+    path = Path(path)
+    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) if path.is_file() else None
+    if image is None:
+        raise UserError(f"{path}: {'not a readable image' if path.is_file() else 'no such file'}")
+    h, w = image.shape[:2]
+    if (w, h) != camera.size:
+        raise UserError(f"{path}: image is {w} x {h} px but the camera is {camera.width} x {camera.height}; "
+                        "pass the camera file calibrated for it")
+    return pose_from_image(image, layout, camera, **kwargs)

@@ -1,0 +1,91 @@
+"""Record frames into a session folder through ``cv2.VideoCapture`` (camera, stream or video file).
+
+Frames go to ``SESSION/frames/NNNNN.png`` (lossless, greyscale as read), their timestamps to
+``SESSION/frames/timestamps.csv`` (``image,timestamp_s``): for a video file its own position
+(``CAP_PROP_POS_MSEC``), for a live camera or stream seconds since the first frame. A session
+folder without ``session.toml`` gets one (images ``frames/*.png``).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from pathlib import Path
+from typing import Callable
+
+import cv2
+
+from workbench.errors import UserError
+from workbench.fileio import atomic_output, write_text_atomic
+from workbench.sessions.config import SESSION_FILE, new_session_config, save_session_config
+from workbench.sessions.frames import TIMESTAMPS_FILE
+
+
+def open_source(source: str):
+    """``cv2.VideoCapture`` of a camera index ("0"), a URL or a video file; UserError if it fails."""
+    src = int(source) if str(source).isdigit() else str(source)
+    if isinstance(src, str) and "://" not in src and not Path(src).is_file():
+        raise UserError(f"{src}: no such video file; pass a camera index (0), a stream URL or a video path")
+    cap = cv2.VideoCapture(src)
+    if not cap.isOpened():
+        raise UserError(f"{source}: OpenCV cannot open this source; check the camera index, URL or video codec")
+    return cap, isinstance(src, str) and "://" not in src
+
+
+def capture(source: str, out: str | Path, *, every: int = 1, count: int | None = None,
+            force: bool = False, progress: Callable[[int, int], None] | None = None,
+            cancel: threading.Event | None = None, camera: str = "camera.yaml",
+            marker: str = "marker.json") -> int:
+    """Save every ``every``-th frame of ``source`` (up to ``count``) into ``out``; returns frames saved.
+
+    Stops at the end of a video, after ``count`` frames, or when ``cancel`` is set.
+    Refuses to add to a folder that already holds captured frames unless ``force``.
+    """
+    out = Path(out)
+    if every < 1 or (count is not None and count < 1):
+        raise UserError("--every and --count must be whole numbers >= 1")
+    frames_dir = out / "frames"
+    if frames_dir.is_dir() and any(frames_dir.glob("*.png")):
+        if not force:
+            raise UserError(f"{frames_dir} already holds frames; pass --force to replace them")
+        for old in frames_dir.glob("*.png"):
+            old.unlink()
+    cap, is_file = open_source(source)
+    fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0) if is_file else 0.0
+    n_avail = -(-int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0) // every) if is_file else 0
+    total = min(n_avail, count) if (n_avail and count) else (n_avail or count or 0)
+    frames_dir.mkdir(parents=True, exist_ok=True)
+    stamps, i, t0 = [], 0, None
+    try:
+        while count is None or len(stamps) < count:
+            if cancel is not None and cancel.is_set():
+                break
+            ok, frame = cap.read()
+            if not ok:
+                break
+            now = time.monotonic()
+            t0 = now if t0 is None else t0
+            if i % every == 0:
+                ts = cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0 if is_file else now - t0
+                name = f"{len(stamps):05d}.png"
+                with atomic_output(frames_dir / name, force=True) as tmp:
+                    cv2.imwrite(str(tmp), frame)
+                stamps.append((name, ts))
+                if progress:
+                    progress(len(stamps), max(total, len(stamps)))
+            i += 1
+    finally:
+        cap.release()
+        if stamps:
+            text = "image,timestamp_s\n" + "".join(f"{n},{t:.6f}\n" for n, t in stamps)
+            write_text_atomic(frames_dir / TIMESTAMPS_FILE, text, force=True)
+    if not stamps:
+        raise UserError(f"{source}: no frames could be read")
+    if not (out / SESSION_FILE).exists():
+        cfg = new_session_config(out, camera=camera, marker=marker, images="frames/*.png",
+                                 notes=f"captured from {source}, every {every} frame(s)")
+        if fps > 0 and math.isfinite(fps):
+            cfg.frame_rate_hz = fps / every
+        save_session_config(cfg)
+    return len(stamps)
