@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from workbench.fileio import check_overwrite
 from workbench.printing.fit import DEFAULT_MIN_PX_PER_DOT, Candidate, FitResult, fit_candidates, recommended_layout
 from workbench.printing.pages import PAGE_SIZES_MM, PagePlan, parse_page, plan_pages
 from workbench.printing.pdf import marker_paths, render_marker_pdf, write_marker, write_marker_pdf
@@ -43,6 +44,20 @@ class DefaultMarker:
         """The default :class:`workbench.caltag.layout.Layout` (code-set defaults, offset 0)."""
         from workbench.caltag.layout import create_layout
         return create_layout(self.rows, self.cols, self.square_mm, kind=self.kind)
+
+    def write(self, out_dir: str | Path, *, force: bool = False, date: str | None = None) -> dict[str, Path]:
+        """Write the default's layout JSON, A3 PDF and tiled A4 PDF into ``out_dir``.
+
+        Returns ``{"layout": ..., "pdf": ..., "pdf_a4": ...}`` paths. This is how
+        ``markers/`` was made and what ``workbench demo`` calls.
+        """
+        out_dir = Path(out_dir)
+        layout = self.layout()
+        pdf_a4 = out_dir / f"{self.name}-a4.pdf"
+        check_overwrite(pdf_a4, force)
+        pdf, json_path, _ = write_marker(layout, out_dir / self.name, self.page, force=force, date=date)
+        write_marker_pdf(layout, pdf_a4, "a4", force=force, date=date, name=json_path.name)
+        return {"layout": json_path, "pdf": pdf, "pdf_a4": pdf_a4}
 
 
 DEFAULT_MARKER = DefaultMarker()

@@ -111,13 +111,15 @@ def _plan_for(layout: Layout, page_mm: tuple[float, float], landscape: bool, ove
     if nx == ny == 1:  # centre the single sheet's box in the content area
         off = (ax0 + (aw - (bx1 - bx0)) / 2 - bx0, ay0 + (ah - (by1 - by0)) / 2 - by0)
         tiles.append(Tile(0, 0, 0, (bx0, by0, bx1, by1), off))
-    else:
+    else:  # equal tiles, each centred on its sheet
+        tw = (bx1 - bx0 + (nx - 1) * overlap) / nx
+        th = (by1 - by0 + (ny - 1) * overlap) / ny
         for row in range(ny):
             for col in range(nx):
-                x0 = bx0 + col * (aw - overlap)
-                y1 = by1 - row * (ah - overlap)  # rows from the top, as the sheets are laid out
-                rect = (x0, max(y1 - ah, by0), min(x0 + aw, bx1), y1)
-                tiles.append(Tile(len(tiles), row, col, rect, (ax0 - x0, ay1 - y1)))
+                x0 = bx0 + col * (tw - overlap)
+                y1 = by1 - row * (th - overlap)  # rows from the top, as the sheets are laid out
+                off = (ax0 + (aw - tw) / 2 - x0, ay0 + (ah - th) / 2 - (y1 - th))
+                tiles.append(Tile(len(tiles), row, col, (x0, y1 - th, x0 + tw, y1), off))
     return PagePlan(page_mm, landscape, nx, ny, overlap if len(tiles) > 1 else 0.0, tuple(tiles))
 
 
