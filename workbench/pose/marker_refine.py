@@ -1,0 +1,465 @@
+"""Whole-marker pose refinement: align the known CALTag pattern to the image.
+
+After EPnP + LM on the saddle points (:mod:`workbench.pose.estimate`), the pose is refined
+against every square edge and code dot of the marker by a robust Gauss-Newton
+(iteratively re-weighted, Huber) on pixel intensities. The model of the grey value at
+pixel ``u`` is
+
+    I(u) = a(u) + b(u) * P_sigma(X(u))
+
+* ``X(u)``: board point (mm) seen through pixel ``u``: the undistorted ray of ``u``
+  (through the camera's OpenCV distortion model) meets the board plane z = 0 under the
+  pose ``X_cam = R X_board + t``; exact for any distortion.
+* ``P_sigma``: the layout's pattern (:func:`workbench.caltag.raster.pattern_intensity`,
+  0 = ink, 1 = paper) blurred by a Gaussian of ``sigma`` image px (optics + pixel area),
+  pulled back to the board with the local scale of the projection. Checker layouts are
+  unions of dot-sized squares, so the blurred pattern is a sum of products of ``erf``
+  (exact for straight edges; at corners only the board-axis variances are kept).
+* ``a, b``: black level and contrast, each affine across the marker (illumination).
+
+Unknowns: the pose (rvec [rad], t [mm], OpenCV's parametrisation), ``a, b`` per frame and
+``sigma`` per frame. Samples are the pixels within a few sigma of an edge of the projected
+pattern. Convergence is coarse to fine: the image and the model are both blurred by an
+extra ``schedule_px`` (default 2, 0.8, 0 px) so the start may be a few px off.
+
+:func:`refine_poses_jointly` solves one pose common to several frames of a static
+configuration (photometry and blur per frame) through the Schur complement of the
+normal equations. The covariance of (rvec, t) is ``s^2 (J^T W J)^-1`` of the pose block,
+scaled by :data:`NOISE_INFLATION` for the spatial correlation of real image noise
+(JPEG blocks, demosaicing) that the per-pixel model does not know about.
+Rotated (kind 2) layouts are not supported yet: the pose is returned unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import cv2
+import numpy as np
+from scipy.special import ndtr
+
+from workbench.camera import CameraModel
+from workbench.caltag.layout import Layout
+from workbench.caltag.raster import pattern_intensity
+from workbench.errors import UserError
+
+#: Factor on the formal standard deviations of the pose (see docs/refinement.md: measured
+#: on JPEG-90 renders, the spread of the errors over the formal sigma).
+NOISE_INFLATION = 2.0
+_SQRT_2PI = np.sqrt(2 * np.pi)
+_TABLE_MARGIN_CELLS = 8
+_MIN_SAMPLES = 200
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """Settings of :func:`refine_pose_to_image` (px are image pixels)."""
+
+    schedule_px: tuple[float, ...] = (2.0, 0.8, 0.0)  # extra blur of image and model per stage
+    iterations: tuple[int, ...] = (4, 4, 12)           # max Gauss-Newton iterations per stage
+    blur_px: float = 0.8           # start value of the image blur sigma (optics + pixel area)
+    fix_blur: bool = False         # keep blur_px instead of estimating it
+    photometric: str = "affine"    # "affine" (a, b vary linearly across the marker) or "constant"
+    band_sigmas: float = 3.0       # samples within this many (stage) sigma of an edge
+    margin_px: float = 3.0         # samples up to this far outside the printed extent
+    huber: float = 2.0             # Huber threshold in robust (MAD) sigmas of the residual
+    max_samples: int = 40000       # per frame; a fixed random subset beyond that
+    tol_px: float = 2e-4           # converged when no marker corner moves more than this
+
+
+@dataclass
+class RefineInfo:
+    """Outcome of a refinement. ``rms_residual`` is in the image's grey units divided by its
+    full scale (255 for uint8, 65535 for uint16, 1 for float); ``covariance`` is 6 x 6 over
+    (rvec [rad], t [mm]) or None; ``blur_px`` the estimated blur sigma per frame."""
+
+    converged: bool
+    iterations: int
+    rms_residual: float
+    n_samples: int
+    blur_px: list[float] = field(default_factory=list)
+    contrast: list[float] = field(default_factory=list)
+    covariance: np.ndarray | None = None
+    message: str = ""
+
+    def sigma_rotation_deg(self) -> float:
+        """1-sigma of the rotation (RMS over the three rotation-vector axes), degrees."""
+        if self.covariance is None:
+            return float("nan")
+        return float(np.degrees(np.sqrt(np.trace(self.covariance[:3, :3]) / 3)))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["covariance"] = None if self.covariance is None else np.asarray(self.covariance).tolist()
+        return d
+
+
+# ---- the pattern as a table of dot cells ----------------------------------------------
+@dataclass(frozen=True)
+class _Cells:
+    table: np.ndarray   # (ny, nx) float, 1 = paper; row 0 at the lowest y
+    x0_mm: float        # board x of the left edge of column 0
+    y0_mm: float
+    dot_mm: float
+
+
+def _cell_table(layout: Layout) -> _Cells:
+    """The checker pattern sampled at dot-cell centres; every edge lies on the dot grid."""
+    dot = layout.dot_mm
+    ex0, ey0, ex1, ey1 = layout.extent_mm()
+    m = _TABLE_MARGIN_CELLS
+    nx = int(round((ex1 - ex0) / dot)) + 2 * m
+    ny = int(round((ey1 - ey0) / dot)) + 2 * m
+    x0, y0 = ex0 - m * dot, ey0 - m * dot
+    xc = x0 + (np.arange(nx) + 0.5) * dot
+    yc = y0 + (np.arange(ny) + 0.5) * dot
+    table = pattern_intensity(layout, xc[None, :], yc[:, None]).astype(float)
+    return _Cells(table, x0, y0, dot)
+
+
+def _blurred_pattern(cells: _Cells, X: np.ndarray, sx: np.ndarray, sy: np.ndarray, nwin: int):
+    """Pattern blurred by axis-aligned Gaussians (sx, sy mm per sample) at board points X (N, 2).
+
+    Returns P and its derivatives d/dx, d/dy (per mm) and d/dsx, d/dsy (per mm).
+    """
+    d = cells.dot_mm
+    xd, yd = (X[:, 0] - cells.x0_mm) / d, (X[:, 1] - cells.y0_mm) / d
+    sxd, syd = sx / d, sy / d
+    wx, dwx, swx, jx = _weights_1d(xd, sxd, nwin)
+    wy, dwy, swy, jy = _weights_1d(yd, syd, nwin)
+    ny, nx = cells.table.shape
+    k = np.arange(nwin)
+    iy = np.clip(jy[:, None] + k, 0, ny - 1)
+    ix = np.clip(jx[:, None] + k, 0, nx - 1)
+    W = cells.table[iy[:, :, None], ix[:, None, :]]          # (N, nwin_y, nwin_x)
+    Wx = np.einsum("nij,nj->ni", W, wx)
+    P = np.einsum("ni,ni->n", wy, Wx)
+    Px = np.einsum("ni,nij,nj->n", wy, W, dwx) / d
+    Py = np.einsum("ni,ni->n", dwy, Wx) / d
+    Psx = np.einsum("ni,nij,nj->n", wy, W, swx) / d
+    Psy = np.einsum("ni,ni->n", swy, Wx) / d
+    return P, Px, Py, Psx, Psy
+
+
+def _weights_1d(xd: np.ndarray, sd: np.ndarray, nwin: int):
+    """Gaussian mass of each of ``nwin`` unit cells starting at ``j0``; the outer cells are
+    open-ended so the weights sum to one. Also d/dxd and d/dsd of the weights."""
+    j0 = np.floor(xd).astype(int) - (nwin - 1) // 2
+    z = (j0[:, None] + np.arange(nwin + 1) - xd[:, None]) / sd[:, None]
+    z[:, 0], z[:, -1] = -np.inf, np.inf
+    cdf = ndtr(z)
+    pdf = np.exp(-0.5 * np.square(np.where(np.isfinite(z), z, 0.0))) / _SQRT_2PI
+    pdf[:, 0] = pdf[:, -1] = 0.0
+    zpdf = np.where(np.isfinite(z), z, 0.0) * pdf
+    w = np.diff(cdf, axis=1)
+    dw = -np.diff(pdf, axis=1) / sd[:, None]
+    sw = -np.diff(zpdf, axis=1) / sd[:, None]
+    return w, dw, sw, j0
+
+
+# ---- geometry: pixels -> board points and their pose derivatives ------------------------
+def _board_points(rays: np.ndarray, R: np.ndarray, t: np.ndarray):
+    """Board points (N, 2) mm where the rays (N, 3; z = 1) meet the board, and the homogeneous
+    coordinates (N, 3) and inverse homography they came from."""
+    H = np.column_stack([R[:, 0], R[:, 1], t])
+    Hinv = np.linalg.inv(H)
+    Xh = rays @ Hinv.T
+    return Xh[:, :2] / Xh[:, 2:3], Xh, Hinv
+
+
+def _pose_derivatives(Xh: np.ndarray, Hinv: np.ndarray, rvec: np.ndarray) -> np.ndarray:
+    """d X_board / d (rvec, t) at fixed pixels, (N, 2, 6) mm per (rad, mm)."""
+    _, jac = cv2.Rodrigues(rvec)   # (3, 9): row k = d R.ravel() / d rvec_k
+    Q = np.zeros((6, 3, 3))
+    for k in range(3):
+        dR = jac[k].reshape(3, 3)
+        Q[k][:, 0], Q[k][:, 1] = dR[:, 0], dR[:, 1]
+        Q[3 + k][k, 2] = 1.0
+    Q = -np.einsum("ij,kjl->kil", Hinv, Q)
+    dXh = np.einsum("kij,nj->nki", Q, Xh)                  # (N, 6, 3)
+    w = Xh[:, 2][:, None]
+    X = Xh[:, :2] / Xh[:, 2:3]
+    dX = (dXh[:, :, :2] - X[:, None, :] * dXh[:, :, 2:3]) / w[:, :, None]
+    return np.transpose(dX, (0, 2, 1))
+
+
+def _board_scale(Xh: np.ndarray, Hinv: np.ndarray, camera: CameraModel):
+    """Board mm per image px along board x and y for an isotropic image blur: rows of the
+    2 x 2 map d X / d u (distortion neglected in this scale only)."""
+    w = Xh[:, 2:3]
+    X = Xh[:, :2] / w
+    A = np.empty((len(Xh), 2, 2))
+    for j, f in enumerate((camera.fx, camera.fy)):
+        A[:, :, j] = (Hinv[:2, j][None, :] - X * Hinv[2, j]) / w / f
+    return np.sqrt(A[:, 0, 0] ** 2 + A[:, 0, 1] ** 2), np.sqrt(A[:, 1, 0] ** 2 + A[:, 1, 1] ** 2)
+
+
+# ---- one frame ---------------------------------------------------------------------------
+@dataclass
+class _Frame:
+    image: np.ndarray      # float ROI, 0..1
+    origin: tuple          # (x, y) of ROI pixel (0, 0) in the full image
+    pix: np.ndarray        # (M, 2) candidate pixels, full-image coordinates
+    rays: np.ndarray       # (M, 3) undistorted normalised rays
+    basis: np.ndarray      # (M, nb) photometric basis
+    blur_px: float
+    coef: np.ndarray | None = None   # photometric coefficients (a..., b...)
+    sel: np.ndarray | None = None    # indices of the stage's samples into the candidates
+    values: np.ndarray | None = None
+
+
+def _as_grey(image, camera: CameraModel) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] in (3, 4):
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+    if img.ndim != 2:
+        raise UserError(f"image must be a grey or BGR frame (got shape {img.shape})")
+    if img.shape != (camera.height, camera.width):
+        raise UserError(f"image is {img.shape[1]} x {img.shape[0]} px but the camera model is "
+                        f"{camera.width} x {camera.height}; use the camera file of this camera")
+    if img.dtype == np.uint8:
+        return img.astype(np.float32) / 255.0
+    if img.dtype == np.uint16:
+        return img.astype(np.float32) / 65535.0
+    return img.astype(np.float32)
+
+
+def _extent_corners(layout: Layout, grow_mm: float = 0.0) -> np.ndarray:
+    x0, y0, x1, y1 = layout.extent_mm()
+    g = grow_mm
+    return np.array([[x0 - g, y0 - g, 0], [x1 + g, y0 - g, 0], [x1 + g, y1 + g, 0], [x0 - g, y1 + g, 0]])
+
+
+def _setup_frame(image, layout: Layout, camera: CameraModel, R, t, opts: RefineOptions) -> _Frame | None:
+    grey = _as_grey(image, camera)
+    centre = np.array([*layout.centre_mm(), 0.0])
+    depth = float((R @ centre + t)[2])
+    mm_per_px = depth / camera.fx
+    corners = camera.project(_extent_corners(layout, opts.margin_px * mm_per_px), R, t)
+    pad = int(np.ceil(4 * max(opts.schedule_px + (0.0,)) + 2))
+    lo = np.floor(corners.min(axis=0)).astype(int) - pad
+    hi = np.ceil(corners.max(axis=0)).astype(int) + pad
+    lo = np.maximum(lo, 0)
+    hi = np.minimum(hi, [camera.width - 1, camera.height - 1])
+    if np.any(hi - lo < 8):
+        return None
+    roi = grey[lo[1]:hi[1] + 1, lo[0]:hi[0] + 1]
+    yy, xx = np.mgrid[lo[1]:hi[1] + 1, lo[0]:hi[0] + 1]
+    pix = np.column_stack([xx.ravel(), yy.ravel()]).astype(float)
+    rays = np.column_stack([camera.normalize(pix), np.ones(len(pix))])
+    X, _, _ = _board_points(rays, R, t)
+    ex0, ey0, ex1, ey1 = layout.extent_mm()
+    g = opts.margin_px * mm_per_px
+    inside = (X[:, 0] > ex0 - g) & (X[:, 0] < ex1 + g) & (X[:, 1] > ey0 - g) & (X[:, 1] < ey1 + g)
+    pix, rays = pix[inside], rays[inside]
+    if opts.photometric == "affine":
+        c, half = (lo + hi) / 2.0, np.maximum((hi - lo) / 2.0, 1.0)
+        basis = np.column_stack([np.ones(len(pix)), (pix - c) / half])
+    else:
+        basis = np.ones((len(pix), 1))
+    return _Frame(roi, (int(lo[0]), int(lo[1])), pix, rays, basis, float(opts.blur_px))
+
+
+def _model(frame: _Frame, cells: _Cells, camera: CameraModel, R, t, rvec, extra_px: float,
+           idx: np.ndarray | None, need_jac: bool = True):
+    """Pattern value and derivatives at the frame's samples ``idx`` (all candidates if None)."""
+    rays = frame.rays if idx is None else frame.rays[idx]
+    X, Xh, Hinv = _board_points(rays, R, t)
+    kx, ky = _board_scale(Xh, Hinv, camera)
+    s_tot = np.hypot(frame.blur_px, extra_px)
+    sx, sy = s_tot * kx, s_tot * ky
+    nwin = int(np.ceil(8 * max(sx.max(), sy.max()) / cells.dot_mm)) + 2
+    P, Px, Py, Psx, Psy = _blurred_pattern(cells, X, sx, sy, nwin)
+    if not need_jac:
+        return P, None, None, (Px, Py, kx, ky)
+    dX = _pose_derivatives(Xh, Hinv, rvec)
+    J_pose = Px[:, None] * dX[:, 0, :] + Py[:, None] * dX[:, 1, :]
+    # d/d log(blur): the blur enters s_tot = hypot(blur, extra).
+    ds = frame.blur_px ** 2 / s_tot
+    J_blur = (Psx * kx + Psy * ky) * ds
+    return P, J_pose, J_blur, (Px, Py, kx, ky)
+
+
+def _select(frame: _Frame, cells, camera, R, t, rvec, extra_px, opts: RefineOptions) -> None:
+    """Samples of a stage: candidates within ``band_sigmas`` of an edge of the model."""
+    s_sel = max(np.hypot(frame.blur_px, extra_px), 0.7)
+    P, _, _, (Px, Py, kx, ky) = _model(frame, cells, camera, R, t, rvec, extra_px, None, need_jac=False)
+    grad_px = np.hypot(Px * kx, Py * ky)
+    # A unit step blurred by s has gradient phi(d/s)/s; keep d < band_sigmas * s.
+    thr = np.exp(-0.5 * opts.band_sigmas ** 2) / (_SQRT_2PI * s_sel)
+    sel = np.flatnonzero(grad_px > thr)
+    if len(sel) > opts.max_samples:
+        sel = np.sort(np.random.default_rng(0).choice(sel, opts.max_samples, replace=False))
+    frame.sel = sel
+    img = frame.image if extra_px <= 0 else cv2.GaussianBlur(frame.image, (0, 0), extra_px,
+                                                             borderType=cv2.BORDER_REPLICATE)
+    p = frame.pix[sel].astype(int)
+    frame.values = img[p[:, 1] - frame.origin[1], p[:, 0] - frame.origin[0]].astype(float)
+    if frame.coef is None:
+        B = frame.basis[sel]
+        A = np.column_stack([B, B * P[sel][:, None]])
+        frame.coef = np.linalg.lstsq(A, frame.values, rcond=None)[0]
+
+
+def _frame_normal(frame: _Frame, cells, camera, R, t, rvec, extra_px, fit_blur, huber):
+    """Normal-equation blocks of one frame: pose-pose, pose-nuisance, nuisance-nuisance."""
+    P, J_pose, J_blur, _ = _model(frame, cells, camera, R, t, rvec, extra_px, frame.sel)
+    B = frame.basis[frame.sel]
+    nb = B.shape[1]
+    a, b = B @ frame.coef[:nb], B @ frame.coef[nb:]
+    r = frame.values - (a + b * P)
+    Jn = [B, B * P[:, None]]
+    if fit_blur:
+        Jn.append((b * J_blur)[:, None])
+    Jn = np.column_stack(Jn)
+    Jp = b[:, None] * J_pose
+    w, scale = _huber_weights(r, huber)
+    Wp, Wn = Jp * w[:, None], Jn * w[:, None]
+    return dict(App=Jp.T @ Wp, Apn=Wp.T @ Jn, Ann=Jn.T @ Wn, gp=Wp.T @ r, gn=Wn.T @ r,
+                cost=float(np.sum(w * r * r)), ssr=float(np.sum(w * r * r)), wsum=float(w.sum()),
+                n=len(r), rms=float(np.sqrt(np.mean(r * r))), scale=scale, b=float(np.mean(b)))
+
+
+def _huber_weights(r: np.ndarray, k: float):
+    scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) + 1e-9
+    a = np.abs(r) / (k * scale)
+    return np.where(a <= 1, 1.0, 1.0 / np.maximum(a, 1e-12)), scale
+
+
+def _robust_cost(frame, cells, camera, R, t, rvec, extra_px, coef, blur, k, scale) -> float:
+    old = frame.coef, frame.blur_px
+    frame.coef, frame.blur_px = coef, blur
+    P, _, _, _ = _model(frame, cells, camera, R, t, rvec, extra_px, frame.sel, need_jac=False)
+    frame.coef, frame.blur_px = old
+    B = frame.basis[frame.sel]
+    nb = B.shape[1]
+    r = frame.values - (B @ coef[:nb] + (B @ coef[nb:]) * P)
+    a = np.abs(r) / (k * scale)
+    rho = np.where(a <= 1, r * r, k * scale * (2 * np.abs(r) - k * scale))
+    return float(np.sum(rho))
+
+
+# ---- the solver --------------------------------------------------------------------------
+def _solve(frames, layout, camera, R, t, opts: RefineOptions):
+    """Robust Gauss-Newton over one pose shared by ``frames``; returns (R, t, info)."""
+    cells = _cell_table(layout)
+    rvec = cv2.Rodrigues(np.asarray(R, float))[0].ravel()
+    t = np.asarray(t, float).ravel().copy()
+    corners3 = _extent_corners(layout)
+    total_it, converged, S_inv, blocks = 0, False, None, []
+    for stage, (extra, n_it) in enumerate(zip(opts.schedule_px, opts.iterations)):
+        final = stage == len(opts.schedule_px) - 1
+        fit_blur = final and not opts.fix_blur
+        Rm = cv2.Rodrigues(rvec)[0]
+        for f in frames:
+            _select(f, cells, camera, Rm, t, rvec, extra, opts)
+        if min(len(f.sel) for f in frames) < _MIN_SAMPLES:
+            return None, f"fewer than {_MIN_SAMPLES} edge samples: marker too small or out of view"
+        converged = False
+        for _ in range(n_it):
+            Rm = cv2.Rodrigues(rvec)[0]
+            blocks = [_frame_normal(f, cells, camera, Rm, t, rvec, extra, fit_blur, opts.huber)
+                      for f in frames]
+            dp, dn, S_inv = _schur_step(blocks)
+            total_it += 1
+            step = 1.0
+            cost0 = sum(_robust_cost(f, cells, camera, Rm, t, rvec, extra, f.coef, f.blur_px,
+                                     opts.huber, bl["scale"]) for f, bl in zip(frames, blocks))
+            for _try in range(6):
+                rv1, t1 = rvec + step * dp[:3], t + step * dp[3:]
+                R1 = cv2.Rodrigues(rv1)[0]
+                trial = [_nuisance_update(f, step * d, fit_blur) for f, d in zip(frames, dn)]
+                cost1 = sum(_robust_cost(f, cells, camera, R1, t1, rv1, extra, c, bl_, opts.huber,
+                                         bl["scale"])
+                            for f, (c, bl_), bl in zip(frames, trial, blocks))
+                if cost1 <= cost0 * (1 + 1e-12):
+                    break
+                step *= 0.5
+            else:
+                converged = True   # no descent direction left: at the minimum within noise
+                break
+            move = np.abs(camera.project(corners3, R1, t1) - camera.project(corners3, Rm, t)).max()
+            rvec, t = rv1, t1
+            for f, (c, bl_) in zip(frames, trial):
+                f.coef, f.blur_px = c, bl_
+            if move < opts.tol_px:
+                converged = True
+                break
+    Rm = cv2.Rodrigues(rvec)[0]
+    blocks = [_frame_normal(f, cells, camera, Rm, t, rvec, 0.0, not opts.fix_blur, opts.huber)
+              for f in frames]
+    _, _, S_inv = _schur_step(blocks)
+    dof = max(sum(b["wsum"] for b in blocks) - 6 - sum(len(b["gn"]) for b in blocks), 1.0)
+    s2 = sum(b["ssr"] for b in blocks) / dof
+    cov = s2 * S_inv * NOISE_INFLATION ** 2
+    n = sum(b["n"] for b in blocks)
+    rms = float(np.sqrt(sum(b["rms"] ** 2 * b["n"] for b in blocks) / n))
+    info = RefineInfo(bool(converged), total_it, rms, int(n), [float(f.blur_px) for f in frames],
+                      [b["b"] for b in blocks], cov, "converged" if converged else "iteration limit")
+    return (Rm, t, info), ""
+
+
+def _schur_step(blocks):
+    """Solve the joint normal equations for the shared pose, eliminating per-frame nuisances."""
+    S = sum(b["App"] for b in blocks)
+    g = sum(b["gp"] for b in blocks)
+    solves = []
+    for b in blocks:
+        Ann = b["Ann"] + 1e-9 * np.eye(len(b["Ann"])) * max(np.trace(b["Ann"]), 1e-12)
+        K = np.linalg.solve(Ann, np.column_stack([b["Apn"].T, b["gn"]]))
+        S = S - b["Apn"] @ K[:, :6]
+        g = g - b["Apn"] @ K[:, 6]
+        solves.append((Ann, K))
+    S = S + 1e-12 * np.diag(np.diag(S))
+    S_inv = np.linalg.inv(S)
+    dp = S_inv @ g
+    dn = [K[:, 6] - K[:, :6] @ dp for _, K in solves]
+    return dp, dn, S_inv
+
+
+def _nuisance_update(frame: _Frame, d: np.ndarray, fit_blur: bool):
+    nc = len(frame.coef)
+    coef = frame.coef + d[:nc]
+    blur = frame.blur_px * float(np.exp(np.clip(d[nc], -0.5, 0.5))) if fit_blur else frame.blur_px
+    return coef, float(np.clip(blur, 0.2, 5.0))
+
+
+def _failed(R, t, message: str):
+    return np.asarray(R, float), np.asarray(t, float).ravel(), RefineInfo(False, 0, float("nan"), 0,
+                                                                          message=message)
+
+
+# ---- public API --------------------------------------------------------------------------
+def refine_pose_to_image(image, layout: Layout, camera: CameraModel, R, t, *,
+                         options: RefineOptions | None = None):
+    """Refine the board -> camera pose ``(R, t [mm])`` against the whole marker in ``image``.
+
+    ``image``: the grey (or BGR) frame, uint8, uint16 or float, of the camera's size.
+    Returns ``(R, t, info)`` (:class:`RefineInfo`); when the refinement cannot run (rotated
+    layout, marker too small or out of view) the input pose comes back with
+    ``info.converged = False`` and the reason in ``info.message``.
+    """
+    return refine_poses_jointly([image], layout, camera, R, t, options=options)
+
+
+def refine_poses_jointly(images, layout: Layout, camera: CameraModel, R, t, *,
+                         options: RefineOptions | None = None):
+    """One static pose ``(R, t [mm])`` refined against the whole marker in all ``images``
+    (frames of one configuration); blur and photometry are estimated per frame.
+
+    Returns ``(R, t, info)`` as :func:`refine_pose_to_image`; ``info.blur_px`` per frame.
+    """
+    opts = options or RefineOptions()
+    if len(opts.schedule_px) != len(opts.iterations):
+        raise UserError("RefineOptions: schedule_px and iterations need one entry per stage")
+    if layout.kind != "checker":
+        return _failed(R, t, "whole-marker refinement supports checker layouts only")
+    R = np.asarray(R, float)
+    t = np.asarray(t, float).ravel()
+    frames = [_setup_frame(im, layout, camera, R, t, opts) for im in images]
+    if not frames or any(f is None for f in frames):
+        return _failed(R, t, "marker out of view")
+    out, message = _solve(frames, layout, camera, R, t, opts)
+    if out is None:
+        return _failed(R, t, message)
+    return out
