@@ -101,7 +101,8 @@ def sample_cells(grey: np.ndarray, lattice: Lattice, side: int) -> CellBits:
     # the sign of (other - own) says which way is white for this cell
     sign = np.where(v_own < v_other, 1.0, -1.0)
     white_is_high = np.where(lattice.dark, 1.0, -1.0) * sign  # +1 when the cell's colour was read right
-    soft = np.clip((v_dots - thr[:, None]) / half[:, None], -1, 1)
+    # small dots are blurred to a fraction of the full contrast: half of it is already sure
+    soft = np.clip((v_dots - thr[:, None]) / (0.5 * half[:, None]), -1, 1)
     soft = soft * np.where(white_is_high > 0, 1.0, 0.0)[:, None]  # a cell of the wrong colour says nothing
     return CellBits(soft.reshape(-1, side, side).astype(np.float64), np.abs(v_own - v_other))
 
@@ -112,7 +113,7 @@ def _rot(q: int, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return x, y
 
 
-def match_board(lattice: Lattice, bits: CellBits, layout: Layout, *, max_error_rate: float = 0.25,
+def match_board(lattice: Lattice, bits: CellBits, layout: Layout, *, max_error_rate: float = 0.3,
                 z_chance: float = 6.0) -> Placement | None:
     """The best placement of ``lattice`` on ``layout`` if it is unambiguous, else None.
 

@@ -32,10 +32,11 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from workbench.caltag import grid
 from workbench.caltag.boardmatch import Placement, match_board, sample_cells
-from workbench.caltag.layout import UNITS_PER_SQUARE, Layout
-from workbench.caltag.quads import find_quads, grow_lattices, to_grey, to_uint8
-from workbench.caltag.saddle import REFINERS, sample, smooth_sigma_px, smoothed
+from workbench.caltag.layout import Layout
+from workbench.caltag.quads import Lattice, find_quads, grow_lattices, to_grey, to_uint8
+from workbench.caltag.saddle import REFINERS, smooth_sigma_px, smoothed
 from workbench.errors import UserError
 
 
@@ -61,7 +62,7 @@ class DetectOptions:
     window_frac: float = 0.12
     max_window_px: int = 10
     min_quality: float = 0.3
-    max_error_rate: float = 0.25
+    max_error_rate: float = 0.3
     z_chance: float = 6.0
     grow: bool = True
 
@@ -139,9 +140,9 @@ def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placem
             continue
         quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s)
         for lat in grow_lattices(quads):
-            refined = refine_points(grey, lat.points_px, np.full(len(lat.points), lat.cell_px), opts)
-            pts = np.where(refined.ok[:, None], refined.points_px, lat.points_px)
-            lat = type(lat)(lat.cells, lat.dark, lat.points, pts, lat.cell_px)
+            lat = _complete_lattice(grey, lat, layout, opts)
+            if lat is None:
+                continue
             placed = match_board(lat, sample_cells(grey, lat, layout.spec.side), layout,
                                  max_error_rate=opts.max_error_rate, z_chance=opts.z_chance)
             if placed is not None and len(placed.rows):
@@ -150,15 +151,60 @@ def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placem
     return found
 
 
+def _lattice_dark(lat: Lattice) -> grid.DarkFn:
+    parity = (int(lat.cells[0].sum()) + (1 if lat.dark[0] else 0)) % 2
+    return lambda x, y: (x + y + parity) % 2 == 1
+
+
+def _complete_lattice(grey, lat: Lattice, layout: Layout, opts: DetectOptions) -> Lattice | None:
+    """Refine a lattice's corners and grow it point by point (saddle test) to
+    the cells whose quads were missed - at long range most of them."""
+    ref = refine_points(grey, lat.points_px, np.full(len(lat.points), lat.cell_px), opts)
+    if ref.ok.sum() < 4:
+        return None
+    keys, px = lat.points[ref.ok], ref.points_px[ref.ok]
+    H, _ = grid.fit_homography(keys, px, max(2.0, 0.1 * lat.cell_px))
+    if H is None:
+        return None
+    dark = _lattice_dark(lat)
+    quality, contrast = grid.quadrant_quality(grey, keys, px, [H] * len(keys), dark)
+    if contrast <= 0:
+        return None
+    pts = grid.GridPoints(keys, px, quality)
+    if opts.grow:
+        big, small = max(layout.rows, layout.cols), min(layout.rows, layout.cols)
+
+        def allowed(x, y, known):
+            sx = max(known[:, 0].max(), x) - min(known[:, 0].min(), x)
+            sy = max(known[:, 1].max(), y) - min(known[:, 1].min(), y)
+            return sx <= big and sy <= big and min(sx, sy) <= small
+
+        pts = grid.grow(grey, pts, _refiner(grey, opts), dark, allowed, contrast, min_quality=opts.min_quality)
+    have = {tuple(k) for k in pts.keys.tolist()}
+    cells = np.array(sorted({(x, y) for x, y in have
+                             if {(x + 1, y), (x, y + 1), (x + 1, y + 1)} <= have}), int).reshape(-1, 2)
+    if len(cells) < 2:
+        return None
+    return Lattice(cells, dark(cells[:, 0], cells[:, 1]), pts.keys, pts.px, lat.cell_px)
+
+
 @dataclass(frozen=True)
 class _Refined:
     points_px: np.ndarray
     ok: np.ndarray
 
 
+def _refiner(grey, opts: DetectOptions):
+    def refine(px, square_px):
+        r = refine_points(grey, px, square_px, opts)
+        return r.points_px, r.ok
+    return refine
+
+
 def refine_points(grey, points_px, square_px, opts: DetectOptions) -> _Refined:
     """Refine saddles with windows sized by each point's square size (px)."""
     pts = np.asarray(points_px, float).reshape(-1, 2)
+    square_px = np.broadcast_to(np.asarray(square_px, float), (len(pts),))
     out, ok = pts.copy(), np.zeros(len(pts), bool)
     windows = _window_px(square_px, opts)
     refiner = REFINERS[opts.refiner]
@@ -175,184 +221,76 @@ def refine_points(grey, points_px, square_px, opts: DetectOptions) -> _Refined:
             continue
         crop = grey[y0:y1, x0:x1]
         kwargs = {"smooth": smoothed(crop, smooth_sigma_px(int(hw)))} if opts.refiner == "quadratic" else {}
-        fit = refiner(crop, p - [x0, y0], int(hw), max_shift_px=0.3 * float(np.median(np.asarray(square_px)[sel])),
-                      **kwargs)
-        out[sel] = fit.points_px + [x0, y0]
-        inside = (out[sel][:, 0] >= 0) & (out[sel][:, 0] <= w - 1) & (out[sel][:, 1] >= 0) & (out[sel][:, 1] <= h - 1)
+        fit = refiner(crop, p - [x0, y0], int(hw), max_shift_px=0.3 * float(np.median(square_px[sel])), **kwargs)
+        q = fit.points_px + [x0, y0]
+        out[sel] = q
+        inside = (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
         ok[sel] = fit.ok & inside
     return _Refined(out, ok)
 
 
 # ---- grid points --------------------------------------------------------------
-def _project(H, pts_mm) -> np.ndarray:
-    p = np.column_stack([pts_mm, np.ones(len(pts_mm))]) @ np.asarray(H).T
-    return p[:, :2] / p[:, 2:3]
+def _board_dark(x, y):
+    return (x + y) % 2 == 1  # square (row y, col x) is black when row + col is odd
 
 
-def _square_px(H, pts_mm, square_mm) -> np.ndarray:
-    """Local square side (px) at board points under homography H."""
-    a = _project(H, pts_mm)
-    bx = _project(H, pts_mm + [square_mm, 0])
-    by = _project(H, pts_mm + [0, square_mm])
-    ex, ey = bx - a, by - a
-    return np.sqrt(np.abs(ex[:, 0] * ey[:, 1] - ex[:, 1] * ey[:, 0]))
-
-
-def _fit_homography(board_mm, px, thresh_px):
-    if len(px) < 4:
-        return None, np.zeros(len(px), bool)
-    H, mask = cv2.findHomography(board_mm, px, cv2.RANSAC if len(px) >= 6 else 0, thresh_px)
-    if H is None:
-        return None, np.zeros(len(px), bool)
-    inl = mask.ravel().astype(bool) if mask is not None else np.ones(len(px), bool)
-    if inl.sum() >= 4:
-        H2, _ = cv2.findHomography(board_mm[inl], px[inl], 0)
-        H = H2 if H2 is not None else H
-    return H, inl
-
-
-def _quadrant_quality(grey, layout: Layout, rows, cols, px, H_list, contrast=None):
-    """Saddle test: (weakest light - strongest dark quadrant) / board contrast.
-
-    Quadrants are sampled 1.5 code units diagonally from the point, inside the
-    border rings of the four squares, through each point's homography.
-    """
-    s = layout.square_mm
-    d = 1.5 * s / UNITS_PER_SQUARE
-    offs = np.array([(d, d), (-d, d), (-d, -d), (d, -d)])
-    mm = layout.point_mm(rows, cols)
-    samples = np.empty((len(rows), 4))
-    for k, (ox, oy) in enumerate(offs):
-        pos = np.empty((len(rows), 2))
-        for i, H in enumerate(H_list):
-            a = _project(H, mm[i:i + 1])[0]
-            b = _project(H, mm[i:i + 1] + [ox, oy])[0]
-            pos[i] = px[i] + (b - a)
-        samples[:, k] = sample(grey, pos[:, 0], pos[:, 1])
-    # quadrant k covers square (row + dr, col + dc); dark when (r + c) is odd
-    dr = np.array([0, 0, -1, -1])
-    dc = np.array([0, -1, -1, 0])
-    dark = ((rows[:, None] + dr[None, :] + cols[:, None] + dc[None, :]) % 2) == 1
-    lo = np.where(dark, samples, -np.inf).max(axis=1)
-    hi = np.where(~dark, samples, np.inf).min(axis=1)
-    mean_diff = np.where(~dark, samples, 0).sum(1) / 2 - np.where(dark, samples, 0).sum(1) / 2
-    if contrast is None:
-        contrast = float(np.median(mean_diff)) if len(mean_diff) else 0.0
-    return (hi - lo) / max(contrast, 1e-3), contrast
-
-
-def _merge_placements(placements: list[Placement], layout: Layout):
-    """Grid points of the best placement plus those of others that agree with it."""
+def _merge_placements(placements: list[Placement]):
+    """Grid points (x = col, y = row) of the best placement plus those of
+    others that agree with it under its homography."""
     best = placements[0]
-    found = {(int(r), int(c)): p for r, c, p in zip(best.rows, best.cols, best.points_px)}
-    ids, rotation = set(best.exact_ids), best.rotation
+    found = {(int(c), int(r)): p for r, c, p in zip(best.rows, best.cols, best.points_px)}
+    ids = set(best.exact_ids)
     for other in placements[1:]:
-        keys = list(found)
-        mm = layout.point_mm(*np.array(keys).T)
-        H, _ = _fit_homography(mm, np.array([found[k] for k in keys]), 1e9) if len(keys) >= 4 else (None, None)
-        o_mm = layout.point_mm(other.rows, other.cols)
+        keys = np.array(list(found), int)
+        H, _ = grid.fit_homography(keys, np.array([found[tuple(k)] for k in keys.tolist()]), 1e9)
+        o_keys = np.column_stack([other.cols, other.rows])
         if H is None:
-            shared = [(found[(r, c)], p) for r, c, p in zip(other.rows, other.cols, other.points_px) if (r, c) in found]
+            shared = [(found[(c, r)], p) for r, c, p in zip(other.rows, other.cols, other.points_px) if (c, r) in found]
             agree = len(shared) > 0 and all(np.hypot(*(a - b)) < 3 for a, b in shared)
         else:
-            tol = 0.25 * np.median(_square_px(H, o_mm, layout.square_mm))
-            agree = np.median(np.hypot(*(_project(H, o_mm) - other.points_px).T)) < tol
+            tol = 0.25 * np.median(grid.square_px(H, o_keys))
+            agree = np.median(np.hypot(*(grid.project(H, o_keys) - other.points_px).T)) < tol
         if agree:
             for r, c, p in zip(other.rows, other.cols, other.points_px):
-                found.setdefault((int(r), int(c)), p)
+                found.setdefault((int(c), int(r)), p)
             ids |= set(other.exact_ids)
     return found, sorted(ids)
 
 
 def _grid_points(grey, layout: Layout, placements, opts: DetectOptions) -> Detection:
-    found, ids = _merge_placements(placements, layout)
+    found, ids = _merge_placements(placements)
     keys = np.array(sorted(found), int)
-    rows, cols = keys[:, 0], keys[:, 1]
-    px = np.array([found[(r, c)] for r, c in keys])
-    mm = layout.point_mm(rows, cols)
-    H, _ = _fit_homography(mm, px, 3.0)
+    px = np.array([found[k] for k in map(tuple, keys.tolist())])
+    H, _ = grid.fit_homography(keys, px, 3.0)
     if H is None:
         return Detection()
-    sq = _square_px(H, mm, layout.square_mm)
-    ref = refine_points(grey, px, sq, opts)
-    quality, contrast = _quadrant_quality(grey, layout, rows, cols, ref.points_px, [H] * len(rows))
+    ref = refine_points(grey, px, grid.square_px(H, keys), opts)
+    quality, contrast = grid.quadrant_quality(grey, keys, ref.points_px, [H] * len(keys), _board_dark)
     keep = ref.ok & (quality >= opts.min_quality)
-    rows, cols, px, quality = rows[keep], cols[keep], ref.points_px[keep], quality[keep]
-    if opts.grow and len(rows) >= 4:
-        rows, cols, px, quality = _grow(grey, layout, rows, cols, px, quality, contrast, opts)
-    mm = layout.point_mm(rows, cols)
-    sq_px = float(np.median(_square_px(H, mm, layout.square_mm))) if len(rows) else 1.0
-    H, inl = _fit_homography(mm, px, max(1.0, 0.05 * sq_px))
-    if H is not None:
-        res = np.hypot(*(_project(H, mm[inl]) - px[inl]).T)
-        residual = float(np.sqrt(np.mean(res ** 2))) if len(res) else float("nan")
-    else:
-        residual = float("nan")
+    pts = grid.GridPoints(keys[keep], ref.points_px[keep], quality[keep])
+    if opts.grow and len(pts.keys) >= 4:
+        def allowed(x, y, _known):
+            return 0 <= x <= layout.cols and 0 <= y <= layout.rows
+        pts = grid.grow(grey, pts, _refiner(grey, opts), _board_dark, allowed, contrast,
+                        min_quality=opts.min_quality)
+    if len(pts.keys) < 4:
+        return Detection()
+    sq_px = float(np.median(grid.square_px(H, pts.keys)))
+    H, inl = grid.fit_homography(pts.keys, pts.px, max(1.0, 0.05 * sq_px))
+    residual = float("nan")
+    if H is not None and inl.any():
+        res = np.hypot(*(grid.project(H, pts.keys[inl]) - pts.px[inl]).T)
+        residual = float(np.sqrt(np.mean(res ** 2)))
+    cols, rows = pts.keys[:, 0], pts.keys[:, 1]
     order = np.lexsort((cols, rows))
-    return Detection(rows[order].astype(int), cols[order].astype(int), px[order], mm[order], np.clip(quality[order], 0, 1),
-                     ids, _rotation(H, layout), H, int(inl.sum()), residual)
+    H_mm = None if H is None else H @ np.diag([1 / layout.square_mm, 1 / layout.square_mm, 1.0])
+    return Detection(rows[order], cols[order], pts.px[order], layout.point_mm(rows[order], cols[order]),
+                     np.clip(pts.quality[order], 0, 1), ids, _rotation(H), H_mm, int(inl.sum()), residual)
 
 
-def _rotation(H, layout: Layout) -> int | None:
+def _rotation(H) -> int | None:
+    """Quarter turns (counter-clockwise, image y up) of the board's +x axis in the image."""
     if H is None:
         return None
-    c = layout.centre_mm()[None, :]
-    d = _project(H, c + [layout.square_mm, 0]) - _project(H, c)
+    d = grid.project(H, [(1, 0)]) - grid.project(H, [(0, 0)])
     return int(round(math.degrees(math.atan2(-d[0, 1], d[0, 0])) / 90.0)) % 4
-
-
-def _grow(grey, layout: Layout, rows, cols, px, quality, contrast, opts: DetectOptions):
-    """Predict, refine and saddle-test the missing grid points, ring by ring."""
-    found = {(int(r), int(c)): (p, q) for r, c, p, q in zip(rows, cols, px, quality)}
-    all_r, all_c = layout.grid_indices()
-    tried = set()
-    for _ in range(layout.rows + layout.cols + 2):
-        cand, preds, Hs = [], [], []
-        keys = np.array(list(found), int)
-        for r, c in zip(all_r.tolist(), all_c.tolist()):
-            if (r, c) in found or (r, c) in tried:
-                continue
-            near = np.max(np.abs(keys - [r, c]), axis=1)
-            if near.min() > 1:
-                continue
-            H = _local_homography(layout, keys, found, r, c)
-            if H is None:
-                continue
-            cand.append((r, c))
-            preds.append(_project(H, layout.point_mm([r], [c]))[0])
-            Hs.append(H)
-        if not cand:
-            break
-        tried.update(cand)
-        cr, cc = np.array(cand).T
-        preds = np.array(preds)
-        mm = layout.point_mm(cr, cc)
-        sq = np.array([_square_px(H, mm[i:i + 1], layout.square_mm)[0] for i, H in enumerate(Hs)])
-        inside = (preds[:, 0] >= 0) & (preds[:, 0] <= grey.shape[1] - 1) & (preds[:, 1] >= 0) & \
-                 (preds[:, 1] <= grey.shape[0] - 1)
-        ref = refine_points(grey, preds, sq, opts)
-        q, _ = _quadrant_quality(grey, layout, cr, cc, ref.points_px, Hs, contrast)
-        moved = np.hypot(*(ref.points_px - preds).T)
-        good = inside & ref.ok & (q >= opts.min_quality) & (moved <= 0.25 * sq)
-        for i in np.flatnonzero(good):
-            found[(int(cr[i]), int(cc[i]))] = (ref.points_px[i], q[i])
-        if not good.any():
-            break
-    keys = sorted(found)
-    rows = np.array([k[0] for k in keys], int)
-    cols = np.array([k[1] for k in keys], int)
-    return rows, cols, np.array([found[k][0] for k in keys]), np.array([found[k][1] for k in keys])
-
-
-def _local_homography(layout: Layout, keys, found, r, c):
-    """Homography from the found points nearest to (r, c) in the grid (>= 4, not on one line)."""
-    dist = np.max(np.abs(keys - [r, c]), axis=1)
-    for radius in (2, 3, max(layout.rows, layout.cols) + 1):
-        sel = keys[dist <= radius]
-        if len(sel) >= 4 and len(np.unique(sel[:, 0])) >= 2 and len(np.unique(sel[:, 1])) >= 2:
-            mm = layout.point_mm(sel[:, 0], sel[:, 1])
-            px = np.array([found[(int(a), int(b))][0] for a, b in sel])
-            H, _ = cv2.findHomography(mm, px, 0)
-            if H is not None:
-                return H
-    return None

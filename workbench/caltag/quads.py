@@ -108,7 +108,9 @@ def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 6, scale:
     kernel = np.ones((3, 3), np.uint8)
     corners, dark = [], []
     for is_dark, mask in ((True, g < m - offset), (False, g > m + offset)):
-        mask = cv2.erode(mask.astype(np.uint8), kernel)
+        # closing fills code dots of 1-2 px that would otherwise cut the thin
+        # border ring of a small square; the erosion then separates the squares
+        mask = cv2.erode(cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel), kernel)
         q = _quads_of_mask(mask, min_side_px)
         corners.append(q)
         dark.append(np.full(len(q), is_dark))
