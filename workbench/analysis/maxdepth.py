@@ -16,6 +16,9 @@ true depth of the configuration before it:
    ``mad_floor`` x the median so a run of near-identical errors does not
    make the test hair-trigger). Needs ``min_reference`` nearer
    configurations; the paper's "outlier".
+
+Only pitch groups with at least ``min_depths`` distinct depths are range
+tests; a pitch sweep at one depth gets no maximum depth.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ class MaxDepthRule:
     k_mad: float = 6.0
     mad_floor: float = 0.25
     min_reference: int = 3
+    min_depths: int = 3  # a pitch group with fewer distinct depths is no range test (e.g. a pitch sweep)
 
     def describe(self) -> str:
         return (f"detection rate >= {self.min_detection_rate:.0%}, median |depth error| <= "
@@ -102,11 +106,12 @@ def _group_max_depth(group: pd.DataFrame, pitch: float, rule: MaxDepthRule) -> M
 
 
 def max_detectable_depth(configs: pd.DataFrame, rule: MaxDepthRule = MaxDepthRule()) -> list[MaxDepth]:
-    """The maximum detectable depth of each pitch group of a :func:`config_table`."""
+    """The maximum detectable depth of each pitch group of a :func:`config_table`
+    that is a range test (at least ``rule.min_depths`` distinct true depths)."""
     out = []
     for pitch in pitch_groups(configs):
         sel = configs["pitch_group_deg"].isna() if not np.isfinite(pitch) else configs["pitch_group_deg"] == pitch
         group = configs[sel & configs["depth_mm"].notna()]
-        if len(group):
+        if group["depth_mm"].round().nunique() >= rule.min_depths:
             out.append(_group_max_depth(group, pitch, rule))
     return out

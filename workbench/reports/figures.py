@@ -43,15 +43,23 @@ def _pitch_mask(series: pd.Series, pitch: float) -> pd.Series:
     return series.isna() if not np.isfinite(pitch) else series == pitch
 
 
+def range_groups(configs: pd.DataFrame, min_depths: int = 3) -> list[float]:
+    """Pitch groups tested at ``min_depths`` or more depths (the range tests)."""
+    out = [p for p in pitch_groups(configs) if np.isfinite(p) and
+           configs.loc[configs["pitch_group_deg"] == p, "depth_mm"].round().nunique() >= min_depths]
+    return out or [p for p in pitch_groups(configs) if np.isfinite(p)][:1]
+
+
 def error_boxes(frames: pd.DataFrame, configs: pd.DataFrame, err_col: str, label: str, unit: str,
                 threshold: float | None = None) -> Figure:
     """Box plots of one absolute error grouped by depth configuration (left,
     boxes side by side per pitch group) and by pitch configuration (right) —
     the paper's Fig. 8 (pitch) and Fig. 10 (depth)."""
-    fig, (ax_d, ax_p) = new_figure(3.6, 2, width_ratios=[3, 1])
     det = _detected(frames).assign(_config=lambda d: config_labels(d))
-    groups = pitch_groups(configs)
-    depths = sorted(configs["depth_mm"].dropna().round().unique())
+    groups, all_groups = range_groups(configs), pitch_groups(configs)
+    depths = sorted(configs[configs["pitch_group_deg"].isin(groups)]["depth_mm"].dropna().round().unique())
+    ratio = [max(len(depths) * len(groups), 3), max(1.6 * len(all_groups), 2.5)]
+    fig, (ax_d, ax_p) = new_figure(3.6, 2, width_ratios=ratio)
     width = 0.8 / max(len(groups), 1)
     for gi, pitch in enumerate(groups):
         cfg = configs[_pitch_mask(configs["pitch_group_deg"], pitch)]
@@ -67,12 +75,13 @@ def error_boxes(frames: pd.DataFrame, configs: pd.DataFrame, err_col: str, label
             for box in bp["boxes"]:
                 box.set(facecolor=COLOURS[gi % len(COLOURS)], alpha=0.55)
             ax_d.plot([], [], "s", color=COLOURS[gi % len(COLOURS)], alpha=0.55, label=group_label(pitch))
-    ax_d.set_xticks(range(len(depths)), [f"{d / 1000:.2f}" for d in depths], rotation=45)
+    ax_d.set_xticks(range(len(depths)), [f"{d / 1000:.2f}" for d in depths], rotation=60,
+                    fontsize=8 if len(depths) <= 16 else 6)
     ax_d.set_xlabel("depth configuration: true depth (m)", fontsize=9)
     ax_d.set_ylabel(f"absolute {label} error ({unit})", fontsize=9)
     ax_d.legend(fontsize=7, loc="upper left")
     by_pitch = [(group_label(p), det.loc[_pitch_mask(det["_config"].map(
-        configs.set_index("config")["pitch_group_deg"]), p), err_col].dropna().to_numpy()) for p in groups]
+        configs.set_index("config")["pitch_group_deg"]), p), err_col].dropna().to_numpy()) for p in all_groups]
     by_pitch = [(n, v) for n, v in by_pitch if len(v)]
     if by_pitch:
         ax_p.boxplot([v for _, v in by_pitch], patch_artist=True, flierprops={"markersize": 2.5},
@@ -92,7 +101,7 @@ def error_boxes(frames: pd.DataFrame, configs: pd.DataFrame, err_col: str, label
 def depth_estimate(frames: pd.DataFrame, configs: pd.DataFrame, max_depths) -> Figure:
     """Estimated versus true depth per pitch group, maximum detectable depth
     marked (the paper's Fig. 6)."""
-    groups = pitch_groups(configs)
+    groups = range_groups(configs)
     fig, axes = new_figure(3.4, max(len(groups), 1), sharey=True)
     det = _detected(frames).assign(_config=lambda d: config_labels(d))
     pg = det["_config"].map(configs.set_index("config")["pitch_group_deg"])
@@ -121,7 +130,7 @@ def depth_estimate(frames: pd.DataFrame, configs: pd.DataFrame, max_depths) -> F
 def detection_rate(configs: pd.DataFrame, max_depths, min_rate: float) -> Figure:
     """Detection rate (%) versus true depth per pitch group."""
     fig, (ax,) = new_figure(3.0)
-    for pitch, colour in zip(pitch_groups(configs), COLOURS):
+    for pitch, colour in zip(range_groups(configs), COLOURS):
         c = configs[_pitch_mask(configs["pitch_group_deg"], pitch)].sort_values("depth_mm")
         ax.plot(c["depth_mm"] / 1000, 100 * c["detection_rate"], "o-", color=colour, markersize=4,
                 label=group_label(pitch))
