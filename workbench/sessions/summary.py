@@ -78,6 +78,38 @@ def joint_estimate(frames, points: dict, session, R_ref, truth: dict) -> dict:
     return out
 
 
+def fused_estimate(g: pd.DataFrame, R_ref, truth: dict) -> dict:
+    """Inverse-variance mean of the per-frame estimates of one configuration.
+
+    Cheap stand-in for a joint whole-marker fit: each angle and centre coordinate is the
+    sigma-weighted mean of its per-frame values (``sigma = 1 / sqrt(sum 1/sigma_i^2)``); the
+    rotation error compares the fused angles with the truth.
+    """
+    ok = g[g["ok"] == 1]
+    if ok.empty:
+        return {"ok": False, "n_frames": 0}
+    out = {"ok": True, "n_frames": len(ok), "sigma": {}}
+    for q in ("roll_deg", "pitch_deg", "yaw_deg", "x_mm", "y_mm", "depth_mm"):
+        v, sd = ok[q].to_numpy(float), ok[f"sigma_{q}"].to_numpy(float)
+        w = 1.0 / np.maximum(sd, 1e-9) ** 2
+        good = np.isfinite(v) & np.isfinite(w)
+        if not good.any():
+            out[q], out["sigma"][q] = None, None
+            continue
+        out[q] = _f(np.sum(w[good] * v[good]) / np.sum(w[good]))
+        out["sigma"][q] = _f(1.0 / np.sqrt(np.sum(w[good])))
+    if out["depth_mm"] is not None:
+        out["err_depth_mm"] = _f(abs(truth["true_depth_mm"] - out["depth_mm"]))
+    if out["pitch_deg"] is not None:
+        out["err_pitch_deg"] = _f(abs(truth["true_pitch_deg"] - out["pitch_deg"]))
+    angles = [out.get(k) for k in ("roll_deg", "pitch_deg", "yaw_deg")]
+    if all(a is not None for a in angles) and all(math.isfinite(truth.get(f"true_{k}_deg", math.nan))
+                                                  for k in ("roll", "pitch", "yaw")):
+        R_true = rotation_from_euler(truth["true_roll_deg"], truth["true_pitch_deg"], truth["true_yaw_deg"], R_ref)
+        out["err_rot_deg"] = rotation_angle_deg(R_true, rotation_from_euler(*angles, R_ref=R_ref))
+    return out
+
+
 def summarize(df: pd.DataFrame, session, points: dict, R_ref, complete: bool = True) -> dict:
     """The summary dict of a run (see module docstring)."""
     ok = df[df["ok"] == 1]
@@ -91,6 +123,7 @@ def summarize(df: pd.DataFrame, session, points: dict, R_ref, complete: bool = T
             **{k: _f(truth[k]) for k in truth if k.startswith("true_")},
             "errors": error_stats(g),
             "joint": joint_estimate(frames, points, session, R_ref, truth),
+            "fused": fused_estimate(g, R_ref, truth),
         })
     acc = dict(session.config.acceptance)
     errs = error_stats(df)
