@@ -31,8 +31,7 @@ def test_rays_invert_the_forward_projection(camera):
     keep = (px[:, 0] > -2) & (px[:, 0] < camera.width + 2) & (px[:, 1] > -2) & (px[:, 1] < camera.height + 2)
     assert keep.sum() > 50
     px = px[keep]
-    xn = np.array([normalized_rays(camera, [x], [y])[0][0, 0] for x, y in px])
-    yn = np.array([normalized_rays(camera, [x], [y])[1][0, 0] for x, y in px])
+    xn, yn = normalized_rays(camera, px[:, 0], px[:, 1])
     bx, by, front = rays_to_board(R, t, xn, yn)
     assert front.all()
     back = camera.project(np.column_stack([bx, by, np.zeros(len(bx))]), R, t)
@@ -174,3 +173,21 @@ def test_cli_writes_image_and_truth(tmp_path):
     assert truth["pose"]["pitch_deg"] == pytest.approx(40.0)
     assert main(args) == 2  # refuses to overwrite without --force
     assert main(args + ["--force"]) == 0
+
+
+@pytest.mark.parametrize("kind", ["checker", "rotated"])
+@pytest.mark.parametrize("depth_mm, angles", [(600.0, (20.0, 55.0, 10.0)), (1500.0, (45.0, 0.0, 0.0))])
+def test_adaptive_supersampling_equals_full_supersampling(kind, depth_mm, angles, monkeypatch):
+    """Super-sampling only the pixels near edges gives the same image as
+    super-sampling every pixel (16-bit, noiseless): no feature tip is missed."""
+    import workbench.simulate.scene as scene
+    layout = create_layout(3, 3, 40.0, kind=kind)
+    camera = small_camera()
+    R, t = pose_looking_at_centre(layout.centre_mm(), depth_mm, *angles)
+    disc = Occluder.disc((30.0, 50.0), 9.0, colour=0.6)
+    options = NOISELESS_OPTIONS.with_(supersample=6, bit_depth=16, occluders=(disc,))
+    adaptive = render_scene(layout, camera, R, t, options).image.astype(int)
+    monkeypatch.setattr(scene, "_ADAPTIVE", False)
+    full = render_scene(layout, camera, R, t, options).image.astype(int)
+    assert np.abs(adaptive - full).max() <= 1
+    assert np.count_nonzero(full != round(options.background * 65535)) > 2000

@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 
 from workbench.camera import CameraModel, paper_camera
-from workbench.caltag.layout import Layout
+from workbench.caltag.layout import BOWTIE_LEG_UNITS, UNITS_PER_SQUARE, Layout
 from workbench.caltag.raster import pattern_intensity
 from workbench.errors import UserError
 from workbench.pose.angles import pose_looking_at_centre
@@ -69,6 +69,8 @@ class Occluder:
                             f"{OCCLUDER_FRAMES} (got {self.kind!r}, {self.frame!r})")
         if len(pts) < need[self.kind] or (self.kind != "polygon" and len(pts) != need[self.kind]):
             raise UserError(f"occluder: a {self.kind} needs {need[self.kind]} point(s) (got {len(pts)})")
+        if not 0.0 <= self.colour <= 1.0:
+            raise UserError(f"occluder: colour is a grey level 0..1 (got {self.colour})")
         if self.kind != "polygon" and not self.size > 0:
             raise UserError(f"occluder: a {self.kind} needs a positive size (radius or width)")
         object.__setattr__(self, "points", tuple(map(tuple, pts.tolist())))
@@ -212,21 +214,27 @@ def camera_nodes(camera: CameraModel) -> np.ndarray:
     return _node_grid(camera.K.tobytes(), camera.dist.tobytes(), int(camera.width), int(camera.height))
 
 
-def normalized_rays(camera: CameraModel, x_px: np.ndarray, y_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Undistorted normalised coordinates ``(xn, yn)`` of the rays through
-    pixel positions ``x_px`` (1-D, columns) x ``y_px`` (1-D, rows), as 2-D
-    arrays ``(len(y_px), len(x_px))``. Positions must lie within 2 nodes of the image."""
+def normalized_rays(camera: CameraModel, x_px, y_px) -> tuple[np.ndarray, np.ndarray]:
+    """Undistorted normalised coordinates ``(xn, yn)`` of the rays through the
+    pixel positions ``(x_px, y_px)`` (arrays of one shape, OpenCV pixels), by
+    bilinear interpolation of the exactly undistorted node grid. Positions must
+    lie within 2 nodes of the image."""
     nodes = camera_nodes(camera)
     g = _NODE_STEP_PX
     fx = (np.asarray(x_px, float) + 2 * g) / g
     fy = (np.asarray(y_px, float) + 2 * g) / g
-    ix = np.clip(np.floor(fx).astype(int), 0, nodes.shape[1] - 2)
-    iy = np.clip(np.floor(fy).astype(int), 0, nodes.shape[0] - 2)
-    wx = (fx - ix)[None, :, None]
-    wy = (fy - iy)[:, None, None]
-    along_x = nodes[:, ix] * (1 - wx) + nodes[:, ix + 1] * wx  # separable bilinear: x first
-    out = along_x[iy] * (1 - wy) + along_x[iy + 1] * wy
-    return out[..., 0], out[..., 1]
+    ix = np.clip(np.floor(fx).astype(np.intp), 0, nodes.shape[1] - 2)
+    iy = np.clip(np.floor(fy).astype(np.intp), 0, nodes.shape[0] - 2)
+    wx, wy = fx - ix, fy - iy
+    flat = nodes.reshape(-1, 2)
+    k = iy * nodes.shape[1] + ix
+    out = []
+    for ch in (0, 1):
+        v = flat[:, ch]
+        top = v[k] + wx * (v[k + 1] - v[k])
+        bottom = v[k + nodes.shape[1]] + wx * (v[k + nodes.shape[1] + 1] - v[k + nodes.shape[1]])
+        out.append(top + wy * (bottom - top))
+    return out[0], out[1]
 
 
 def rays_to_board(R: np.ndarray, t: np.ndarray, xn: np.ndarray, yn: np.ndarray):
@@ -277,6 +285,7 @@ def _marker_box(camera: CameraModel, R, t, regions) -> tuple[int, int, int, int]
 
 
 def _sample_positions(start: int, stop: int, n: int) -> np.ndarray:
+    """Sample k of pixel j at ``j - 0.5 + (k + 0.5) / n``, for pixels start..stop-1."""
     offs = (np.arange(n) + 0.5) / n - 0.5
     return (np.arange(start, stop)[:, None] + offs[None, :]).ravel()
 
@@ -342,12 +351,20 @@ def _paint_image_occluders(img: np.ndarray, cover: np.ndarray, occluders, n: int
         np.maximum(cover[i0:i1, j0:j1], alpha, out=cover[i0:i1, j0:j1])
 
 
-_CHUNK_SAMPLES = 1 << 20  # samples per band: bounds memory, keeps arrays in cache
+_CHUNK_SAMPLES = 1 << 20  # samples per batch: bounds memory, keeps arrays in cache
+_BACKGROUND = -1.0  # label of samples that show the background
+_ADAPTIVE = True  # super-sample only pixels that may hold an edge (tests compare with False)
 
 
 def _render_marker(img: np.ndarray, cover: np.ndarray, layout: Layout, camera: CameraModel, R, t,
                    options: SceneOptions) -> None:
-    """Composite the printed sheet (and board-frame occluders) into ``img`` in place."""
+    """Composite the printed sheet (and board-frame occluders) into ``img`` in place.
+
+    Adaptive super-sampling, exact: the printed pattern is constant inside the
+    cells of a few families of parallel lines (:func:`_cell_keys`). A pixel
+    whose four corners fall in the same cell of every family (and the same
+    side of the sheet's edges) sees one colour, read at a corner; every other
+    pixel, and every pixel touching a board occluder's box, gets n x n samples."""
     sheet = _sheet_extent(layout, options)
     board_occ = [o for o in options.occluders if o.frame == "board"]
     box = _marker_box(camera, R, t, [sheet] + [o.bounds() for o in board_occ])
@@ -355,23 +372,78 @@ def _render_marker(img: np.ndarray, cover: np.ndarray, layout: Layout, camera: C
         return
     j0, i0, j1, i1 = box
     n = int(options.supersample)
-    band = max(1, _CHUNK_SAMPLES // ((j1 - j0) * n * n))
-    sx = _sample_positions(j0, j1, n)
-    for b0 in range(i0, i1, band):
-        b1 = min(i1, b0 + band)
-        value, known, occ = _band_samples(layout, camera, R, t, options, sheet, board_occ, sx,
-                                          _sample_positions(b0, b1, n))
-        shape = (b1 - b0, n, j1 - j0, n)
-        bg_frac = 1.0 - known.reshape(shape).mean(axis=(1, 3))
-        img[b0:b1, j0:j1] = value.reshape(shape).mean(axis=(1, 3)) + bg_frac * img[b0:b1, j0:j1]
-        if occ is not None:
-            cover[b0:b1, j0:j1] = np.maximum(cover[b0:b1, j0:j1], occ.reshape(shape).mean(axis=(1, 3)))
+    scene = lambda x, y: _scene_samples(layout, camera, R, t, options, sheet, board_occ, x, y)  # noqa: E731
+    h, w = i1 - i0, j1 - j0
+    if _ADAPTIVE and n > 1:
+        cy, cx = np.mgrid[i0:i1 + 1, j0:j1 + 1] - 0.5
+        label, occ, bx, by, front = scene(cx, cy)
+        mixed = _may_hold_edge(layout, sheet, board_occ, bx, by, front)
+        ref = label[:-1, :-1]
+        value = np.where(ref == _BACKGROUND, 0.0, ref)
+        known = (ref != _BACKGROUND).astype(float)
+        occ_frac = occ[:-1, :-1].astype(float)
+    else:
+        mixed = np.ones((h, w), dtype=bool)
+        value, known, occ_frac = np.zeros((h, w)), np.zeros((h, w)), np.zeros((h, w))
+    iy, ix = np.nonzero(mixed)
+    offs = (np.arange(n) + 0.5) / n - 0.5
+    per = max(1, _CHUNK_SAMPLES // (n * n))
+    for k0 in range(0, len(iy), per):
+        py, px = iy[k0:k0 + per], ix[k0:k0 + per]
+        sy = np.broadcast_to((py + i0)[:, None, None] + offs[None, :, None], (len(py), n, n))
+        sx = np.broadcast_to((px + j0)[:, None, None] + offs[None, None, :], (len(py), n, n))
+        label, occ = scene(sx, sy)[:2]
+        value[py, px] = np.where(label == _BACKGROUND, 0.0, label).mean(axis=(1, 2))
+        known[py, px] = (label != _BACKGROUND).mean(axis=(1, 2))
+        occ_frac[py, px] = occ.mean(axis=(1, 2))
+    img[i0:i1, j0:j1] = value + (1.0 - known) * img[i0:i1, j0:j1]
+    if board_occ:
+        cover[i0:i1, j0:j1] = np.maximum(cover[i0:i1, j0:j1], occ_frac)
 
 
-def _band_samples(layout, camera, R, t, options, sheet, board_occ, sx, sy):
-    """Per-sample radiance where known (sheet or occluder), the known mask and
-    the board-occluder mask (None without board occluders)."""
-    xn, yn = normalized_rays(camera, sx, sy)
+def _cell_keys(layout: Layout, bx: np.ndarray, by: np.ndarray) -> list[np.ndarray]:
+    """Integer cell indices, one array per family of parallel lines, such that
+    the pattern is constant on each intersection of cells (all are convex).
+
+    Checker: square edges and code dots lie on the dot grid (half-dot grid
+    when the code is offset by half a dot, e.g. 9-bit codes). Rotated: the
+    half-dot grid along x, y and both diagonals (octagon edges and cut tips,
+    code dots, bow-tie legs) plus the bow-ties' hypotenuses."""
+    lo = (UNITS_PER_SQUARE - layout.spec.side) / 2
+    ux, uy = bx / layout.dot_mm, by / layout.dot_mm
+    if layout.kind == "checker":
+        k = 1.0 if lo == int(lo) else 2.0
+        return [np.floor(k * ux), np.floor(k * uy)]
+    d = ux + uy
+    return [np.floor(2 * ux), np.floor(2 * uy), np.floor(2 * d), np.floor(2 * (uy - ux)),
+            np.floor((d - BOWTIE_LEG_UNITS) / UNITS_PER_SQUARE), np.floor((d + BOWTIE_LEG_UNITS) / UNITS_PER_SQUARE)]
+
+
+def _may_hold_edge(layout, sheet, board_occ, bx, by, front) -> np.ndarray:
+    """``(h, w)`` mask of pixels (between the ``(h+1, w+1)`` corner samples)
+    that may hold an edge of the pattern, the sheet or an occluder."""
+    safe_x = np.where(front, bx, 0.0)
+    safe_y = np.where(front, by, 0.0)
+    keys = _cell_keys(layout, safe_x, safe_y)
+    keys.append((safe_x >= sheet[0]).astype(int) + (safe_x >= sheet[2]))
+    keys.append((safe_y >= sheet[1]).astype(int) + (safe_y >= sheet[3]))
+    keys.append(front)
+    mixed = np.zeros((bx.shape[0] - 1, bx.shape[1] - 1), dtype=bool)
+    for k in keys:
+        ref = k[:-1, :-1]
+        mixed |= (ref != k[1:, :-1]) | (ref != k[:-1, 1:]) | (ref != k[1:, 1:])
+    for occ in board_occ:
+        x0, y0, x1, y1 = occ.bounds()
+        near = front & (bx >= x0) & (bx <= x1) & (by >= y0) & (by <= y1)
+        mixed |= near[:-1, :-1] | near[1:, :-1] | near[:-1, 1:] | near[1:, 1:]
+    return mixed
+
+
+def _scene_samples(layout, camera, R, t, options, sheet, board_occ, x_px, y_px):
+    """``(label, occluded, bx, by, front)`` at sample pixel positions: the radiance
+    of the sheet or occluder seen there, or ``_BACKGROUND``; whether a board occluder
+    covers it; where its ray meets the board (mm) and whether in front of the camera."""
+    xn, yn = normalized_rays(camera, x_px, y_px)
     bx, by, front = rays_to_board(R, t, xn, yn)
     on_sheet = front & (bx >= sheet[0]) & (bx < sheet[2]) & (by >= sheet[1]) & (by < sheet[3])
     facing = float(R[:, 2] @ t) < 0  # camera on the printed side of the plane
@@ -381,17 +453,13 @@ def _band_samples(layout, camera, R, t, options, sheet, board_occ, sx, sy):
     else:
         printed = 1.0  # the blank back of the sheet
     level = options.paper_black + (options.paper_white - options.paper_black) * printed
-    value = np.where(on_sheet, level, 0.0)
-    if not board_occ:
-        return value, on_sheet, None
-    known = on_sheet.copy()
-    occ_mask = np.zeros(on_sheet.shape, dtype=bool)
+    label = np.where(on_sheet, level, _BACKGROUND)
+    occluded = np.zeros(on_sheet.shape, dtype=bool)
     for occ in board_occ:
         inside = front & occ.contains(bx, by)
-        value = np.where(inside, occ.colour, value)
-        known |= inside
-        occ_mask |= inside
-    return value, known, occ_mask
+        label = np.where(inside, occ.colour, label)
+        occluded |= inside
+    return label, occluded, bx, by, front
 
 
 def _true_points(layout: Layout, camera: CameraModel, R, t, cover: np.ndarray, options: SceneOptions):
