@@ -78,19 +78,31 @@ def _rays(K, dist, pixels) -> np.ndarray:
 
 
 def projection_uncertainty(fit: Fit, cov_full: np.ndarray, size, working_distance_mm: float) -> dict:
-    """1-sigma pixel uncertainty (``sqrt(trace)`` of the 2x2 covariance) of projecting
+    """1-sigma pixel uncertainty (``sqrt(trace)`` of the 2 x 2 covariance) of projecting
     the point at ``working_distance_mm`` on each grid pixel's ray, from the intrinsics
-    covariance alone. For a pinhole model the result does not depend on the distance."""
+    covariance.
+
+    ``map_px`` (the headline figure) first removes the part of every intrinsics
+    error that a small rotation of the camera frame absorbs across the whole
+    image (the poses absorb it in use; the same best-fit rotation as in
+    :func:`model_difference`): linearised, ``Q = (I - B B^+) A`` with ``A`` the
+    stacked projection Jacobians w.r.t. the intrinsics and ``B`` those w.r.t. a
+    rotation. ``fixed_frame_map_px`` keeps it (an upper bound). For a pinhole
+    model neither depends on the distance, which is kept for the record."""
     gx, gy = image_grid(size)
     px = np.stack(np.meshgrid(gx, gy), -1).reshape(-1, 2)
     X = _rays(fit.K, fit.dist, px) * working_distance_mm
     _, jac = cv2.projectPoints(X, np.zeros(3), np.zeros(3), fit.K, fit.dist)
     n = cov_full.shape[0]
-    Jp = jac[:, 6:6 + n].reshape(-1, 2, n)
-    cov_px = np.einsum("kij,jl,kml->kim", Jp, cov_full, Jp)
-    sig = np.sqrt(np.clip(cov_px[:, 0, 0] + cov_px[:, 1, 1], 0, None)).reshape(len(gy), len(gx))
-    return {"grid_x": gx, "grid_y": gy, "map_px": sig, "max_px": float(sig.max()),
-            "mean_px": float(sig.mean()), "working_distance_mm": float(working_distance_mm)}
+    A, B = jac[:, 6:6 + n], jac[:, :3]
+    Q = A - B @ (np.linalg.pinv(B) @ A)
+    out = {"grid_x": gx, "grid_y": gy, "working_distance_mm": float(working_distance_mm)}
+    for key, J in (("", Q), ("fixed_frame_", A)):
+        Jp = J.reshape(-1, 2, n)
+        var = np.einsum("kij,jl,kil->k", Jp, cov_full, Jp)  # trace of the 2 x 2 covariance
+        sig = np.sqrt(np.clip(var, 0, None)).reshape(len(gy), len(gx))
+        out.update({key + "map_px": sig, key + "max_px": float(sig.max()), key + "mean_px": float(sig.mean())})
+    return out
 
 
 def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
