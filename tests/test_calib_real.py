@@ -1,0 +1,61 @@
+"""Real photos: the 25 asymmetric-circle images of ../shared/reference/circles-ximea."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from workbench.calibration import CalibrationOptions, calibrate_views, detect_views
+from workbench.targets import parse_target
+
+SPEC = "acircles:4x11:20"
+
+
+@pytest.fixture(scope="module")
+def ximea(shared):
+    paths = sorted(str(p) for p in (shared / "reference" / "circles-ximea").glob("*.jpg"))
+    views, missing, size = detect_views(paths, parse_target(SPEC), workers=2)
+    return paths, views, missing, size
+
+
+def test_every_photo_is_detected(ximea):
+    paths, views, missing, size = ximea
+    assert len(paths) == 25 and len(views) == 25 and missing == []
+    assert size == (640, 512)
+    assert all(len(v.ids) == 44 for v in views)
+
+
+def test_sample_settings_reach_0_15_px_and_match_opencv(ximea):
+    _, views, _, size = ximea
+    options = CalibrationOptions(fix_aspect_ratio=True, fix_principal_point=True, zero_tangent=True)
+    result = calibrate_views(views, size, options, target=SPEC)
+    assert result.fit.rms_px < 0.15 and not result.dropped
+    obj = [v.object_mm.astype(np.float32) for v in views]
+    img = [v.image_px.astype(np.float32) for v in views]
+    rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, size, None, None, flags=options.flags())
+    assert result.fit.rms_px == pytest.approx(rms, abs=1e-6)
+    np.testing.assert_allclose(result.camera.K, K, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(result.camera.dist, dist.ravel()[:5], rtol=1e-4, atol=1e-6)
+    assert result.camera.cx == (640 - 1) / 2 and result.camera.fx == result.camera.fy
+    assert set(result.std) == {"fx", "fy", "k1", "k2", "k3"}
+    for name, s in result.std_opencv.items():
+        if s > 0:  # OpenCV reports the tied fx as 0
+            assert result.std[name] == pytest.approx(s, rel=1e-3), name
+    lo, hi = result.ci95["fx"]
+    assert lo < result.camera.fx < hi and hi - lo == pytest.approx(2 * 1.96 * result.std["fx"], rel=1e-3)
+
+
+def test_diagnostics_tell_the_truth_about_these_photos(ximea):
+    """The board stays in the middle of the frame: coverage is poor, the corners
+    are extrapolated, and the advice says so."""
+    _, views, _, size = ximea
+    result = calibrate_views(views, size, CalibrationOptions(fix_principal_point=True, zero_tangent=True))
+    assert 0.3 < result.coverage["fraction"] < 0.7
+    assert result.coverage["regions"]["right"] == 0.0
+    text = " ".join(result.recommendations)
+    assert "Cover the right border" in text and "corner" in text
+    cv = result.cross_validation
+    assert cv["views_a"] == 13 and cv["views_b"] == 12
+    m = cv["map_px"]  # the halves agree where the board was and disagree in the uncovered corners
+    assert m[m.shape[0] // 2, m.shape[1] // 2] < 0.2 < m[0, 0]
