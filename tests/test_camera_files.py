@@ -1,0 +1,106 @@
+"""Camera model files: OpenCV YAML round trip, from-values, ROS export, bad files."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import cv2
+import numpy as np
+import pytest
+
+from workbench.camera import (CameraModel, export_ros, from_values, load_camera, paper_camera,
+                              ros_camera_info_text, save_camera)
+from workbench.cli import main
+from workbench.errors import UserError
+from tests.conftest import ROOT
+
+
+def _cam(**kw):
+    K = np.array([[800.5, 0, 319.25], [0, 801.25, 241.75], [0, 0, 1]])
+    base = dict(width=640, height=480, K=K, dist=np.array([-0.21, 0.05, 0.001, -0.002, 0.01]),
+                rms_px=0.123, per_view_rms_px=np.array([0.1, 0.15, 0.11]), flags=8,
+                std={"fx": 0.4, "fy": 0.41, "k1": 0.002}, target="chessboard:9x6:25", date="2026-12-14")
+    base.update(kw)
+    return CameraModel(**base)
+
+
+def test_yaml_round_trip_is_readable_by_opencv(tmp_path):
+    cam = _cam(extra={"coverage": 0.75, "view_names": "a.png b.png"})
+    path = save_camera(cam, tmp_path / "cam.yaml")
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    np.testing.assert_array_equal(fs.getNode("camera_matrix").mat(), cam.K)
+    assert fs.getNode("image_width").real() == 640 and fs.getNode("avg_reprojection_error").real() == 0.123
+    fs.release()
+    back = load_camera(path)
+    np.testing.assert_array_equal(back.K, cam.K)
+    np.testing.assert_array_equal(back.dist, cam.dist)
+    np.testing.assert_array_equal(back.per_view_rms_px, cam.per_view_rms_px)
+    assert back.std == cam.std and back.flags == 8 and back.target == cam.target
+    assert back.extra["coverage"] == 0.75 and back.extra["view_names"] == "a.png b.png"
+    with pytest.raises(UserError, match="--force"):
+        save_camera(cam, path)
+
+
+def test_from_values_one_based_shifts_the_principal_point_by_one_px():
+    a = from_values(1000, 1001, 320.5, 240.5, 640, 480, one_based=True)
+    assert (a.cx, a.cy) == (319.5, 239.5) and a.fx == 1000 and a.dist.size == 5
+    assert from_values(1000, 1001, 320.5, 240.5, 640, 480, k4=0.1).dist.size == 8
+
+
+def test_cli_from_values_ships_the_paper_camera(tmp_path):
+    out = tmp_path / "p.yaml"
+    rc = main(["camera", "from-values", "--fx", "3172.2", "--fy", "3144.8", "--cx", "590.0959", "--cy", "485.6238",
+               "--k1", "0.0353", "--k2", "-0.7045", "--p1", "-0.0015", "--p2", "-0.0043", "--k3", "-0.7541",
+               "--width", "1280", "--height", "960", "--one-based", "--out", str(out)])
+    assert rc == 0
+    made, ref = load_camera(out), paper_camera()
+    np.testing.assert_allclose(made.K, ref.K)
+    np.testing.assert_allclose(made.dist, ref.dist)
+    shipped = load_camera(ROOT / "calib_data" / "paper-2021.yaml")
+    np.testing.assert_allclose(shipped.K, ref.K)
+    np.testing.assert_allclose(shipped.dist, ref.dist)
+    assert shipped.cx == pytest.approx(589.0959) and shipped.size == (1280, 960)
+
+
+def test_cli_info_json(tmp_path, capsys):
+    path = save_camera(_cam(), tmp_path / "c.yaml")
+    assert main(["camera", "info", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["image_width"] == 640 and out["params"]["fy"] == 801.25 and out["std"]["k1"] == 0.002
+
+
+def test_ros_export(tmp_path):
+    cam = _cam()
+    text = ros_camera_info_text(cam, "yard_cam")
+    assert "distortion_model: plumb_bob" in text and "camera_name: yard_cam" in text
+    data = dict(re.findall(r"^(\w+):\n  rows: \d+\n  cols: \d+\n  data: \[(.*)\]$", text, re.M))
+    P = np.array([float(v) for v in data["projection_matrix"].split(",")]).reshape(3, 4)
+    np.testing.assert_allclose(P[:, :3], cam.K)
+    np.testing.assert_allclose([float(v) for v in data["distortion_coefficients"].split(",")], cam.dist)
+    # the file is plain YAML that OpenCV FileStorage also reads
+    out = tmp_path / "ros.yaml"
+    assert main(["camera", "export-ros", str(save_camera(cam, tmp_path / "c.yaml")), "--out", str(out)]) == 0
+    fs = cv2.FileStorage(str(out), cv2.FILE_STORAGE_READ)
+    assert fs.getNode("image_height").real() == 480 and fs.getNode("distortion_model").string() == "plumb_bob"
+    fs.release()
+    rational = _cam(dist=np.arange(8) * 0.01)
+    assert "rational_polynomial" in ros_camera_info_text(rational)
+    with pytest.raises(UserError, match="ROS"):
+        export_ros(_cam(dist=np.zeros(14)), tmp_path / "x.yaml")
+
+
+def test_wrong_matrix_shape_is_a_user_error(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    fs = cv2.FileStorage(str(bad), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", 640)
+    fs.write("image_height", 480)
+    fs.write("camera_matrix", np.eye(2))
+    fs.write("distortion_coefficients", np.zeros((1, 5)))
+    fs.release()
+    with pytest.raises(UserError, match="3 x 3"):
+        load_camera(bad)
+    assert main(["camera", "info", str(bad)]) == 2
+    assert "3 x 3" in capsys.readouterr().err
+    out = tmp_path / "ros.yaml"
+    assert main(["camera", "export-ros", str(bad), "--out", str(out)]) == 2 and not out.exists()
