@@ -1,0 +1,165 @@
+"""Grid points in square units: homographies, the saddle test, and growth.
+
+A grid point is an integer ``(x, y)`` = ``(col, row)`` in units of one
+square (x along the columns, y up the rows, as the board frame); a
+homography here maps square units to OpenCV pixels. The same code grows a
+lattice before its board placement is known (colours from the quads'
+polarity) and the board's grid after it (colours from the layout).
+
+The saddle test sees a point as genuine when the fit converged to a saddle
+near the prediction and its four quadrants, sampled 1.5 code units from the
+point diagonally (inside the squares' plain border rings), have the expected
+checker colours with a clear margin: an occluder, the paper margin or a
+border cut fails it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from workbench.caltag.layout import UNITS_PER_SQUARE
+from workbench.caltag.saddle import sample
+
+# quadrant k = (+,+), (-,+), (-,-), (+,-) covers the square with lower corner (x + dx, y + dy)
+_QUAD_SIGN = np.array([(1, 1), (-1, 1), (-1, -1), (1, -1)], float)
+_QUAD_CELL = np.array([(0, 0), (-1, 0), (-1, -1), (0, -1)], int)
+QUADRANT_OFFSET = 1.5 / UNITS_PER_SQUARE
+
+DarkFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def project(H, pts) -> np.ndarray:
+    """``(N, 2)`` images of ``(N, 2)`` points under homography ``H``."""
+    pts = np.asarray(pts, float).reshape(-1, 2)
+    p = np.column_stack([pts, np.ones(len(pts))]) @ np.asarray(H, float).T
+    return p[:, :2] / p[:, 2:3]
+
+
+def square_px(H, pts) -> np.ndarray:
+    """Local side (px) of one square at grid points under ``H``."""
+    a = project(H, pts)
+    ex = project(H, np.asarray(pts, float) + [1, 0]) - a
+    ey = project(H, np.asarray(pts, float) + [0, 1]) - a
+    return np.sqrt(np.abs(ex[:, 0] * ey[:, 1] - ex[:, 1] * ey[:, 0]))
+
+
+def fit_homography(grid_xy, px, thresh_px: float):
+    """RANSAC homography grid -> px and its inlier mask, refitted on the inliers.
+
+    (OpenCV 5.1's USAC_MAGSAC returns degenerate models on grid-like points.)
+    """
+    grid_xy = np.asarray(grid_xy, np.float64).reshape(-1, 2)
+    px = np.asarray(px, np.float64).reshape(-1, 2)
+    if len(px) < 4 or len(np.unique(grid_xy[:, 0])) < 2 or len(np.unique(grid_xy[:, 1])) < 2:
+        return None, np.zeros(len(px), bool)
+    H, mask = cv2.findHomography(grid_xy, px, cv2.RANSAC if len(px) >= 6 else 0, thresh_px)
+    if H is None:
+        return None, np.zeros(len(px), bool)
+    inl = mask.ravel().astype(bool) if mask is not None else np.ones(len(px), bool)
+    if inl.sum() >= 4:
+        H2, _ = cv2.findHomography(grid_xy[inl], px[inl], 0)
+        H = H2 if H2 is not None else H
+    return H, inl
+
+
+def local_homography(keys: np.ndarray, px: np.ndarray, x: int, y: int):
+    """Homography from the known points nearest to (x, y) on the grid
+    (Chebyshev radius 2, else 3, else all; >= 4 points not on one line)."""
+    dist = np.max(np.abs(keys - [x, y]), axis=1)
+    for radius in (2, 3, 10 ** 6):
+        sel = dist <= radius
+        k = keys[sel]
+        if len(k) >= 4 and len(np.unique(k[:, 0])) >= 2 and len(np.unique(k[:, 1])) >= 2:
+            H, _ = cv2.findHomography(k.astype(np.float64), px[sel], 0)
+            if H is not None:
+                return H
+    return None
+
+
+def quadrant_quality(grey, keys, px, Hs, dark: DarkFn, contrast: float | None = None):
+    """Saddle test figure of each point: (weakest light quadrant - strongest
+    dark quadrant) / ``contrast`` (default: the median light - dark difference
+    of these points, returned too). ``Hs``: one homography per point."""
+    keys = np.asarray(keys, int).reshape(-1, 2)
+    n = len(keys)
+    if n == 0:
+        return np.zeros(0), contrast or 0.0
+    Hs = np.asarray(Hs, float).reshape(n, 3, 3)
+    base = np.concatenate([keys, np.ones((n, 1))], axis=1)  # (n, 3)
+    vals = np.empty((n, 4))
+    b0 = np.einsum("nij,nj->ni", Hs, base)
+    b0 = b0[:, :2] / b0[:, 2:3]
+    for k, (sx, sy) in enumerate(_QUAD_SIGN):
+        off = base + [sx * QUADRANT_OFFSET, sy * QUADRANT_OFFSET, 0]
+        b = np.einsum("nij,nj->ni", Hs, off)
+        b = b[:, :2] / b[:, 2:3]
+        pos = np.asarray(px, float) + (b - b0)
+        vals[:, k] = sample(grey, pos[:, 0], pos[:, 1])
+    cx = keys[:, 0:1] + _QUAD_CELL[None, :, 0]
+    cy = keys[:, 1:2] + _QUAD_CELL[None, :, 1]
+    is_dark = dark(cx, cy)
+    lo = np.where(is_dark, vals, -np.inf).max(axis=1)
+    hi = np.where(~is_dark, vals, np.inf).min(axis=1)
+    diff = (np.where(~is_dark, vals, 0).sum(1) - np.where(is_dark, vals, 0).sum(1)) / 2
+    if contrast is None:
+        contrast = float(np.median(diff))
+    return (hi - lo) / max(contrast, 1e-3), contrast
+
+
+@dataclass
+class GridPoints:
+    """Known grid points: ``keys`` (N, 2) int (x, y), ``px`` (N, 2), ``quality`` (N,)."""
+
+    keys: np.ndarray
+    px: np.ndarray
+    quality: np.ndarray
+
+
+def grow(grey, points: GridPoints, refine, dark: DarkFn, allowed: Callable[[int, int, np.ndarray], bool],
+         contrast: float, *, min_quality: float, max_rounds: int = 30) -> GridPoints:
+    """Add the grid points next to known ones that pass the saddle test, ring by ring.
+
+    ``refine(px, square_px) -> (px, ok)`` refines predictions;
+    ``allowed(x, y, keys)`` says whether a point may exist (board bounds).
+    """
+    found = {(int(x), int(y)): (p, q) for (x, y), p, q in zip(points.keys, points.px, points.quality)}
+    tried: set = set()
+    h, w = grey.shape
+    for _ in range(max_rounds):
+        keys = np.array(list(found), int)
+        pxs = np.array([found[k][0] for k in map(tuple, keys)])
+        ring = set()
+        for x, y in keys.tolist():
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    k = (x + dx, y + dy)
+                    if k not in found and k not in tried and allowed(k[0], k[1], keys):
+                        ring.add(k)
+        cand, preds, Hs = [], [], []
+        for x, y in sorted(ring):
+            H = local_homography(keys, pxs, x, y)
+            if H is not None:
+                cand.append((x, y))
+                preds.append(project(H, [(x, y)])[0])
+                Hs.append(H)
+        tried.update(ring)
+        if not cand:
+            break
+        cand, preds, Hs = np.array(cand), np.array(preds), np.array(Hs)
+        sq = np.array([square_px(H, [k])[0] for H, k in zip(Hs, cand)])
+        inside = (preds[:, 0] >= 1) & (preds[:, 0] <= w - 2) & (preds[:, 1] >= 1) & (preds[:, 1] <= h - 2)
+        ref_px, ok = refine(preds, sq)
+        q, _ = quadrant_quality(grey, cand, ref_px, Hs, dark, contrast)
+        moved = np.hypot(*(ref_px - preds).T)
+        good = inside & ok & (q >= min_quality) & (moved <= 0.25 * sq)
+        for i in np.flatnonzero(good):
+            found[(int(cand[i, 0]), int(cand[i, 1]))] = (ref_px[i], q[i])
+        if not good.any():
+            break
+    keys = sorted(found)
+    return GridPoints(np.array(keys, int).reshape(-1, 2), np.array([found[k][0] for k in keys]).reshape(-1, 2),
+                      np.array([found[k][1] for k in keys]))
