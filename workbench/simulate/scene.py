@@ -294,7 +294,7 @@ def _clutter(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
     """A textured background with edges: smooth shading, fine texture, shapes, text."""
     low = rng.standard_normal((height // 64 + 3, width // 64 + 3)).astype(np.float32)
     low = cv2.resize(low, (width, height), interpolation=cv2.INTER_CUBIC)
-    fine = cv2.GaussianBlur(rng.standard_normal((height, width), dtype=np.float32), (0, 0), 1.2)
+    fine = cv2.GaussianBlur(_gaussian_noise(rng, (height, width), 1.0), (0, 0), 1.2)
     img = np.clip(rng.uniform(0.3, 0.6) + 0.08 * low + 0.08 * fine, 0, 1)
     canvas = np.round(img * 255).astype(np.uint8)
     size = np.array([width, height])
@@ -322,16 +322,28 @@ def _clutter(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
     return canvas.astype(np.float32) / 255.0
 
 
+def _gaussian_noise(rng: np.random.Generator, shape, std: float) -> np.ndarray:
+    """float32 Gaussian noise; OpenCV's generator (about 8x numpy's speed), seeded from ``rng``."""
+    out = np.empty(shape, dtype=np.float32)
+    cv2.setRNGSeed(int(rng.integers(1, 2 ** 31 - 1)))
+    cv2.randn(out, 0.0, float(std))
+    return out
+
+
 def _lighting_field(rng: np.random.Generator, width: int, height: int, amplitude: float) -> np.ndarray:
     """``1 + amplitude * g`` with g a smooth field in about [-1, 1]: a ramp in a
-    random direction plus a soft blob."""
+    random direction plus a soft blob (both separable in x and y)."""
     theta = rng.uniform(0, 2 * np.pi)
-    x = (np.arange(width, dtype=np.float32) - width / 2) / (0.5 * np.hypot(width, height))
-    y = (np.arange(height, dtype=np.float32) - height / 2) / (0.5 * np.hypot(width, height))
-    ramp = np.cos(theta) * x[None, :] + np.sin(theta) * y[:, None]
-    bx, by = rng.uniform(-0.6, 0.6, 2)
-    blob = np.exp(-((x[None, :] - bx) ** 2 + (y[:, None] - by) ** 2) / 0.3) * 2 - 1
-    return (1.0 + amplitude * (0.7 * ramp + 0.3 * blob)).astype(np.float32)
+    scale = 0.5 * float(np.hypot(width, height))
+    x = (np.arange(width, dtype=np.float32) - width / 2) / scale
+    y = (np.arange(height, dtype=np.float32) - height / 2) / scale
+    bx, by = (float(v) for v in rng.uniform(-0.6, 0.6, 2))
+    a = float(amplitude)
+    row_x = (1 - 0.3 * a) + (a * 0.7 * float(np.cos(theta))) * x  # constant and ramp terms
+    row_y = (a * 0.7 * float(np.sin(theta))) * y
+    blob_x = np.exp(-(x - bx) ** 2 / 0.3) * (a * 0.6)
+    blob_y = np.exp(-(y - by) ** 2 / 0.3)
+    return (row_x[None, :] + row_y[:, None]) + blob_x[None, :] * blob_y[:, None]
 
 
 def _paint_image_occluders(img: np.ndarray, cover: np.ndarray, occluders, n: int) -> None:
@@ -484,11 +496,11 @@ def _sensor(img: np.ndarray, rng: np.random.Generator, options: SceneOptions) ->
     if options.blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), float(options.blur_px), borderType=cv2.BORDER_REFLECT)
     if options.noise > 0:
-        img = img + np.float32(options.noise) * rng.standard_normal(img.shape, dtype=np.float32)
-    img = np.clip(img, 0.0, 1.0)
+        img = img + _gaussian_noise(rng, img.shape, options.noise)
+    img = np.maximum(img, np.float32(0.0))
     if options.bit_depth == 16:
-        return np.round(img * 65535.0).astype(np.uint16)
-    out = np.round(img * 255.0).astype(np.uint8)
+        return np.round(np.minimum(img, np.float32(1.0)) * 65535.0).astype(np.uint16)
+    out = cv2.convertScaleAbs(img, alpha=255.0)  # rounds and saturates at 255
     if options.jpeg_quality is not None:
         ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(options.jpeg_quality)])
         out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
