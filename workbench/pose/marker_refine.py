@@ -48,6 +48,7 @@ from workbench.errors import UserError
 NOISE_INFLATION = 2.0
 _SQRT_2PI = np.sqrt(2 * np.pi)
 _TABLE_MARGIN_CELLS = 8
+_EDGE_RES = 8  # samples per dot of the edge-distance map
 _MIN_SAMPLES = 200
 
 
@@ -56,14 +57,15 @@ class RefineOptions:
     """Settings of :func:`refine_pose_to_image` (px are image pixels)."""
 
     schedule_px: tuple[float, ...] = (2.0, 0.8, 0.0)  # extra blur of image and model per stage
-    iterations: tuple[int, ...] = (4, 4, 12)           # max Gauss-Newton iterations per stage
+    iterations: tuple[int, ...] = (3, 3, 10)           # max Gauss-Newton iterations per stage
     blur_px: float = 0.8           # start value of the image blur sigma (optics + pixel area)
     fix_blur: bool = False         # keep blur_px instead of estimating it
     photometric: str = "affine"    # "affine" (a, b vary linearly across the marker) or "constant"
     band_sigmas: float = 3.0       # samples within this many (stage) sigma of an edge
     margin_px: float = 3.0         # samples up to this far outside the printed extent
     huber: float = 2.0             # Huber threshold in robust (MAD) sigmas of the residual
-    max_samples: int = 40000       # per frame; a fixed random subset beyond that
+    max_samples: int = 15000       # per frame in the final stage; a fixed random subset beyond
+    coarse_samples: int = 5000     # per frame in the coarse stages
     tol_px: float = 2e-4           # converged when no marker corner moves more than this
 
 
@@ -101,6 +103,14 @@ class _Cells:
     x0_mm: float        # board x of the left edge of column 0
     y0_mm: float
     dot_mm: float
+    edge_dist: np.ndarray  # distance to the nearest edge, dot units, _EDGE_RES samples per dot
+
+    def distance_to_edge_mm(self, X: np.ndarray) -> np.ndarray:
+        """Distance (mm) from board points (N, 2) to the nearest colour edge (to 1/_EDGE_RES dot)."""
+        q = _EDGE_RES
+        ix = np.clip(((X[:, 0] - self.x0_mm) / self.dot_mm * q).astype(int), 0, self.edge_dist.shape[1] - 1)
+        iy = np.clip(((X[:, 1] - self.y0_mm) / self.dot_mm * q).astype(int), 0, self.edge_dist.shape[0] - 1)
+        return self.edge_dist[iy, ix] * self.dot_mm
 
 
 def _cell_table(layout: Layout) -> _Cells:
@@ -114,7 +124,12 @@ def _cell_table(layout: Layout) -> _Cells:
     xc = x0 + (np.arange(nx) + 0.5) * dot
     yc = y0 + (np.arange(ny) + 0.5) * dot
     table = pattern_intensity(layout, xc[None, :], yc[:, None]).astype(float)
-    return _Cells(table, x0, y0, dot)
+    fine = np.kron(table, np.ones((_EDGE_RES, _EDGE_RES))).astype(np.uint8)
+    edge = np.zeros_like(fine)
+    edge[:, 1:] |= fine[:, 1:] != fine[:, :-1]
+    edge[1:, :] |= fine[1:, :] != fine[:-1, :]
+    dist = cv2.distanceTransform((edge == 0).astype(np.uint8), cv2.DIST_L2, 5) / _EDGE_RES
+    return _Cells(table, x0, y0, dot, dist)
 
 
 def _blurred_pattern(cells: _Cells, X: np.ndarray, sx: np.ndarray, sy: np.ndarray, nwin: int):
@@ -163,7 +178,8 @@ def _board_points(rays: np.ndarray, R: np.ndarray, t: np.ndarray):
     coordinates (N, 3) and inverse homography they came from."""
     H = np.column_stack([R[:, 0], R[:, 1], t])
     Hinv = np.linalg.inv(H)
-    Xh = rays @ Hinv.T
+    # Explicit sums: an (N, 3) @ (3, 3) product is slow in BLAS.
+    Xh = rays[:, 0:1] * Hinv[:, 0] + rays[:, 1:2] * Hinv[:, 1] + rays[:, 2:3] * Hinv[:, 2]
     return Xh[:, :2] / Xh[:, 2:3], Xh, Hinv
 
 
@@ -230,7 +246,8 @@ def _extent_corners(layout: Layout, grow_mm: float = 0.0) -> np.ndarray:
     return np.array([[x0 - g, y0 - g, 0], [x1 + g, y0 - g, 0], [x1 + g, y1 + g, 0], [x0 - g, y1 + g, 0]])
 
 
-def _setup_frame(image, layout: Layout, camera: CameraModel, R, t, opts: RefineOptions) -> _Frame | None:
+def _setup_frame(image, layout: Layout, cells: _Cells, camera: CameraModel, R, t,
+                 opts: RefineOptions) -> _Frame | None:
     grey = _as_grey(image, camera)
     centre = np.array([*layout.centre_mm(), 0.0])
     depth = float((R @ centre + t)[2])
@@ -246,18 +263,28 @@ def _setup_frame(image, layout: Layout, camera: CameraModel, R, t, opts: RefineO
     roi = grey[lo[1]:hi[1] + 1, lo[0]:hi[0] + 1]
     yy, xx = np.mgrid[lo[1]:hi[1] + 1, lo[0]:hi[0] + 1]
     pix = np.column_stack([xx.ravel(), yy.ravel()]).astype(float)
-    rays = np.column_stack([camera.normalize(pix), np.ones(len(pix))])
-    X, _, _ = _board_points(rays, R, t)
+    # Undistortion is smooth: project the ROI through the homography of the start pose to
+    # keep only pixels near an edge before the (slower) exact undistortion.
+    X = _board_points_px(pix, camera, R, t)
     ex0, ey0, ex1, ey1 = layout.extent_mm()
     g = opts.margin_px * mm_per_px
-    inside = (X[:, 0] > ex0 - g) & (X[:, 0] < ex1 + g) & (X[:, 1] > ey0 - g) & (X[:, 1] < ey1 + g)
-    pix, rays = pix[inside], rays[inside]
+    band_px = opts.band_sigmas * np.hypot(opts.blur_px, max(opts.schedule_px)) + 2.0
+    keep = (X[:, 0] > ex0 - g) & (X[:, 0] < ex1 + g) & (X[:, 1] > ey0 - g) & (X[:, 1] < ey1 + g)
+    keep &= cells.distance_to_edge_mm(X) < band_px * mm_per_px
+    pix = pix[keep]
+    rays = np.column_stack([camera.normalize(pix), np.ones(len(pix))])
     if opts.photometric == "affine":
         c, half = (lo + hi) / 2.0, np.maximum((hi - lo) / 2.0, 1.0)
         basis = np.column_stack([np.ones(len(pix)), (pix - c) / half])
     else:
         basis = np.ones((len(pix), 1))
     return _Frame(roi, (int(lo[0]), int(lo[1])), pix, rays, basis, float(opts.blur_px))
+
+
+def _board_points_px(pix: np.ndarray, camera: CameraModel, R, t) -> np.ndarray:
+    """Approximate board points of pixels, distortion neglected (for pre-selection only)."""
+    n = (pix - [camera.cx, camera.cy]) / [camera.fx, camera.fy]
+    return _board_points(np.column_stack([n, np.ones(len(n))]), R, t)[0]
 
 
 def _model(frame: _Frame, cells: _Cells, camera: CameraModel, R, t, rvec, extra_px: float,
@@ -288,8 +315,9 @@ def _select(frame: _Frame, cells, camera, R, t, rvec, extra_px, opts: RefineOpti
     # A unit step blurred by s has gradient phi(d/s)/s; keep d < band_sigmas * s.
     thr = np.exp(-0.5 * opts.band_sigmas ** 2) / (_SQRT_2PI * s_sel)
     sel = np.flatnonzero(grad_px > thr)
-    if len(sel) > opts.max_samples:
-        sel = np.sort(np.random.default_rng(0).choice(sel, opts.max_samples, replace=False))
+    limit = opts.max_samples if extra_px <= 0 else opts.coarse_samples
+    if len(sel) > limit:
+        sel = np.sort(np.random.default_rng(0).choice(sel, limit, replace=False))
     frame.sel = sel
     img = frame.image if extra_px <= 0 else cv2.GaussianBlur(frame.image, (0, 0), extra_px,
                                                              borderType=cv2.BORDER_REPLICATE)
@@ -301,87 +329,81 @@ def _select(frame: _Frame, cells, camera, R, t, rvec, extra_px, opts: RefineOpti
         frame.coef = np.linalg.lstsq(A, frame.values, rcond=None)[0]
 
 
-def _frame_normal(frame: _Frame, cells, camera, R, t, rvec, extra_px, fit_blur, huber):
-    """Normal-equation blocks of one frame: pose-pose, pose-nuisance, nuisance-nuisance."""
+def _frame_normal(frame: _Frame, cells, camera, R, t, rvec, extra_px, fit_blur, huber, scale=None):
+    """Normal-equation blocks of one frame (pose-pose, pose-nuisance, nuisance-nuisance) and its
+    Huber cost; ``scale`` of the residuals is the MAD estimate when None."""
     P, J_pose, J_blur, _ = _model(frame, cells, camera, R, t, rvec, extra_px, frame.sel)
     B = frame.basis[frame.sel]
     nb = B.shape[1]
     a, b = B @ frame.coef[:nb], B @ frame.coef[nb:]
     r = frame.values - (a + b * P)
+    if scale is None:
+        scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) + 1e-9
+    c = huber * scale
+    ar = np.abs(r)
+    w = np.where(ar <= c, 1.0, c / np.maximum(ar, 1e-300))
+    cost = float(np.sum(np.where(ar <= c, r * r, c * (2 * ar - c))))
     Jn = [B, B * P[:, None]]
     if fit_blur:
         Jn.append((b * J_blur)[:, None])
     Jn = np.column_stack(Jn)
     Jp = b[:, None] * J_pose
-    w, scale = _huber_weights(r, huber)
     Wp, Wn = Jp * w[:, None], Jn * w[:, None]
     return dict(App=Jp.T @ Wp, Apn=Wp.T @ Jn, Ann=Jn.T @ Wn, gp=Wp.T @ r, gn=Wn.T @ r,
-                cost=float(np.sum(w * r * r)), ssr=float(np.sum(w * r * r)), wsum=float(w.sum()),
+                cost=cost, ssr=float(np.sum(w * r * r)), wsum=float(w.sum()),
                 n=len(r), rms=float(np.sqrt(np.mean(r * r))), scale=scale, b=float(np.mean(b)))
 
 
-def _huber_weights(r: np.ndarray, k: float):
-    scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) + 1e-9
-    a = np.abs(r) / (k * scale)
-    return np.where(a <= 1, 1.0, 1.0 / np.maximum(a, 1e-12)), scale
-
-
-def _robust_cost(frame, cells, camera, R, t, rvec, extra_px, coef, blur, k, scale) -> float:
-    old = frame.coef, frame.blur_px
-    frame.coef, frame.blur_px = coef, blur
-    P, _, _, _ = _model(frame, cells, camera, R, t, rvec, extra_px, frame.sel, need_jac=False)
-    frame.coef, frame.blur_px = old
-    B = frame.basis[frame.sel]
-    nb = B.shape[1]
-    r = frame.values - (B @ coef[:nb] + (B @ coef[nb:]) * P)
-    a = np.abs(r) / (k * scale)
-    rho = np.where(a <= 1, r * r, k * scale * (2 * np.abs(r) - k * scale))
-    return float(np.sum(rho))
-
-
 # ---- the solver --------------------------------------------------------------------------
-def _solve(frames, layout, camera, R, t, opts: RefineOptions):
-    """Robust Gauss-Newton over one pose shared by ``frames``; returns (R, t, info)."""
-    cells = _cell_table(layout)
+def _solve(frames, layout, cells, camera, R, t, opts: RefineOptions):
+    """Robust Gauss-Newton over one pose shared by ``frames``; returns ((R, t, info), message)."""
     rvec = cv2.Rodrigues(np.asarray(R, float))[0].ravel()
     t = np.asarray(t, float).ravel().copy()
     corners3 = _extent_corners(layout)
-    total_it, converged, S_inv, blocks = 0, False, None, []
+    total_it, converged = 0, False
     for stage, (extra, n_it) in enumerate(zip(opts.schedule_px, opts.iterations)):
-        final = stage == len(opts.schedule_px) - 1
-        fit_blur = final and not opts.fix_blur
+        fit_blur = stage == len(opts.schedule_px) - 1 and not opts.fix_blur
         Rm = cv2.Rodrigues(rvec)[0]
         for f in frames:
             _select(f, cells, camera, Rm, t, rvec, extra, opts)
         if min(len(f.sel) for f in frames) < _MIN_SAMPLES:
             return None, f"fewer than {_MIN_SAMPLES} edge samples: marker too small or out of view"
+        scales = [None] * len(frames)
+        blocks, cost = None, np.inf
         converged = False
         for _ in range(n_it):
+            state = (rvec, t, [(f.coef, f.blur_px) for f in frames])
             Rm = cv2.Rodrigues(rvec)[0]
-            blocks = [_frame_normal(f, cells, camera, Rm, t, rvec, extra, fit_blur, opts.huber)
-                      for f in frames]
-            dp, dn, S_inv = _schur_step(blocks)
-            total_it += 1
-            step = 1.0
-            cost0 = sum(_robust_cost(f, cells, camera, Rm, t, rvec, extra, f.coef, f.blur_px,
-                                     opts.huber, bl["scale"]) for f, bl in zip(frames, blocks))
-            for _try in range(6):
-                rv1, t1 = rvec + step * dp[:3], t + step * dp[3:]
-                R1 = cv2.Rodrigues(rv1)[0]
-                trial = [_nuisance_update(f, step * d, fit_blur) for f, d in zip(frames, dn)]
-                cost1 = sum(_robust_cost(f, cells, camera, R1, t1, rv1, extra, c, bl_, opts.huber,
-                                         bl["scale"])
-                            for f, (c, bl_), bl in zip(frames, trial, blocks))
-                if cost1 <= cost0 * (1 + 1e-12):
+            new = [_frame_normal(f, cells, camera, Rm, t, rvec, extra, fit_blur, opts.huber, s)
+                   for f, s in zip(frames, scales)]
+            scales = [b["scale"] for b in new]   # fixed within a stage so costs compare
+            new_cost = sum(b["cost"] for b in new)
+            if new_cost > cost and blocks is not None:
+                # The last step overshot: go back half way once, else stop at the previous point.
+                rvec, t = (rvec + prev[0]) / 2, (t + prev[1]) / 2
+                for f, (c0, b0) in zip(frames, prev[2]):
+                    f.coef, f.blur_px = (f.coef + c0) / 2, float(np.sqrt(f.blur_px * b0))
+                Rm = cv2.Rodrigues(rvec)[0]
+                new = [_frame_normal(f, cells, camera, Rm, t, rvec, extra, fit_blur, opts.huber, s)
+                       for f, s in zip(frames, scales)]
+                new_cost = sum(b["cost"] for b in new)
+                if new_cost > cost:
+                    rvec, t = prev[0], prev[1]
+                    for f, (c0, b0) in zip(frames, prev[2]):
+                        f.coef, f.blur_px = c0, b0
+                    converged = True
                     break
-                step *= 0.5
-            else:
-                converged = True   # no descent direction left: at the minimum within noise
-                break
-            move = np.abs(camera.project(corners3, R1, t1) - camera.project(corners3, Rm, t)).max()
+                state = (rvec, t, [(f.coef, f.blur_px) for f in frames])
+            blocks, cost = new, new_cost
+            dp, dn, _ = _schur_step(blocks)
+            total_it += 1
+            prev = state
+            rv1, t1 = rvec + dp[:3], t + dp[3:]
+            move = np.abs(camera.project(corners3, cv2.Rodrigues(rv1)[0], t1)
+                          - camera.project(corners3, Rm, t)).max()
             rvec, t = rv1, t1
-            for f, (c, bl_) in zip(frames, trial):
-                f.coef, f.blur_px = c, bl_
+            for f, d in zip(frames, dn):
+                f.coef, f.blur_px = _nuisance_update(f, d, fit_blur)
             if move < opts.tol_px:
                 converged = True
                 break
@@ -456,10 +478,11 @@ def refine_poses_jointly(images, layout: Layout, camera: CameraModel, R, t, *,
         return _failed(R, t, "whole-marker refinement supports checker layouts only")
     R = np.asarray(R, float)
     t = np.asarray(t, float).ravel()
-    frames = [_setup_frame(im, layout, camera, R, t, opts) for im in images]
+    cells = _cell_table(layout)
+    frames = [_setup_frame(im, layout, cells, camera, R, t, opts) for im in images]
     if not frames or any(f is None for f in frames):
         return _failed(R, t, "marker out of view")
-    out, message = _solve(frames, layout, camera, R, t, opts)
+    out, message = _solve(frames, layout, cells, camera, R, t, opts)
     if out is None:
         return _failed(R, t, message)
     return out
