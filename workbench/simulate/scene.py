@@ -559,7 +559,8 @@ def truth_dict(render: Render, layout: Layout) -> dict:
     roll, pitch, yaw = euler_from_rotation(render.R)
     centre = np.array([*layout.centre_mm(), 0.0])
     opts = render.options
-    points = [{"row": int(r), "col": int(c), "x": float(p[0]), "y": float(p[1]), "visible": bool(v)}
+    coord = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731  (null behind the camera)
+    points = [{"row": int(r), "col": int(c), "x": coord(p[0]), "y": coord(p[1]), "visible": bool(v)}
               for r, c, p, v in zip(render.rows, render.cols, render.points_px, render.visible)]
     return {
         "type": "workbench-render-truth",
@@ -597,5 +598,5 @@ def write_render(render: Render, layout: Layout, image_path, force: bool = False
         if not cv2.imwrite(str(tmp), render.image):
             raise UserError(f"{image_path}: OpenCV cannot write this image type; use .png or .tif")
     truth = {"image": image_path.name, **truth_dict(render, layout), **(extra or {})}
-    write_text_atomic(json_path, json.dumps(truth, indent=1) + "\n", force)
+    write_text_atomic(json_path, json.dumps(truth, indent=1, allow_nan=False) + "\n", force)
     return image_path, json_path
