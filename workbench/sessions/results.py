@@ -77,7 +77,7 @@ def write_results_csv(df: pd.DataFrame, path: str | Path, force: bool = True) ->
     """Write results atomically (a crash never leaves a truncated file)."""
     buf = io.StringIO()
     buf.write(HEADER_COMMENT + "\n")
-    df[list(RESULT_COLUMNS)].to_csv(buf, index=False, float_format="%.6g")
+    df[list(RESULT_COLUMNS)].to_csv(buf, index=False, float_format="%.8g")
     return write_text_atomic(path, buf.getvalue(), force=force)
 
 
@@ -87,7 +87,13 @@ def read_results_csv(path: str | Path) -> pd.DataFrame:
     if not path.is_file():
         raise UserError(f"{path}: no results; run the session first with `workbench run {path.parent}`")
     try:
-        df = pd.read_csv(path, comment="#", keep_default_na=True, dtype={c: str for c in STRING_COLUMNS})
+        with path.open(encoding="utf-8") as fh:  # only leading lines are comments: '#' is valid in names
+            skip = 0
+            for line in fh:
+                if not line.startswith("#"):
+                    break
+                skip += 1
+        df = pd.read_csv(path, skiprows=skip, keep_default_na=True, dtype={c: str for c in STRING_COLUMNS})
     except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise UserError(f"{path}: unreadable or truncated results file ({exc.__class__.__name__}); "
                         f"rerun with `workbench run {path.parent} --force`")

@@ -1,0 +1,250 @@
+"""Session folders: formats, validation, the run loop (resume, cancel), video, capture, CLI."""
+
+import json
+import math
+import shutil
+import threading
+import tomllib
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from workbench.camera import from_values, save_camera
+from workbench.cli import main
+from workbench.errors import UserError
+from workbench.sessions.capture import capture
+from workbench.sessions.config import dumps_toml, load_session_config
+from workbench.sessions.results import read_results_csv
+from workbench.sessions.run import read_points_csv, run_session
+from workbench.sessions.session import load_session
+from workbench.sessions.truth import load_ground_truth
+
+
+def set_refine(folder, mode="off"):
+    p = folder / "session.toml"
+    p.write_text(p.read_text().replace('refine = "auto"', f'refine = "{mode}"'))
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    """The smoke preset rendered once through the CLI (3 configurations x 2 frames)."""
+    out = tmp_path_factory.mktemp("s") / "smoke"
+    assert main(["simulate", "session", "--preset", "smoke", "--out", str(out), "--seed", "2"]) == 0
+    set_refine(out)  # whole-marker refinement is benchmarked, not tested here (seconds per frame)
+    return out
+
+
+@pytest.fixture
+def session_copy(smoke, tmp_path):
+    dst = tmp_path / "copy"
+    shutil.copytree(smoke, dst, ignore=shutil.ignore_patterns("results.csv", "points.csv", "summary.json"))
+    return dst
+
+
+# ---- formats ------------------------------------------------------------------------
+def test_toml_writer_round_trips():
+    tables = {"name": 'yard "1" \\ east', "n": 3, "x": 0.1, "flag": True, "notes": "a\nb\tc",
+              "frames": {"images": "frames/*.png", "frame_rate_hz": 12.5}, "acceptance": {"depth_mm": 22.0}}
+    assert tomllib.loads(dumps_toml(tables)) == tables
+
+
+def test_simulated_session_files(smoke):
+    cfg = load_session_config(smoke)
+    assert cfg.images == "frames/*.png" and cfg.acceptance == {"orientation_deg": 8.5, "depth_mm": 22.0}
+    s = load_session(smoke)
+    assert len(s.frames) == 6 and s.camera.size == (1280, 960) and s.layout.square_mm == 45.6
+    assert s.truth[2]["config"] == "mid_p30" and s.truth[2]["true_pitch_deg"] == 30
+    assert s.truth[5]["true_yaw_deg"] == 10 and s.truth[0]["true_depth_mm"] == 2000
+
+
+def test_session_toml_errors_name_the_line(session_copy):
+    p = session_copy / "session.toml"
+    text = p.read_text()
+    p.write_text(text.replace("depth_mm = 22.0", "depth_mm = -3"))
+    line = next(i for i, ln in enumerate(p.read_text().splitlines(), 1) if ln.startswith("depth_mm"))
+    with pytest.raises(UserError, match=f"session.toml line {line}: depth_mm must be a positive number"):
+        load_session_config(session_copy)
+    p.write_text(text.replace('video = ""', 'video = "clip.avi"'))
+    with pytest.raises(UserError, match="exactly one of images"):
+        load_session_config(session_copy)
+    with pytest.raises(UserError, match="no session file"):
+        load_session_config(session_copy / "nope")
+
+
+def test_ground_truth_validation(tmp_path):
+    names = [f"f{i:02d}.png" for i in range(8)]
+    gt = tmp_path / "ground_truth.csv"
+    gt.write_text("# comment\nconfig,frames,image,true_depth_mm,true_pitch_deg,true_yaw_deg\n"
+                  "a,0-2;4,,2000,0,\nb,,f05.png,3000,45,1.5\nc,,f0[67].png,4000,10,0\n")
+    t = load_ground_truth(gt, names)
+    assert sorted(t) == [0, 1, 2, 4, 5, 6, 7] and t[4]["config"] == "a" and t[6]["true_depth_mm"] == 4000
+    assert math.isnan(t[0]["true_yaw_deg"]) and t[5]["true_yaw_deg"] == 1.5
+    cases = {
+        "config,frames,true_depth_mm\na,0,1\n": "line 1: missing column.*true_pitch_deg",
+        "config,frames,true_depth_mm,true_pitch_deg\na,0,abc,0\n": "line 2: true_depth_mm = 'abc' is not a number",
+        "config,frames,true_depth_mm,true_pitch_deg\na,0,nan,0\n": "line 2: .*finite",
+        "config,frames,true_depth_mm,true_pitch_deg\na,0,1,0\nb,,1,0\n": "line 3: configuration 'b' matches no frame",
+        "config,image,true_depth_mm,true_pitch_deg\na,zz*.png,1,0\n": "matches no frame",
+        "config,frames,true_depth_mm,true_pitch_deg\na,0-3,1,0\nb,3,1,0\n": "line 3: frame 3 .* already",
+        "config,frames,true_depth_mm,true_pitch_deg\na,9,1,0\n": "frame 9 does not exist",
+        "config,frames,true_depth_mm,true_pitch_deg,colour\na,1,1,0,red\n": "unknown column",
+    }
+    for text, msg in cases.items():
+        gt.write_text(text)
+        with pytest.raises(UserError, match=msg):
+            load_ground_truth(gt, names)
+
+
+def test_camera_size_mismatch_refuses_to_start(session_copy):
+    save_camera(from_values(1000, 1000, 319.5, 239.5, 640, 480), session_copy / "camera.yaml", force=True)
+    with pytest.raises(UserError, match="image is 1280 x 960 px but .*camera.yaml is for 640 x 480"):
+        run_session(session_copy, workers=1)
+    assert not (session_copy / "results.csv").exists()
+
+
+# ---- the run loop -------------------------------------------------------------------
+def test_run_session_results_and_summary(smoke):
+    rows = []
+    res = run_session(smoke, workers=2, on_row=rows.append)
+    assert res.n_frames == res.n_done == res.n_new == 6 and not res.cancelled and len(rows) == 6
+    df = read_results_csv(smoke / "results.csv")
+    assert list(df["frame"]) == list(range(6)) and df["ok"].all() and (df["n_points"] == 25).all()
+    assert list(df["config"]) == ["near_p00"] * 2 + ["mid_p30"] * 2 + ["far_y10"] * 2
+    assert (df["err_depth_mm"] < 5).all() and (df["err_rot_deg"] < 1.5).all()
+    # Eq. 4/5 absolute errors are filled from the estimate and the truth
+    assert np.allclose(df["err_pitch_deg"], (df["true_pitch_deg"] - df["pitch_deg"]).abs(), atol=1e-5)
+    assert np.allclose(df["err_depth_mm"], (df["true_depth_mm"] - df["depth_mm"]).abs(), atol=1e-4)
+    assert (df.loc[df["config"] == "mid_p30", "pitch_deg"] - 30).abs().max() < 1.5
+    assert (df["sigma_depth_mm"] > 0).all() and (df["rms_px"] < 1).all()
+    pts = read_points_csv(smoke / "points.csv")
+    assert sorted(pts) == list(range(6)) and pts[0][3].shape == (25, 2)
+    summary = json.loads((smoke / "summary.json").read_text())
+    assert summary["complete"] and summary["n_ok"] == 6 and len(summary["configs"]) == 3
+    joint = summary["configs"][1]["joint"]
+    assert joint["ok"] and joint["n_frames"] == 2 and joint["n_points"] == 50
+    assert abs(joint["pitch_deg"] - 30) < 1.5 and joint["err_depth_mm"] < 5
+    assert summary["acceptance"]["pass"] is True
+    assert summary["errors"]["depth_mm"]["max"] == pytest.approx(df["err_depth_mm"].max())
+
+
+def test_rerun_resumes_and_force_redoes(smoke):
+    run_session(smoke, workers=1)
+    before = (smoke / "results.csv").read_text()
+    again = run_session(smoke, workers=1)
+    assert again.n_new == 0 and again.n_done == 6
+    assert (smoke / "results.csv").read_text() == before
+    forced = run_session(smoke, workers=1, force=True)
+    assert forced.n_new == 6
+
+
+def test_cancel_keeps_complete_files_and_resume_finishes(session_copy):
+    cancel = threading.Event()
+    seen = []
+
+    def on_row(row):
+        seen.append(row["frame"])
+        if len(seen) == 2:
+            cancel.set()
+
+    res = run_session(session_copy, workers=1, cancel=cancel, on_row=on_row, checkpoint_every=4)
+    assert res.cancelled and res.n_done == 2
+    df = read_results_csv(session_copy / "results.csv")
+    assert list(df["frame"]) == [0, 1]
+    assert json.loads((session_copy / "summary.json").read_text())["complete"] is False
+    rest = run_session(session_copy, workers=2)
+    assert rest.n_new == 4 and rest.n_done == 6 and rest.summary["complete"]
+
+
+def test_frames_without_marker_are_rows_not_errors(session_copy):
+    blank = np.full((960, 1280), 128, np.uint8)
+    cv2.imwrite(str(session_copy / "frames" / "00006_blank.png"), blank)
+    res = run_session(session_copy, workers=1)
+    df = read_results_csv(session_copy / "results.csv")
+    assert res.n_done == 7 and df.loc[6, "ok"] == 0 and df.loc[6, "error"] and df.loc[6, "config"] == ""
+    assert np.isnan(df.loc[6, "depth_mm"])
+
+
+def test_changed_frames_need_force(session_copy):
+    run_session(session_copy, workers=1)
+    (session_copy / "frames" / "00000_near_p00.png").rename(session_copy / "frames" / "00000_renamed.png")
+    gt = session_copy / "ground_truth.csv"
+    with pytest.raises(UserError, match="--force"):
+        run_session(session_copy, workers=1)
+    assert gt.exists()
+
+
+# ---- video and capture ----------------------------------------------------------------
+def write_avi(smoke, path, fps=5.0):
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (1280, 960), isColor=False)
+    assert writer.isOpened()
+    for f in sorted((smoke / "frames").glob("*.png")):
+        writer.write(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE))
+    writer.release()
+
+
+def test_session_from_an_mjpg_video(smoke, tmp_path):
+    folder = tmp_path / "video"
+    assert main(["session", "new", str(folder), "--camera", str(smoke / "camera.yaml"), "--marker",
+                 str(smoke / "marker.json"), "--video", "clip.avi", "--site", "Yard 2"]) == 0
+    set_refine(folder)
+    write_avi(smoke, folder / "clip.avi")
+    shutil.copy(smoke / "ground_truth.csv", folder / "ground_truth.csv")
+    res = run_session(folder, workers=2)
+    df = read_results_csv(folder / "results.csv")
+    assert res.n_done == 6 and df["ok"].all()
+    assert df.loc[3, "image"] == "clip.avi#3"
+    assert df.loc[5, "timestamp_s"] == pytest.approx(1.0)
+    assert (df["err_depth_mm"] < 10).all() and (df["err_rot_deg"] < 2).all()
+    assert load_session_config(folder).site == "Yard 2"
+
+
+def test_capture_from_a_video_file(smoke, tmp_path):
+    clip = tmp_path / "clip.avi"
+    write_avi(smoke, clip, fps=10.0)
+    out = tmp_path / "cap"
+    assert capture(str(clip), out, every=2, count=2) == 2
+    stamps = pd.read_csv(out / "frames" / "timestamps.csv")
+    assert list(stamps["image"]) == ["00000.png", "00001.png"]
+    assert stamps["timestamp_s"].diff().iloc[1] == pytest.approx(0.2, abs=1e-3)
+    assert cv2.imread(str(out / "frames" / "00001.png"), cv2.IMREAD_GRAYSCALE).shape == (960, 1280)
+    cfg = load_session_config(out)
+    assert cfg.images == "frames/*.png" and cfg.frame_rate_hz == pytest.approx(5.0)
+    with pytest.raises(UserError, match="--force"):
+        capture(str(clip), out)
+    with pytest.raises(UserError, match="no such video"):
+        capture(str(tmp_path / "missing.avi"), tmp_path / "x")
+    # the captured folder runs once it has the camera and marker
+    shutil.copy(smoke / "camera.yaml", out)
+    shutil.copy(smoke / "marker.json", out)
+    set_refine(out)
+    res = run_session(out, workers=1)
+    assert res.n_done == 2 and res.summary["n_ok"] == 2
+    df = read_results_csv(out / "results.csv")
+    assert df.loc[1, "timestamp_s"] == pytest.approx(stamps.loc[1, "timestamp_s"], abs=1e-6)
+
+
+# ---- commands ---------------------------------------------------------------------------
+def test_pose_command_json_lines(smoke, capsys):
+    img = smoke / "frames" / "00002_mid_p30.png"
+    code = main(["pose", str(img), str(smoke / "missing.png"), "--camera", str(smoke / "camera.yaml"),
+                 "--marker", str(smoke / "marker.json"), "--refine", "off", "--json"])
+    assert code == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    good, bad = lines
+    assert good["ok"] and good["error"] is None and good["n_points"] == 25
+    assert abs(good["pitch_deg"] - 30) < 1.5 and abs(good["depth_mm"] - 3000) < 5
+    R, t = np.array(good["R"]), np.array(good["t_mm"])
+    centre = R @ np.array([91.2, 91.2, 0.0]) + t
+    assert centre[2] == pytest.approx(good["depth_mm"], abs=1e-6)
+    assert set(good["sigma"]) >= {"roll_deg", "pitch_deg", "yaw_deg", "depth_mm"}
+    assert not bad["ok"] and "no such file" in bad["error"]
+
+
+def test_run_command_and_bad_session(smoke, tmp_path, capsys):
+    assert main(["run", str(smoke), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n_done"] == 6 and out["n_ok"] == 6
+    assert main(["run", str(tmp_path / "none")]) == 2
+    assert "no session file" in capsys.readouterr().err
