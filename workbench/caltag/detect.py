@@ -294,3 +294,53 @@ def _rotation(H) -> int | None:
         return None
     d = grid.project(H, [(1, 0)]) - grid.project(H, [(0, 0)])
     return int(round(math.degrees(math.atan2(-d[0, 1], d[0, 0])) / 90.0)) % 4
+
+
+# ---- files ------------------------------------------------------------------------
+def read_image(path) -> np.ndarray:
+    """An image file as stored (grey/colour, 8- or 16-bit), or :class:`UserError`."""
+    from pathlib import Path
+    if not Path(path).is_file():
+        raise UserError(f"{path}: no such image file; check the path")
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None or img.size == 0:
+        raise UserError(f"{path}: cannot read this image (missing, corrupt or not an image file); "
+                        "pass PNG, JPEG, TIFF or BMP files")
+    return img
+
+
+@dataclass(frozen=True)
+class FileJob:
+    """One image file to detect in; ``draw_path`` the overlay PNG to write, or None."""
+
+    path: str
+    layout: Layout
+    options: DetectOptions | None = None
+    draw_path: str | None = None
+    force: bool = False
+
+
+@dataclass(frozen=True)
+class FileResult:
+    """``json``: the image's JSON object; ``readable``: whether the image could be read."""
+
+    json: dict
+    readable: bool
+
+
+def detect_file(job: FileJob) -> FileResult:
+    """Detect in one file; an unreadable image gives ``ok: false`` with its
+    ``error`` instead of raising. Picklable for worker processes."""
+    from workbench.caltag.overlay import write_overlay
+    try:
+        image = read_image(job.path)
+    except UserError as exc:
+        return FileResult({"image": str(job.path), "ok": False, "points": [], "ids": [], "error": str(exc)}, False)
+    det = detect(image, job.layout, job.options)
+    obj = det.to_json(job.path)
+    if job.draw_path:
+        try:
+            write_overlay(job.draw_path, image, det, job.layout, force=job.force)
+        except UserError as exc:
+            obj["error"] = str(exc)
+    return FileResult(obj, True)

@@ -1,5 +1,55 @@
-"""Placeholder until this command group lands (owned by its issue)."""
+"""``workbench detect``: CALTag saddle points of images, as JSON lines or a summary."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from workbench.cli.common import Progress, add_command, print_json
 
 
 def register(sub) -> None:
-    pass
+    p = add_command(
+        sub, "detect", help="find the CALTag marker's saddle points in images",
+        description="Detect a checker CALTag marker in each image and report every saddle point "
+        "(grid row/col in the original convention, OpenCV pixel position, board mm, quality) and "
+        "the decoded marker IDs. Several images run on all cores. An unreadable image is reported "
+        "in its own line (ok: false); the exit code is 2 only if no image could be read.",
+        example="workbench detect photos/*.png --marker markers/m228.json --json\n"
+        "workbench detect test1.png --marker output.mat --scale-unit in --draw overlays/",
+        func=run)
+    p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (grey or colour, 8 or 16 bit)")
+    p.add_argument("--marker", required=True, metavar="LAYOUT", help="layout .json or original .mat pattern")
+    p.add_argument("--square-mm", type=float, help="printed square size for a .mat pattern (mm)")
+    p.add_argument("--scale-unit", choices=("in", "cm"), help="unit of a .mat pattern's scale field")
+    p.add_argument("--json", action="store_true", help="one JSON object per line and image")
+    p.add_argument("--draw", metavar="OUTDIR", help="write an overlay PNG per image into OUTDIR")
+    p.add_argument("--force", action="store_true", help="overwrite existing overlay PNGs")
+    p.add_argument("--workers", type=int, metavar="N", help="worker processes (default: one per core)")
+
+
+def run(args) -> int:
+    from workbench.caltag.detect import FileJob, detect_file
+    from workbench.caltag.layout import load_marker
+    from workbench.fileio import check_overwrite
+    from workbench.parallel import imap_ordered
+
+    layout = load_marker(args.marker, square_mm=args.square_mm, scale_unit=args.scale_unit)
+    draw = [None] * len(args.images)
+    if args.draw:
+        draw = [str(Path(args.draw) / f"{Path(p).stem}_detect.png") for p in args.images]
+        for path in draw:
+            check_overwrite(path, args.force)
+    jobs = [FileJob(str(p), layout, None, d, args.force) for p, d in zip(args.images, draw)]
+    bar = Progress(len(jobs), "detect")
+    n_read = 0
+    for result in imap_ordered(detect_file, jobs, workers=args.workers, progress=bar.callback):
+        obj = result.json
+        n_read += result.readable
+        if args.json:
+            print_json(obj)
+        elif obj["ok"]:
+            print(f"{obj['image']}: {len(obj['points'])} points, {len(obj['ids'])} IDs decoded")
+        else:
+            print(f"{obj['image']}: {obj['error'] or 'no marker found'}")
+    bar.close()
+    return 0 if n_read else 2

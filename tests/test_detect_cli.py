@@ -1,0 +1,50 @@
+"""`workbench detect`: JSON lines, overlays, unreadable images, bad layout files."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+
+from workbench.cli import main
+
+
+def _mat_args(caltag_ref):
+    return ["--marker", str(caltag_ref / "output.mat"), "--scale-unit", "in"]
+
+
+def test_json_lines_and_overlay(caltag_ref, tmp_path, capsys):
+    bad = tmp_path / "bad.png"
+    bad.write_text("not an image")
+    args = ["detect", str(caltag_ref / "test1.png"), str(bad), *_mat_args(caltag_ref), "--json",
+            "--draw", str(tmp_path / "ov"), "--workers", "2"]
+    assert main(args) == 0
+    lines = [json.loads(s) for s in capsys.readouterr().out.splitlines()]
+    assert [ln["ok"] for ln in lines] == [True, False]
+    assert len(lines[0]["points"]) == 45 and lines[0]["error"] is None and len(lines[0]["ids"]) == 32
+    assert "bad.png" in lines[1]["error"] and lines[1]["points"] == []
+    overlay = cv2.imread(str(tmp_path / "ov" / "test1_detect.png"))
+    assert overlay.shape == (800, 594, 3)
+    # a second run refuses to overwrite the overlay without --force
+    assert main(args) == 2
+    assert "--force" in capsys.readouterr().err
+
+
+def test_exit_2_only_when_no_image_could_be_read(caltag_ref, tmp_path, capsys):
+    assert main(["detect", str(tmp_path / "missing.png"), *_mat_args(caltag_ref), "--json"]) == 2
+    line = json.loads(capsys.readouterr().out)
+    assert line["ok"] is False and "missing.png" in line["error"]
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((60, 80), 200, np.uint8))
+    assert main(["detect", str(blank), *_mat_args(caltag_ref), "--json"]) == 0
+    line = json.loads(capsys.readouterr().out)
+    assert line["ok"] is False and line["error"] is None and line["points"] == []
+
+
+def test_invalid_layout_fails_before_any_image(tmp_path, capsys):
+    layout = tmp_path / "layout.json"
+    layout.write_text("{}")
+    assert main(["detect", str(tmp_path / "never-read.png"), "--marker", str(layout)]) == 2
+    captured = capsys.readouterr()
+    assert "layout.json" in captured.err and captured.out == ""
