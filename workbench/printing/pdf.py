@@ -77,6 +77,18 @@ def _fill_polygons(c: Canvas, polygons) -> None:
     c.drawPath(path, stroke=0, fill=1, fillMode=FILL_EVEN_ODD)
 
 
+def _within(polygons, rect):
+    """The polygons whose bounding box meets ``rect`` (x0, y0, x1, y1): a tile's share.
+    Holes lie inside their outer polygon, so they are kept or dropped with it."""
+    x0, y0, x1, y1 = rect
+    keep = []
+    for poly in polygons:
+        xs, ys = [p[0] for p in poly], [p[1] for p in poly]
+        if min(xs) < x1 and max(xs) > x0 and min(ys) < y1 and max(ys) > y0:
+            keep.append(poly)
+    return keep
+
+
 def _draw_pattern(c: Canvas, layout: Layout, tile: Tile, polygons) -> None:
     x0, y0, x1, y1 = tile.board_mm
     ox, oy = tile.offset_mm
@@ -214,7 +226,7 @@ def render_marker_pdf(layout: Layout, page: str = "a4", *, date: str | None = No
     polygons = pattern_polygons(layout)
     for tile in plan.tiles:
         c.scale(PT_PER_MM, PT_PER_MM)
-        _draw_pattern(c, layout, tile, polygons)
+        _draw_pattern(c, layout, tile, _within(polygons, tile.board_mm) if plan.tiled else polygons)
         _draw_crop_marks(c, layout, tile)
         if plan.tiled:
             _draw_alignment_marks(c, plan, tile)
