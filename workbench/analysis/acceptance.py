@@ -28,7 +28,7 @@ from workbench.errors import UserError
 class Thresholds:
     """Acceptance thresholds. Defaults: the paper's results (max pitch error
     8.5 deg, max depth error 22 mm) and a 7 m working depth. ``None`` turns a
-    criterion off. The last three feed the maximum-depth rule."""
+    criterion off. The last four feed the maximum-depth rule."""
 
     max_pitch_error_deg: float | None = 8.5
     max_depth_error_mm: float | None = 22.0
@@ -40,10 +40,11 @@ class Thresholds:
     min_detection_rate: float = 0.8
     depth_tolerance_mm: float = 100.0
     k_mad: float = 6.0
+    jump_floor_mm: float = 10.0
 
     def rule(self) -> MaxDepthRule:
         return MaxDepthRule(min_detection_rate=self.min_detection_rate, tolerance_mm=self.depth_tolerance_mm,
-                            k_mad=self.k_mad)
+                            k_mad=self.k_mad, jump_floor_mm=self.jump_floor_mm)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -83,7 +84,7 @@ def thresholds_from_mapping(data: dict, source: str, base: Thresholds = Threshol
                 raise UserError(f"{source}: unknown threshold '{key}'; use one of {', '.join(sorted(FIELDS))}")
             continue
         if value is False or (isinstance(value, str) and value.strip().lower() in ("none", "off", "")):
-            if name in ("min_detection_rate", "depth_tolerance_mm", "k_mad"):
+            if name in ("min_detection_rate", "depth_tolerance_mm", "k_mad", "jump_floor_mm"):
                 raise UserError(f"{source}: threshold '{key}' needs a number")
             changes[name] = None
             continue

@@ -14,7 +14,8 @@ true depth of the configuration before it:
    ``median + k_mad * MAD`` of the same scaled error over the nearer
    configurations (MAD scaled by 1.4826 to a sigma, floored at
    ``mad_floor`` x the median so a run of near-identical errors does not
-   make the test hair-trigger). Needs ``min_reference`` nearer
+   make the test hair-trigger) and beyond ``jump_floor_mm`` (a wobble of
+   sub-millimetre errors is no outlier). Needs ``min_reference`` nearer
    configurations; the paper's "outlier".
 
 Only pitch groups with at least ``min_depths`` distinct depths are range
@@ -40,12 +41,13 @@ class MaxDepthRule:
     k_mad: float = 6.0
     mad_floor: float = 0.25
     min_reference: int = 3
+    jump_floor_mm: float = 10.0  # errors this small are never a jump: noise on sub-mm errors is no outlier
     min_depths: int = 3  # a pitch group with fewer distinct depths is no range test (e.g. a pitch sweep)
 
     def describe(self) -> str:
         return (f"detection rate >= {self.min_detection_rate:.0%}, median |depth error| <= "
                 f"{self.tolerance_mm:g} mm and no jump beyond median + {self.k_mad:g} MAD of the "
-                f"depth-normalised error of the nearer configurations")
+                f"depth-normalised error of the nearer configurations (and beyond {self.jump_floor_mm:g} mm)")
 
 
 @dataclass(frozen=True)
@@ -83,7 +85,7 @@ def _failure(row, reference: list[tuple[float, float]], rule: MaxDepthRule) -> t
         med = float(np.median(scaled))
         mad = max(1.4826 * float(np.median(np.abs(scaled - med))), rule.mad_floor * med)
         limit = (med + rule.k_mad * mad) * depth ** 2
-        if err > limit and err > 1e-9:
+        if err > limit and err > rule.jump_floor_mm:
             return "jump", (f"median |depth error| {err:.1f} mm jumps beyond median + {rule.k_mad:g} MAD "
                             f"of the nearer configurations ({limit:.1f} mm expected at {depth:.0f} mm)")
     return "", ""
