@@ -58,6 +58,14 @@ def test_pattern_and_scale_bar_are_printed_at_exact_size():
     x0, y0, x1, y1 = pattern_box_px(ink, dpi)
     assert (x1 - x0) * MM_PER_INCH / dpi == pytest.approx(layout.width_mm, abs=0.2)
     assert (y1 - y0) * MM_PER_INCH / dpi == pytest.approx(layout.height_mm, abs=0.2)
+    # white quiet zone of half a square all round, crop marks only outside it
+    q_px = int(layout.square_mm / 2 * dpi / MM_PER_INCH) - 2
+    ring = ink[y0 - q_px:y1 + q_px, x0 - q_px:x1 + q_px].copy()
+    ring[q_px - 1:1 - q_px, q_px - 1:1 - q_px] = 0  # the pattern and its anti-aliased edge
+    assert ring.max() < 0.05
+    wider = ink[y0 - q_px - 20:y1 + q_px + 20, x0 - q_px - 20:x1 + q_px + 20].copy()
+    wider[20:-20, 20:-20] = 0
+    assert wider.max() > 0.5  # the crop marks
     # The scale bar: its bottom edge runs along the band, from the left margin, 100 mm long.
     bar_row = int(round((plan.page_mm[1] - (PAGE_MARGIN_MM + 24.0 - 3.5) - 0.2) * dpi / MM_PER_INCH))
     dark = np.nonzero(ink[bar_row] > 0.5)[0]
@@ -91,7 +99,9 @@ def test_vector_shapes_agree_with_pattern_intensity(kind, page):
 
 def test_tiled_pages_cover_the_pattern_with_overlap_and_agree_with_it():
     layout = create_layout(5, 5, 45.0)  # 270 mm + quiet zone: too big for A4
-    data, plan = render_marker_pdf(layout, "a4")
+    calls = []
+    data, plan = render_marker_pdf(layout, "a4", progress=lambda done, total: calls.append((done, total)))
+    assert calls == [(i + 1, plan.n_pages) for i in range(plan.n_pages)]
     assert plan.tiled and plan.n_pages == len(pdfium.PdfDocument(data)) == plan.tiles_x * plan.tiles_y
     bx0, by0, bx1, by1 = printed_box_mm(layout)
     rects = np.array([t.board_mm for t in plan.tiles])

@@ -5,7 +5,7 @@ from __future__ import annotations
 from workbench.caltag.layout import LAYOUT_KINDS, create_layout, load_marker, save_layout
 from workbench.caltag.matfile import MM_PER_UNIT, export_mat
 from workbench.camera import load_camera
-from workbench.cli.common import HelpFormatter, add_command, print_json
+from workbench.cli.common import HelpFormatter, Progress, add_command, print_json
 from workbench.errors import UserError
 from workbench.printing import DEFAULT_MIN_PX_PER_DOT, fit_candidates, recommended_layout, write_marker
 from workbench.printing.fit import DEPTH_HEADROOM, MIN_DOT_MM_NO_CAMERA
@@ -128,7 +128,11 @@ def _print_written(pdf, json_path, plan, layout, as_json: bool) -> None:
 def cmd_create(args) -> int:
     layout = create_layout(args.rows, args.cols, args.square_mm, kind=args.layout, bits=args.bits,
                            crc_bits=args.crc_bits, min_hamming=args.min_hamming, offset=args.offset)
-    pdf, json_path, plan = write_marker(layout, args.out, args.page, force=args.force)
+    bar = Progress(1, "pdf")
+    try:
+        pdf, json_path, plan = write_marker(layout, args.out, args.page, force=args.force, progress=bar.callback)
+    finally:
+        bar.close()
     _print_written(pdf, json_path, plan, layout, args.json)
     return 0
 

@@ -23,6 +23,7 @@ from workbench import __version__
 from workbench.caltag.layout import Layout, save_layout
 from workbench.errors import UserError
 from workbench.fileio import check_overwrite, write_bytes_atomic
+from workbench.parallel import ProgressCallback
 from workbench.printing.pages import BAND_MM, CROP_SPACE_MM, PAGE_MARGIN_MM, PagePlan, Tile, plan_pages, printed_box_mm
 from workbench.printing.shapes import origin_dot_mm, pattern_polygons
 
@@ -206,9 +207,12 @@ def _draw_band(c: Canvas, plan: PagePlan, tile: Tile, text: MarkerText) -> None:
         _draw_page_map(c, plan, tile, w - m - map_w, m, map_w, BAND_MM - 5)
 
 
-def render_marker_pdf(layout: Layout, page: str = "a4", *, date: str | None = None,
-                      name: str = "") -> tuple[bytes, PagePlan]:
-    """The PDF of ``layout`` on ``page`` sheets, as bytes, and its :class:`PagePlan`."""
+def render_marker_pdf(layout: Layout, page: str = "a4", *, date: str | None = None, name: str = "",
+                      progress: ProgressCallback | None = None) -> tuple[bytes, PagePlan]:
+    """The PDF of ``layout`` on ``page`` sheets, as bytes, and its :class:`PagePlan`.
+
+    ``progress(done, total)`` is called after each sheet.
+    """
     plan = plan_pages(layout, page)
     text = marker_text(layout, date, name)
     buf = io.BytesIO()
@@ -232,15 +236,17 @@ def render_marker_pdf(layout: Layout, page: str = "a4", *, date: str | None = No
             _draw_alignment_marks(c, plan, tile)
         _draw_band(c, plan, tile, text)
         c.showPage()
+        if progress:
+            progress(tile.index + 1, plan.n_pages)
     c.save()
     return buf.getvalue(), plan
 
 
 def write_marker_pdf(layout: Layout, path: str | Path, page: str = "a4", *, force: bool = False,
-                     date: str | None = None, name: str = "") -> PagePlan:
+                     date: str | None = None, name: str = "", progress: ProgressCallback | None = None) -> PagePlan:
     """Write the marker PDF atomically; refuses to overwrite without ``force``."""
     check_overwrite(path, force)
-    data, plan = render_marker_pdf(layout, page, date=date, name=name)
+    data, plan = render_marker_pdf(layout, page, date=date, name=name, progress=progress)
     write_bytes_atomic(path, data, force)
     return plan
 
@@ -256,7 +262,7 @@ def marker_paths(prefix: str | Path) -> tuple[Path, Path]:
 
 
 def write_marker(layout: Layout, prefix: str | Path, page: str = "a4", *, force: bool = False,
-                 date: str | None = None) -> tuple[Path, Path, PagePlan]:
+                 date: str | None = None, progress: ProgressCallback | None = None) -> tuple[Path, Path, PagePlan]:
     """Write ``PREFIX.pdf`` and ``PREFIX.json``: both or neither.
 
     Every check (page, tiling, existing files) runs before anything is written.
@@ -264,7 +270,7 @@ def write_marker(layout: Layout, prefix: str | Path, page: str = "a4", *, force:
     pdf_path, json_path = marker_paths(prefix)
     check_overwrite(pdf_path, force)
     check_overwrite(json_path, force)
-    data, plan = render_marker_pdf(layout, page, date=date, name=json_path.name)
+    data, plan = render_marker_pdf(layout, page, date=date, name=json_path.name, progress=progress)
     existed = json_path.exists()
     save_layout(layout, json_path, force)
     try:
