@@ -12,7 +12,7 @@ from workbench.cli import main
 from workbench.errors import UserError
 from workbench.pose.angles import pose_looking_at_centre
 from workbench.simulate.scene import (BENCHMARK_OPTIONS, NOISELESS_OPTIONS, Occluder, SceneOptions,
-                                      normalized_rays, rays_to_board, render_at, render_scene)
+                                      normalized_rays, rays_to_board, render_at, render_background, render_scene)
 
 
 def small_camera():
@@ -191,3 +191,22 @@ def test_adaptive_supersampling_equals_full_supersampling(kind, depth_mm, angles
     full = render_scene(layout, camera, R, t, options).image.astype(int)
     assert np.abs(adaptive - full).max() <= 1
     assert np.count_nonzero(full != round(options.background * 65535)) > 2000
+
+
+def test_background_scenes_and_distractors():
+    plain = render_background(options=NOISELESS_OPTIONS)
+    assert len(plain.points_px) == 0 and plain.image.shape == (960, 1280)
+    assert (plain.image == round(NOISELESS_OPTIONS.background * 255)).all()
+    clutter = render_background(options=BENCHMARK_OPTIONS, seed=1)
+    tricky = render_background(options=BENCHMARK_OPTIONS.with_(distractors=True), seed=1)
+    edges = lambda img: np.mean(np.abs(np.diff(img.astype(float), axis=1)) > 40)  # noqa: E731
+    assert edges(clutter.image) > 0.001 and edges(tricky.image) > edges(clutter.image)
+
+
+def test_far_off_axis_points_have_no_position():
+    """Beyond the paper lens's fold (k2, k3 < 0) projectPoints lands in the
+    wrong place; such points get NaN and are not visible."""
+    layout = create_layout(4, 4, 57.0)
+    render = render_at(layout, 1000.0, offset_mm=(1000.0, 0.0), options=NOISELESS_OPTIONS)
+    assert not render.visible.any()
+    assert np.isnan(render.points_px).any()

@@ -127,6 +127,8 @@ class SceneOptions:
     occluders: :class:`Occluder` shapes painted over the scene.
     jpeg_quality: None or 1..100 (8-bit output only; 16-bit is never JPEG).
     bit_depth: 8 (uint8) or 16 (uint16).
+    distractors: with clutter, add hard negatives: checkerboard patches and
+        black squares with random 4 x 4 dot codes (false-positive tests).
     sheet_margin_mm: white paper around the printed pattern (None: half a square).
     edge_margin_px: points closer than this to the image border are not visible.
     background: grey of the plain background when ``clutter`` is off.
@@ -142,6 +144,7 @@ class SceneOptions:
     occluders: tuple = ()
     jpeg_quality: int | None = 90
     bit_depth: int = 8
+    distractors: bool = False
     sheet_margin_mm: float | None = None
     edge_margin_px: float = 3.0
     background: float = 0.45
@@ -290,7 +293,34 @@ def _sample_positions(start: int, stop: int, n: int) -> np.ndarray:
     return (np.arange(start, stop)[:, None] + offs[None, :]).ravel()
 
 
-def _clutter(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
+def _distractors(canvas: np.ndarray, rng: np.random.Generator) -> None:
+    """Hard negatives drawn in place: checkerboard patches and CALTag-like black
+    squares with random dot codes, each under a random affine map."""
+    h, w = canvas.shape
+    for _ in range(int(rng.integers(2, 6))):
+        cells = int(rng.integers(3, 9))
+        side = rng.uniform(10, 60)
+        a = rng.uniform(0, np.pi)
+        shear = rng.uniform(0.6, 1.0)
+        A = side * np.array([[np.cos(a), -np.sin(a) * shear], [np.sin(a), np.cos(a) * shear]])
+        origin = rng.uniform(0, 1, 2) * (w, h)
+        code_like = rng.random() < 0.5
+        for i in range(cells):
+            for j in range(cells):
+                dark = (i + j) % 2 == 1 if not code_like else True
+                quad = origin + (np.array([[j, i], [j + 1, i], [j + 1, i + 1], [j, i + 1]]) @ A.T)
+                if code_like and (i + j) % 2:
+                    continue
+                cv2.fillPoly(canvas, [np.round(quad * 16).astype(np.int32)], 20 if dark else 235, cv2.LINE_AA, 4)
+                if code_like:  # a 4 x 4 code of random dots in the middle half of the cell
+                    for k in np.flatnonzero(rng.random(16) < 0.5):
+                        u, v = 2 + k % 4, 2 + k // 4
+                        dot = origin + (np.array([[j + u / 8, i + v / 8], [j + (u + 1) / 8, i + v / 8],
+                                                  [j + (u + 1) / 8, i + (v + 1) / 8], [j + u / 8, i + (v + 1) / 8]]) @ A.T)
+                        cv2.fillPoly(canvas, [np.round(dot * 16).astype(np.int32)], 235, cv2.LINE_AA, 4)
+
+
+def _clutter(rng: np.random.Generator, width: int, height: int, distractors: bool = False) -> np.ndarray:
     """A textured background with edges: smooth shading, fine texture, shapes, text."""
     low = rng.standard_normal((height // 64 + 3, width // 64 + 3)).astype(np.float32)
     low = cv2.resize(low, (width, height), interpolation=cv2.INTER_CUBIC)
@@ -319,6 +349,8 @@ def _clutter(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
             text = "".join(rng.choice(list("ABCDEFGHKMNPRSTUVWXYZ0123456789 -"), int(rng.integers(3, 12))))
             cv2.putText(canvas, text, (int(c[0]), int(c[1])), cv2.FONT_HERSHEY_SIMPLEX,
                         float(rng.uniform(0.4, 2.5)), grey, int(rng.integers(1, 4)), cv2.LINE_AA)
+    if distractors:
+        _distractors(canvas, rng)
     return canvas.astype(np.float32) / 255.0
 
 
@@ -475,18 +507,31 @@ def _scene_samples(layout, camera, R, t, options, sheet, board_occ, x_px, y_px):
 
 
 def _true_points(layout: Layout, camera: CameraModel, R, t, cover: np.ndarray, options: SceneOptions):
-    """``(points_px, visible, occluded)`` of every saddle point."""
+    """``(points_px, visible, occluded)`` of every saddle point.
+
+    A point whose projection does not undistort back to its own ray (beyond the
+    lens model's fold, far off-axis) has no image position: NaN, not visible."""
     pts3 = layout.points_3d_mm()
-    z = (pts3 @ R.T + t)[:, 2]
+    cam = pts3 @ R.T + t
+    z = cam[:, 2]
     px = camera.project(pts3, R, t)
     px[z <= 0] = np.nan
+    g = _NODE_STEP_PX
+    with np.errstate(invalid="ignore", divide="ignore"):
+        on_grid = (z > 0) & (px[:, 0] > -2 * g) & (px[:, 0] < camera.width + 2 * g) \
+            & (px[:, 1] > -2 * g) & (px[:, 1] < camera.height + 2 * g)
+        if on_grid.any():
+            xn, yn = normalized_rays(camera, px[on_grid, 0], px[on_grid, 1])
+            miss = np.hypot(xn - cam[on_grid, 0] / z[on_grid], yn - cam[on_grid, 1] / z[on_grid])
+            folded = np.flatnonzero(on_grid)[miss * max(camera.fx, camera.fy) > 0.01]
+            px[folded] = np.nan
     facing = float(R[:, 2] @ t) < 0
     m = options.edge_margin_px
     with np.errstate(invalid="ignore"):
         inside = (px[:, 0] >= m) & (px[:, 0] <= camera.width - 1 - m) & (px[:, 1] >= m) & (px[:, 1] <= camera.height - 1 - m)
     near = cv2.dilate((cover > 1e-3).astype(np.uint8), np.ones((5, 5), np.uint8))  # within 2 px
     occluded = np.zeros(len(px), dtype=bool)
-    ij = np.round(np.nan_to_num(px[inside], nan=-1)).astype(int)
+    ij = np.round(px[inside]).astype(int)
     occluded[np.flatnonzero(inside)] = near[ij[:, 1], ij[:, 0]] > 0
     visible = (z > 0) & facing & inside & ~occluded
     return px, visible, occluded
@@ -508,10 +553,11 @@ def _sensor(img: np.ndarray, rng: np.random.Generator, options: SceneOptions) ->
 
 
 # ---- public ----------------------------------------------------------------------
-def render_scene(layout: Layout, camera: CameraModel | None = None, R=None, t=None,
+def render_scene(layout: Layout | None, camera: CameraModel | None = None, R=None, t=None,
                  options: SceneOptions = SceneOptions(), seed: int = 0) -> Render:
     """Render ``layout`` under pose ``X_cam = R X_board + t`` (mm) seen by ``camera``
-    (default: :func:`workbench.camera.paper_camera`). Deterministic for a ``seed``."""
+    (default: :func:`workbench.camera.paper_camera`). Deterministic for a ``seed``.
+    ``layout=None`` renders the scene without a marker (see :func:`render_background`)."""
     camera = camera or paper_camera()
     if R is None or t is None:
         raise UserError("render_scene needs a pose R, t (see workbench.pose.angles.pose_looking_at_centre)")
@@ -520,19 +566,31 @@ def render_scene(layout: Layout, camera: CameraModel | None = None, R=None, t=No
     rng = np.random.default_rng(seed)
     w, h = int(camera.width), int(camera.height)
     if options.clutter:
-        img = _clutter(rng, w, h)
+        img = _clutter(rng, w, h, options.distractors)
     else:
         img = np.full((h, w), options.background, dtype=np.float32)
     cover = np.zeros((h, w), dtype=np.float32)
-    _render_marker(img, cover, layout, camera, R, t, options)
+    if layout is not None:
+        _render_marker(img, cover, layout, camera, R, t, options)
     _paint_image_occluders(img, cover, [o for o in options.occluders if o.frame == "image"],
                            int(options.supersample))
     if options.lighting > 0:
         img *= _lighting_field(rng, w, h, options.lighting)
-    points_px, visible, occluded = _true_points(layout, camera, R, t, cover, options)
-    rows, cols = layout.grid_indices()
+    if layout is None:
+        points_px, visible, occluded = np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0, bool)
+        rows = cols = np.zeros(0, int)
+    else:
+        points_px, visible, occluded = _true_points(layout, camera, R, t, cover, options)
+        rows, cols = layout.grid_indices()
     image = _sensor(img, rng, options)
     return Render(image, points_px, rows, cols, visible, R, t, camera, options, occluded)
+
+
+def render_background(camera: CameraModel | None = None, options: SceneOptions = SceneOptions(),
+                      seed: int = 0) -> Render:
+    """A scene without any marker (clutter, occluders, lighting, sensor as in
+    ``options``): the negatives of false-positive tests. No points."""
+    return render_scene(None, camera, np.eye(3), np.array([0.0, 0.0, 1000.0]), options, seed)
 
 
 def render_at(layout: Layout, depth_mm: float, *, roll_deg: float = 0.0, pitch_deg: float = 0.0,
