@@ -248,3 +248,43 @@ def test_run_command_and_bad_session(smoke, tmp_path, capsys):
     assert out["n_done"] == 6 and out["n_ok"] == 6
     assert main(["run", str(tmp_path / "none")]) == 2
     assert "no session file" in capsys.readouterr().err
+
+
+# ---- presets and set-up files ----------------------------------------------------------
+def test_paper_preset_configurations():
+    from workbench.simulate.presets import PAPER_DEPTHS_MM, preset
+
+    spec = preset("paper-2021")
+    assert len(spec.configs) == 24 + 13 + 30 and spec.layout.rows == 4 and spec.layout.square_mm == 45.6
+    assert PAPER_DEPTHS_MM[0] == 1963 and PAPER_DEPTHS_MM[-1] == 7558 and len(PAPER_DEPTHS_MM) == 12
+    assert spec.camera.fx == pytest.approx(3172.2) and spec.camera.cx == pytest.approx(589.0959)
+    depth = preset("paper-2021", ["depth"]).configs
+    assert {c.pitch_deg for c in depth} == {0.0, 45.0} and len(depth) == 24
+    pitch = preset("paper-2021", ["pitch"]).configs
+    assert [c.pitch_deg for c in pitch] == list(range(0, 61, 5)) and {c.depth_mm for c in pitch} == {4000}
+    rng = preset("paper-2021", ["range"]).configs
+    assert min(c.depth_mm for c in rng) == 2000 and max(c.depth_mm for c in rng) == 16000
+    with pytest.raises(UserError, match="unknown part"):
+        preset("paper-2021", ["sideways"])
+    with pytest.raises(UserError, match="unknown"):
+        preset("nope")
+
+
+def test_setup_file(tmp_path):
+    from workbench.simulate.presets import load_spec
+
+    p = tmp_path / "setup.toml"
+    p.write_text('name = "wide"\nframes_per_config = 3\n[marker]\nrows = 3\ncols = 5\nsquare_mm = 30\n'
+                 '[noise]\nblur_px = 0.8\njpeg_quality = 85\n'
+                 '[[config]]\nlabel = "near"\ndepth_mm = 2500\npitch_deg = 10\nx_mm = 50\n'
+                 '[[config]]\nlabel = "far"\ndepth_mm = 9000\n')
+    spec = load_spec(p)
+    assert spec.name == "wide" and spec.frames_per_config == 3 and spec.layout.cols == 5
+    assert spec.options.blur_px == 0.8 and spec.options.jpeg_quality == 85 and spec.options.clutter
+    assert spec.configs[0].pitch_deg == 10 and spec.configs[0].x_mm == 50 and spec.configs[1].depth_mm == 9000
+    p.write_text('[noise]\nfog = 1\n[[config]]\nlabel = "a"\ndepth_mm = 1000\n')
+    with pytest.raises(UserError, match="unknown key.*fog"):
+        load_spec(p)
+    p.write_text('[[config]]\nlabel = "a"\n')
+    with pytest.raises(UserError, match="needs label and depth_mm"):
+        load_spec(p)
