@@ -41,24 +41,24 @@ def covariance(fit: Fit, options: CalibrationOptions) -> tuple[np.ndarray, list[
     """Covariance of the full intrinsics ``(P, P)``, their names, and the
     residual sigma (px). Gauss-Newton: ``sigma^2 (J^T J)^-1`` of the whole
     problem (free intrinsics + 6 pose parameters per view), with
-    ``sigma^2 = sum(r^2) / (2N - n_params)``; the intrinsic block of the
-    inverse (so pose uncertainty is accounted for), mapped to the full vector."""
+    ``sigma^2 = sum(r^2) / (2N - n_params)``. The intrinsic block of the
+    inverse (so pose uncertainty is accounted for) is the inverse of the Schur
+    complement ``A - sum_i B_i C_i^-1 B_i^T`` over the views' 6 x 6 pose blocks;
+    it is then mapped to the full vector."""
     M, names = _free_to_full(fit, options)
-    n_free, n_views = M.shape[1], len(fit.views)
-    blocks, sq, n_obs = [], 0.0, 0
-    for i, (v, r, t, res) in enumerate(zip(fit.views, fit.rvecs, fit.tvecs, residuals(fit))):
+    n_free = M.shape[1]
+    A = np.zeros((n_free, n_free))
+    sq, n_obs = 0.0, 0
+    for v, r, t, res in zip(fit.views, fit.rvecs, fit.tvecs, residuals(fit)):
         _, jac = cv2.projectPoints(v.object_mm, r, t, fit.K, fit.dist)
-        row = np.zeros((jac.shape[0], n_free + 6 * n_views))
-        row[:, :n_free] = jac[:, 6:6 + M.shape[0]] @ M
-        row[:, n_free + 6 * i:n_free + 6 * i + 6] = jac[:, :6]
-        blocks.append(row)
+        Ji, Jv = jac[:, 6:6 + M.shape[0]] @ M, jac[:, :6]
+        B, C = Ji.T @ Jv, Jv.T @ Jv
+        A += Ji.T @ Ji - B @ np.linalg.solve(C, B.T)
         sq += float(np.sum(res ** 2))
         n_obs += res.size
-    J = np.vstack(blocks)
-    dof = max(n_obs - J.shape[1], 1)
+    dof = max(n_obs - n_free - 6 * len(fit.views), 1)
     sigma2 = sq / dof
-    cov_all = sigma2 * np.linalg.pinv(J.T @ J)
-    cov_free = cov_all[:n_free, :n_free]
+    cov_free = sigma2 * np.linalg.pinv(A)
     return M @ cov_free @ M.T, names, float(np.sqrt(sigma2))
 
 
@@ -95,7 +95,7 @@ def projection_uncertainty(fit: Fit, cov_full: np.ndarray, size, working_distanc
     _, jac = cv2.projectPoints(X, np.zeros(3), np.zeros(3), fit.K, fit.dist)
     n = cov_full.shape[0]
     A, B = jac[:, 6:6 + n], jac[:, :3]
-    Q = A - B @ (np.linalg.pinv(B) @ A)
+    Q = A - B @ np.linalg.solve(B.T @ B, B.T @ A)
     out = {"grid_x": gx, "grid_y": gy, "working_distance_mm": float(working_distance_mm)}
     for key, J in (("", Q), ("fixed_frame_", A)):
         Jp = J.reshape(-1, 2, n)

@@ -1,0 +1,92 @@
+"""Calibration speed: detection over the images (1 vs 2 processes), one Zhang fit
+against a direct cv2.calibrateCamera in the same run, and the whole
+calibrate_views (outlier rule, covariance, cross-validation, maps).
+
+    nice .venv/bin/python benchmarks/bench_calibrate.py [--repeat 5]
+
+Data: the 25 real photos of ../shared/reference/circles-ximea (acircles:4x11:20,
+44 points each) and 25 synthetic views of a 9 x 7 chessboard grid (48 points).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from workbench.calibration import CalibrationOptions, View, calibrate_views, detect_views, fit_views
+from workbench.targets import parse_target
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def best_of(n, func):
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        out = func()
+        times.append(time.perf_counter() - t0)
+    return min(times), out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    photos = sorted(str(p) for p in (ROOT.parent / "shared" / "reference" / "circles-ximea").glob("*.jpg"))
+    if not photos:
+        print("circles-ximea photos not found", file=sys.stderr)
+        return 1
+    target = parse_target("acircles:4x11:20")
+    t1, (views, _, size) = best_of(args.repeat, lambda: detect_views(photos, target, workers=1))
+    t2, _ = best_of(args.repeat, lambda: detect_views(photos, target, workers=2))
+    n_pts = sum(len(v.ids) for v in views)
+    print(f"detection, {len(photos)} photos: 1 process {t1:.3f} s, 2 processes {t2:.3f} s "
+          f"(speed-up x{t1 / t2:.2f}; {1000 * t2 / len(photos):.1f} ms/image)")
+
+    opts = CalibrationOptions(fix_aspect_ratio=True, fix_principal_point=True, zero_tangent=True)
+    obj = [v.object_mm.astype(np.float32) for v in views]
+    img = [v.image_px.astype(np.float32) for v in views]
+    tc, (rms_cv, *_) = best_of(args.repeat, lambda: cv2.calibrateCamera(obj, img, size, None, None, flags=opts.flags()))
+    tf, fit = best_of(args.repeat, lambda: fit_views(views, size, opts))
+    tw, res = best_of(args.repeat, lambda: calibrate_views(views, size, opts))
+    print(f"real photos, {len(views)} views x {n_pts / len(views):.0f} points:")
+    print(f"  cv2.calibrateCamera        {tc:.3f} s  RMS {rms_cv:.4f} px")
+    print(f"  fit_views (Extended)       {tf:.3f} s  RMS {fit.rms_px:.4f} px  (x{tf / tc:.2f} of cv2)")
+    print(f"  calibrate_views (all diag) {tw:.3f} s  (x{tw / tc:.2f} of cv2); cross-val max "
+          f"{res.cross_validation['max_px']:.2f} px, uncertainty max {res.uncertainty['max_px']:.2f} px")
+
+    # synthetic: 25 views of 48 points with 0.05 px noise, full model
+    rng = np.random.default_rng(0)
+    K = np.array([[820.0, 0, 322.3], [0, 815.0, 238.7], [0, 0, 1]])
+    dist = np.array([-0.2, 0.08, 0.001, -0.0005, 0.0])
+    board = parse_target("chessboard:8x6:30").object_points()
+    syn = []
+    while len(syn) < 25:
+        rvec = rng.uniform(-0.6, 0.6, 3)
+        tvec = np.array([*rng.uniform(-120, 20, 2), rng.uniform(500, 900)])
+        px, _ = cv2.projectPoints(board, rvec, tvec, K, dist)
+        px = px.reshape(-1, 2) + rng.normal(0, 0.05, (len(board), 2))
+        if px.min() > 0 and px[:, 0].max() < 639 and px[:, 1].max() < 479:
+            syn.append(View(f"s{len(syn)}", px, board))
+    full = CalibrationOptions()
+    obj = [v.object_mm.astype(np.float32) for v in syn]
+    img = [v.image_px.astype(np.float32) for v in syn]
+    tc, (rms_cv, K_cv, *_) = best_of(args.repeat, lambda: cv2.calibrateCamera(obj, img, (640, 480), None, None))
+    tw, res = best_of(args.repeat, lambda: calibrate_views(syn, (640, 480), full))
+    truth = {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]}
+    errs = ", ".join(f"{n} {res.camera.params()[n] - v:+.3f} px ({(res.camera.params()[n] - v) / res.std[n]:+.1f} sigma)"
+                     for n, v in truth.items())
+    print("synthetic, 25 views x 48 points (0.05 px noise):")
+    print(f"  cv2.calibrateCamera        {tc:.3f} s  RMS {rms_cv:.4f} px")
+    print(f"  calibrate_views (all diag) {tw:.3f} s  (x{tw / tc:.2f} of cv2)")
+    print(f"  recovered - truth: {errs}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
