@@ -170,8 +170,9 @@ def _summary_table(result):
             ["views used / dropped / no target", f"{s['views_used']} / {len(result.dropped)} / {len(result.missing)}"],
             ["cross-validation (halves)", "n/a" if cv["max"] is None else f"max {cv['max']:.3f} px, RMS {cv['rms']:.3f} px"],
             ["coverage", f"{s['coverage']:.0%} of {o.grid_cells[0]} x {o.grid_cells[1]} cells"],
-            ["projection uncertainty", f"max {result.uncertainty['max_px']:.3f} px, mean "
-             f"{result.uncertainty['mean_px']:.3f} px (1σ) at {o.working_distance_mm / 1000:.1f} m"]]
+            ["projection uncertainty (1σ)", f"max {result.uncertainty['max_px']:.3f} px, mean "
+             f"{result.uncertainty['mean_px']:.3f} px; camera frame held fixed: max "
+             f"{result.uncertainty['fixed_frame_max_px']:.3f} px"]]
     rows.append(["parameter", "value ± σ   (95 % interval)"])
     for name, value in cam.params().items():
         if name in result.std:
@@ -203,7 +204,10 @@ def build_calibration_report(result, path: str | Path, force: bool = False) -> P
               Paragraph("Cross-validation: the views are split into two disjoint halves (even / odd), each "
                         "calibrated alone; the map is the pixel distance between the two models' projections "
                         "of the same ray after the best-fit rotation. Projection uncertainty: the intrinsics' "
-                        "covariance from the full problem's Jacobian, propagated to each pixel.", styles["BodyText"])]
+                        "covariance (Gauss-Newton, full problem's Jacobian with the view poses) propagated to "
+                        "each pixel, less the part a small rotation of the camera frame absorbs. It covers "
+                        "noise only: a wrong lens model or a bent target shows in the cross-validation and "
+                        "residual plots, not here.", styles["BodyText"])]
     worst = list(np.argsort(result.fit.per_view_rms_px)[::-1][:N_THUMBS])
     story += [Spacer(1, 4 * mm), Paragraph("Worst views (detected + and reprojected o)", styles["Heading2"]),
               _png(fig_thumbnails(result, worst))]
