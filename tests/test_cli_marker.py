@@ -128,6 +128,9 @@ def test_import_export_and_info_round_trip(caltag_ref, tmp_path, capsys):
 def test_mat_bad_input(caltag_ref, tmp_path, capsys):
     scipy.io.savemat(tmp_path / "fields.mat", {"CODE": np.ones((2, 2))})
     (tmp_path / "text.mat").write_text("not a mat file")
+    ref = scipy.io.loadmat(caltag_ref / "output.mat")
+    scipy.io.savemat(tmp_path / "kind.mat", {**{k: v for k, v in ref.items() if not k.startswith("__")},
+                                             "layout": np.array([[3]], dtype=np.uint8)})
     cases = [
         (["import-mat", str(tmp_path / "fields.mat"), "--square-mm", "30", "--out", str(tmp_path / "a.json")],
          "missing field"),
@@ -138,11 +141,15 @@ def test_mat_bad_input(caltag_ref, tmp_path, capsys):
         (["export-mat", str(tmp_path / "missing.json"), str(tmp_path / "a.mat")], "missing.json"),
         (["export-mat", str(tmp_path / "text.mat"), str(tmp_path / "a.mat")], "layout .json"),
         (["info", str(tmp_path / "fields.mat")], "missing field"),
+        (["info", str(tmp_path / "kind.mat")], "layout 3 is unknown"),
+        (["import-mat", str(tmp_path / "kind.mat"), "--scale-unit", "in", "--out", str(tmp_path / "a.json")],
+         "layout 3"),
+        (["info", str(tmp_path / "nope.json")], "no such layout file"),
     ]
     for args, needle in cases:
         code, _, err = run(capsys, "marker", *args)
         assert code == 2 and err.count("\n") == 1 and needle in err, (args, err)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["fields.mat", "text.mat"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fields.mat", "kind.mat", "text.mat"]
     existing = tmp_path / "fields.mat"
     code, _, err = run(capsys, "marker", "import-mat", str(caltag_ref / "output.mat"), "--scale-unit", "in",
                        "--out", str(existing))
