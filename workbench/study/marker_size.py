@@ -1,0 +1,219 @@
+"""The marker-size study (the paper's future work): range and accuracy of
+candidate markers under the same camera, noise and occlusion test.
+
+For every candidate: a range sweep (true depths x pitch 0 and 45 deg, the
+real detector and pose core on rendered frames) gives the maximum
+detectable depth per pitch by the report's rule
+(:func:`workbench.analysis.max_detectable_depth`) and the mean/max pitch
+and depth error inside the required depth; an occlusion test (a disc over
+one outer corner, at ``occlusion_depth_mm``) gives the share of frames still
+posed. The recommendation: among candidates no wider than the manipulator,
+with both pitch limits at or beyond the required depth and surviving the
+occlusion test, the one with the lowest mean depth error (then pitch error).
+The measured pixels-per-dot limit is fx x dot / (last detected depth) of the
+CALTag candidates whose range ended inside the sweep.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from workbench.analysis import MaxDepthRule, config_table, frame_errors, max_detectable_depth
+from workbench.camera import CameraModel, load_camera, paper_camera
+from workbench.errors import UserError
+from workbench.fileio import check_overwrite, write_bytes_atomic, write_text_atomic
+from workbench.parallel import ProgressCallback, imap_ordered
+from workbench.sessions.results import results_frame
+from workbench.simulate.scene import BENCHMARK_OPTIONS, SceneOptions
+from workbench.study.candidates import Candidate, candidates
+from workbench.study.frames import FrameJob, run_frame
+
+STUDY_RULE = MaxDepthRule(min_detection_rate=0.5, tolerance_mm=150.0)
+PITCHES_DEG = (0.0, 45.0)
+OUT_FILES = ("marker-size.csv", "marker-size-frames.csv", "marker-size.json", "marker-size.png", "marker-size.pdf")
+
+
+@dataclass(frozen=True)
+class StudyOptions:
+    """What to simulate. Default: depths 2..16 m in 2 m steps, 1 frame per
+    point, 2 occlusion frames (a few minutes on 2 cores); ``full``: 1 m
+    steps and 3 frames."""
+
+    sizes_mm: tuple = (150.0, 228.0, 300.0)
+    grids: tuple = ((2, 2), (3, 3), (4, 4))
+    manipulator_width_mm: float = 300.0
+    required_depth_mm: float = 7000.0
+    references: bool = True
+    full: bool = False
+    frames: int | None = None
+    occlusion_depth_mm: float = 4000.0
+    min_occlusion_rate: float = 0.5
+    seed: int = 0
+    options: SceneOptions = BENCHMARK_OPTIONS
+
+    def depths_mm(self) -> list[float]:
+        step = 1000 if self.full else 2000
+        return [float(d) for d in range(2000, 16001, step)]
+
+    def frames_per_point(self) -> int:
+        return int(self.frames or (3 if self.full else 1))
+
+
+@dataclass
+class StudyResult:
+    """Per-candidate table, per-frame rows, recommendation and files written."""
+
+    table: pd.DataFrame
+    frames: pd.DataFrame
+    recommended: str
+    recommendation: str
+    px_per_dot_limit: float
+    px_per_dot_range: tuple
+    options: dict
+    files: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        rows = self.table.replace({np.nan: None}).to_dict(orient="records")
+        return {"recommended": self.recommended, "recommendation": self.recommendation,
+                "px_per_dot_limit": _none(self.px_per_dot_limit), "px_per_dot_range": [_none(v) for v in self.px_per_dot_range],
+                "candidates": rows, "options": self.options, "files": self.files}
+
+    def recommendation_text(self) -> str:
+        limit = "not measured (no CALTag range ended inside the sweep)" if not math.isfinite(self.px_per_dot_limit) \
+            else f"{self.px_per_dot_limit:.2f} px per dot (range {self.px_per_dot_range[0]:.2f}-{self.px_per_dot_range[1]:.2f})"
+        return f"recommended: {self.recommendation}\nmeasured decoding limit: {limit}"
+
+    def table_text(self) -> str:
+        cols = ["candidate", "fits", "points", "max_depth_p0_mm", "max_depth_p45_mm", "occlusion_rate",
+                "mean_depth_err_mm", "max_depth_err_mm", "mean_pitch_err_deg", "max_pitch_err_deg"]
+        return self.table[cols].to_string(index=False, float_format=lambda v: f"{v:.1f}")
+
+
+def _none(v):
+    return None if v is None or (isinstance(v, float) and not math.isfinite(v)) else v
+
+
+def _jobs(cands: list[Candidate], camera: CameraModel, opts: StudyOptions) -> list[FrameJob]:
+    jobs, n = [], opts.frames_per_point()
+    for ci, c in enumerate(cands):
+        for p in PITCHES_DEG:
+            for d in opts.depths_mm():
+                jobs += [FrameJob(c, camera, opts.options, d, p, False, opts.seed + 100000 * ci + int(d) + int(p) * 7 + k,
+                                  "range") for k in range(n)]
+        jobs += [FrameJob(c, camera, opts.options, opts.occlusion_depth_mm, 0.0, True,
+                          opts.seed + 100000 * ci + 50000 + k, "occlusion") for k in range(max(2, n))]
+    return jobs
+
+
+def _candidate_row(c: Candidate, rows: pd.DataFrame, camera: CameraModel, opts: StudyOptions) -> dict:
+    rng = rows[rows["test"] == "range"]
+    occ = rows[rows["test"] == "occlusion"]
+    records = [{k: v for k, v in r.items() if not (isinstance(v, float) and math.isnan(v))}
+               for r in rng.drop(columns=["candidate", "test"]).to_dict(orient="records")]
+    frames = frame_errors(results_frame(records))
+    md = {m.pitch_group_deg: m for m in max_detectable_depth(config_table(frames), STUDY_RULE)}
+    ok = frames[(frames["ok"] == 1) & (frames["true_depth_mm"] <= opts.required_depth_mm)]
+    out = {"candidate": c.name, "family": c.family, "kind": c.kind, "size_mm": c.size_mm, "rows": c.rows,
+           "cols": c.cols, "points": c.n_points, "feature_mm": c.feature_mm,
+           "fits": bool(c.size_mm <= opts.manipulator_width_mm + 1e-9),
+           "occlusion_rate": float(occ["ok"].mean()) if len(occ) else np.nan,
+           "mean_depth_err_mm": ok["err_depth_mm"].mean(), "max_depth_err_mm": ok["err_depth_mm"].max(),
+           "mean_pitch_err_deg": ok["err_pitch_deg"].mean(), "max_pitch_err_deg": ok["err_pitch_deg"].max(),
+           "frames_in_required_depth": int(len(ok))}
+    for p in PITCHES_DEG:
+        m = md.get(p)
+        key = f"p{p:.0f}"
+        out[f"max_depth_{key}_mm"] = m.depth_mm if m else np.nan
+        out[f"beyond_tested_{key}"] = bool(m and m.beyond_tested)
+        out[f"ended_by_{key}"] = m.ended_by if m else ""
+        out[f"first_failing_{key}_mm"] = m.first_failing_depth_mm if m else np.nan
+    d0 = out["max_depth_p0_mm"]
+    out["px_per_dot_at_limit"] = (camera.fx * c.feature_mm / d0 if c.kind == "caltag" and np.isfinite(d0)
+                                  and not out["beyond_tested_p0"] else np.nan)
+    return out
+
+
+def _recommend(table: pd.DataFrame, opts: StudyOptions) -> tuple[str, str]:
+    depth = table[["max_depth_p0_mm", "max_depth_p45_mm"]].min(axis=1)
+    good = table[table["fits"] & (depth >= opts.required_depth_mm) &
+                 (table["occlusion_rate"] >= opts.min_occlusion_rate)]
+    if good.empty:
+        fits = table[table["fits"]]
+        if fits.empty:
+            return "", f"no candidate fits the {opts.manipulator_width_mm:g} mm manipulator"
+        best = fits.assign(_d=depth).sort_values("_d", ascending=False).iloc[0]
+        return "", (f"no candidate reaches {opts.required_depth_mm / 1000:g} m at pitch 0 and 45 deg and survives "
+                    f"the occlusion test; the longest range that fits is {best['candidate']} "
+                    f"({min(best['max_depth_p0_mm'], best['max_depth_p45_mm']) / 1000:.1f} m)")
+    best = good.sort_values(["mean_depth_err_mm", "mean_pitch_err_deg"]).iloc[0]
+    return str(best["candidate"]), (
+        f"{best['candidate']}: reaches {best['max_depth_p0_mm'] / 1000:.0f} m (pitch 0) and "
+        f"{best['max_depth_p45_mm'] / 1000:.0f} m (pitch 45), mean depth error {best['mean_depth_err_mm']:.1f} mm "
+        f"and mean pitch error {best['mean_pitch_err_deg']:.2f} deg within {opts.required_depth_mm / 1000:g} m, "
+        f"{best['occlusion_rate']:.0%} of occluded frames posed")
+
+
+def run_marker_size_study(opts: StudyOptions = StudyOptions(), camera_file: str | Path | None = None,
+                          out_dir: str | Path | None = "reports/marker-size", force: bool = False,
+                          workers: int | None = None, progress: ProgressCallback | None = None) -> StudyResult:
+    """Simulate every candidate, write table, frames, JSON, plot and PDF into ``out_dir``
+    (``None``: write nothing)."""
+    if out_dir is not None:
+        for name in OUT_FILES:
+            check_overwrite(Path(out_dir) / name, force)
+    if opts.manipulator_width_mm <= 0 or opts.required_depth_mm <= 0:
+        raise UserError("--manipulator-width-mm and --required-depth-mm must be positive")
+    camera = load_camera(camera_file) if camera_file else paper_camera()
+    cands = candidates(opts.sizes_mm, opts.grids, opts.references)
+    jobs = _jobs(cands, camera, opts)
+    rows = list(imap_ordered(run_frame, jobs, workers=workers, progress=progress))
+    for i, r in enumerate(rows):
+        r["frame"] = i
+    frames = pd.DataFrame(rows)
+    table = pd.DataFrame([_candidate_row(c, frames[frames["candidate"] == c.name], camera, opts) for c in cands])
+    recommended, text = _recommend(table, opts)
+    ppd = table["px_per_dot_at_limit"].dropna()
+    result = StudyResult(table, frames, recommended, text, float(ppd.median()) if len(ppd) else float("nan"),
+                         (float(ppd.min()), float(ppd.max())) if len(ppd) else (float("nan"), float("nan")),
+                         {**{k: v for k, v in asdict(opts).items() if k != "options"},
+                          "depths_mm": opts.depths_mm(), "frames_per_point": opts.frames_per_point(),
+                          "camera": str(camera_file or "paper camera (Zhao, Hu & Tian 2021)"),
+                          "fx_px": camera.fx, "rule": STUDY_RULE.describe()})
+    if out_dir is not None:
+        _write(result, Path(out_dir), force)
+    return result
+
+
+def _write(result: StudyResult, out: Path, force: bool) -> None:
+    from workbench.study.report import study_figure_png, study_pdf
+
+    png = study_figure_png(result)
+    pdf = study_pdf(result, png)
+    files = {"table_csv": out / "marker-size.csv", "frames_csv": out / "marker-size-frames.csv",
+             "json": out / "marker-size.json", "plot_png": out / "marker-size.png", "pdf": out / "marker-size.pdf"}
+    result.files = {k: str(v) for k, v in files.items()}
+    write_text_atomic(files["table_csv"], result.table.to_csv(index=False, float_format="%.6g"), force)
+    write_text_atomic(files["frames_csv"], result.frames.to_csv(index=False, float_format="%.6g"), force)
+    write_bytes_atomic(files["plot_png"], png, force)
+    write_bytes_atomic(files["pdf"], pdf, force)
+    write_text_atomic(files["json"], json.dumps(_json(result.to_dict()), indent=2) + "\n", force)
+
+
+def _json(obj):
+    if isinstance(obj, dict):
+        return {str(k): _json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json(v) for v in obj]
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
