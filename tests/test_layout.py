@@ -92,3 +92,9 @@ def test_raster_is_exact_at_pixel_centres():
     assert img[23 - 4 - 6, 4 + 1] == 1.0
     aa = rasterize(lay, px_per_mm=1.3, supersample=4)
     assert ((aa > 0) & (aa < 1)).any()
+
+
+def test_outputs_are_ordinary_readable_files(tmp_path):
+    import os
+    path = save_layout(create_layout(1, 1, 10.0), tmp_path / "m.json")
+    assert os.stat(path).st_mode & 0o044 == 0o044 or os.umask(os.umask(0)) & 0o044
