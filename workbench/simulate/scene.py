@@ -200,12 +200,14 @@ class Render:
 @lru_cache(maxsize=8)
 def _node_grid(K_bytes: bytes, dist_bytes: bytes, width: int, height: int) -> np.ndarray:
     """Normalised undistorted coordinates ``(ny, nx, 2)`` at pixel nodes
-    ``(-2g + i g)``, ``i = 0..``, covering the image plus two nodes each side."""
+    ``-0.5 - 2g + i g``, ``i = 0..``, covering the image plus two nodes each side.
+    Nodes sit on pixel corners, so that bilinear interpolation inside any pixel
+    is the node grid's own interpolation."""
     K = np.frombuffer(K_bytes).reshape(3, 3)
     dist = np.frombuffer(dist_bytes)
     g = _NODE_STEP_PX
-    xs = np.arange(-2 * g, width + 2 * g + 1, g, dtype=float)
-    ys = np.arange(-2 * g, height + 2 * g + 1, g, dtype=float)
+    xs = np.arange(-2 * g, width + 2 * g + 1, g, dtype=float) - 0.5
+    ys = np.arange(-2 * g, height + 2 * g + 1, g, dtype=float) - 0.5
     px = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 1, 2)
     n = cv2.undistortPoints(px, K, dist, criteria=_UNDISTORT_CRITERIA)
     out = n.reshape(len(ys), len(xs), 2)
@@ -224,8 +226,8 @@ def normalized_rays(camera: CameraModel, x_px, y_px) -> tuple[np.ndarray, np.nda
     lie within 2 nodes of the image."""
     nodes = camera_nodes(camera)
     g = _NODE_STEP_PX
-    fx = (np.asarray(x_px, float) + 2 * g) / g
-    fy = (np.asarray(y_px, float) + 2 * g) / g
+    fx = (np.asarray(x_px, float) + 0.5 + 2 * g) / g
+    fy = (np.asarray(y_px, float) + 0.5 + 2 * g) / g
     ix = np.clip(np.floor(fx).astype(np.intp), 0, nodes.shape[1] - 2)
     iy = np.clip(np.floor(fy).astype(np.intp), 0, nodes.shape[0] - 2)
     wx, wy = fx - ix, fy - iy
@@ -238,6 +240,22 @@ def normalized_rays(camera: CameraModel, x_px, y_px) -> tuple[np.ndarray, np.nda
         bottom = v[k + nodes.shape[1]] + wx * (v[k + nodes.shape[1] + 1] - v[k + nodes.shape[1]])
         out.append(top + wy * (bottom - top))
     return out[0], out[1]
+
+
+def grid_rays(camera: CameraModel, x_px, y_px) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`normalized_rays` on the grid ``x_px`` (1-D, columns) x ``y_px`` (1-D,
+    rows): arrays ``(len(y_px), len(x_px))``, computed separably (x first)."""
+    nodes = camera_nodes(camera)
+    g = _NODE_STEP_PX
+    fx = (np.asarray(x_px, float) + 0.5 + 2 * g) / g
+    fy = (np.asarray(y_px, float) + 0.5 + 2 * g) / g
+    ix = np.clip(np.floor(fx).astype(np.intp), 0, nodes.shape[1] - 2)
+    iy = np.clip(np.floor(fy).astype(np.intp), 0, nodes.shape[0] - 2)
+    wx = (fx - ix)[None, :, None]
+    wy = (fy - iy)[:, None, None]
+    along_x = nodes[:, ix] + wx * (nodes[:, ix + 1] - nodes[:, ix])
+    out = along_x[iy] + wy * (along_x[iy + 1] - along_x[iy])
+    return out[..., 0], out[..., 1]
 
 
 def rays_to_board(R: np.ndarray, t: np.ndarray, xn: np.ndarray, yn: np.ndarray):
@@ -278,7 +296,7 @@ def _marker_box(camera: CameraModel, R, t, regions) -> tuple[int, int, int, int]
         xs, ys = px[:, 0], px[:, 1]
     else:
         iy, ix = np.nonzero(hit)
-        xs, ys = ix * g - 2 * g, iy * g - 2 * g
+        xs, ys = ix * g - 2 * g - 0.5, iy * g - 2 * g - 0.5
     pad = 2 * g
     x0 = int(max(0, np.floor(xs.min() - pad)))
     y0 = int(max(0, np.floor(ys.min() - pad)))
@@ -408,7 +426,9 @@ def _render_marker(img: np.ndarray, cover: np.ndarray, layout: Layout, camera: C
     cells of a few families of parallel lines (:func:`_cell_keys`). A pixel
     whose four corners fall in the same cell of every family (and the same
     side of the sheet's edges) sees one colour, read at a corner; every other
-    pixel, and every pixel touching a board occluder's box, gets n x n samples."""
+    pixel, and every pixel touching a board occluder's box, gets n x n samples.
+    Their rays are bilinear in the pixel's corner rays, which is the node-grid
+    interpolation itself (to ~1e-7 px where a node line crosses the pixel)."""
     sheet = _sheet_extent(layout, options)
     board_occ = [o for o in options.occluders if o.frame == "board"]
     box = _marker_box(camera, R, t, [sheet] + [o.bounds() for o in board_occ])
@@ -416,27 +436,39 @@ def _render_marker(img: np.ndarray, cover: np.ndarray, layout: Layout, camera: C
         return
     j0, i0, j1, i1 = box
     n = int(options.supersample)
-    scene = lambda x, y: _scene_samples(layout, camera, R, t, options, sheet, board_occ, x, y)  # noqa: E731
+    scene = lambda xn, yn: _scene_at_rays(layout, R, t, options, sheet, board_occ, xn, yn)  # noqa: E731
     h, w = i1 - i0, j1 - j0
+    offs = (np.arange(n) + 0.5) / n  # sample positions from the pixel's top-left corner
     if _ADAPTIVE and n > 1:
-        cy, cx = np.mgrid[i0:i1 + 1, j0:j1 + 1] - 0.5
-        label, occ, bx, by, front = scene(cx, cy)
+        cxn, cyn = grid_rays(camera, np.arange(j0, j1 + 1) - 0.5, np.arange(i0, i1 + 1) - 0.5)
+        label, occ, bx, by, front = scene(cxn, cyn)
         mixed = _may_hold_edge(layout, sheet, board_occ, bx, by, front)
         ref = label[:-1, :-1]
         value = np.where(ref == _BACKGROUND, 0.0, ref)
         known = (ref != _BACKGROUND).astype(float)
         occ_frac = occ[:-1, :-1].astype(float)
+        wx, wy = offs[None, None, :], offs[None, :, None]
+
+        def rays(py, px):
+            out = []
+            for c in (cxn, cyn):
+                top = c[py, px][:, None, None] * (1 - wx) + c[py, px + 1][:, None, None] * wx
+                bottom = c[py + 1, px][:, None, None] * (1 - wx) + c[py + 1, px + 1][:, None, None] * wx
+                out.append(top * (1 - wy) + bottom * wy)
+            return out
     else:
         mixed = np.ones((h, w), dtype=bool)
         value, known, occ_frac = np.zeros((h, w)), np.zeros((h, w)), np.zeros((h, w))
+
+        def rays(py, px):
+            sy = (py + i0 - 0.5)[:, None, None] + offs[None, :, None] + np.zeros((1, 1, n))
+            sx = (px + j0 - 0.5)[:, None, None] + offs[None, None, :] + np.zeros((1, n, 1))
+            return normalized_rays(camera, sx, sy)
     iy, ix = np.nonzero(mixed)
-    offs = (np.arange(n) + 0.5) / n - 0.5
     per = max(1, _CHUNK_SAMPLES // (n * n))
     for k0 in range(0, len(iy), per):
         py, px = iy[k0:k0 + per], ix[k0:k0 + per]
-        sy = np.broadcast_to((py + i0)[:, None, None] + offs[None, :, None], (len(py), n, n))
-        sx = np.broadcast_to((px + j0)[:, None, None] + offs[None, None, :], (len(py), n, n))
-        label, occ = scene(sx, sy)[:2]
+        label, occ = scene(*rays(py, px))[:2]
         value[py, px] = np.where(label == _BACKGROUND, 0.0, label).mean(axis=(1, 2))
         known[py, px] = (label != _BACKGROUND).mean(axis=(1, 2))
         occ_frac[py, px] = occ.mean(axis=(1, 2))
@@ -483,11 +515,10 @@ def _may_hold_edge(layout, sheet, board_occ, bx, by, front) -> np.ndarray:
     return mixed
 
 
-def _scene_samples(layout, camera, R, t, options, sheet, board_occ, x_px, y_px):
-    """``(label, occluded, bx, by, front)`` at sample pixel positions: the radiance
+def _scene_at_rays(layout, R, t, options, sheet, board_occ, xn, yn):
+    """``(label, occluded, bx, by, front)`` along normalised rays: the radiance
     of the sheet or occluder seen there, or ``_BACKGROUND``; whether a board occluder
-    covers it; where its ray meets the board (mm) and whether in front of the camera."""
-    xn, yn = normalized_rays(camera, x_px, y_px)
+    covers it; where the ray meets the board (mm) and whether in front of the camera."""
     bx, by, front = rays_to_board(R, t, xn, yn)
     on_sheet = front & (bx >= sheet[0]) & (bx < sheet[2]) & (by >= sheet[1]) & (by < sheet[3])
     facing = float(R[:, 2] @ t) < 0  # camera on the printed side of the plane
