@@ -45,7 +45,7 @@ from workbench.errors import UserError
 
 #: Factor on the formal standard deviations of the pose (see docs/refinement.md: measured
 #: on JPEG-90 renders, the spread of the errors over the formal sigma).
-NOISE_INFLATION = 2.0
+NOISE_INFLATION = 3.0
 _SQRT_2PI = np.sqrt(2 * np.pi)
 _TABLE_MARGIN_CELLS = 8
 _EDGE_RES = 8  # samples per dot of the edge-distance map
@@ -160,15 +160,19 @@ def _weights_1d(xd: np.ndarray, sd: np.ndarray, nwin: int):
     """Gaussian mass of each of ``nwin`` unit cells starting at ``j0``; the outer cells are
     open-ended so the weights sum to one. Also d/dxd and d/dsd of the weights."""
     j0 = np.floor(xd).astype(int) - (nwin - 1) // 2
-    z = (j0[:, None] + np.arange(nwin + 1) - xd[:, None]) / sd[:, None]
-    z[:, 0], z[:, -1] = -np.inf, np.inf
-    cdf = ndtr(z)
-    pdf = np.exp(-0.5 * np.square(np.where(np.isfinite(z), z, 0.0))) / _SQRT_2PI
-    pdf[:, 0] = pdf[:, -1] = 0.0
-    zpdf = np.where(np.isfinite(z), z, 0.0) * pdf
-    w = np.diff(cdf, axis=1)
-    dw = -np.diff(pdf, axis=1) / sd[:, None]
-    sw = -np.diff(zpdf, axis=1) / sd[:, None]
+    z = (j0[:, None] + np.arange(1, nwin) - xd[:, None]) / sd[:, None]   # inner boundaries
+    n = len(xd)
+    cdf = np.empty((n, nwin + 1))
+    pdf = np.zeros((n, nwin + 1))
+    zpdf = np.zeros((n, nwin + 1))
+    cdf[:, 0], cdf[:, -1] = 0.0, 1.0
+    cdf[:, 1:-1] = ndtr(z)
+    pdf[:, 1:-1] = np.exp(-0.5 * z * z) / _SQRT_2PI
+    zpdf[:, 1:-1] = z * pdf[:, 1:-1]
+    inv = 1.0 / sd[:, None]
+    w = cdf[:, 1:] - cdf[:, :-1]
+    dw = (pdf[:, :-1] - pdf[:, 1:]) * inv
+    sw = (zpdf[:, :-1] - zpdf[:, 1:]) * inv
     return w, dw, sw, j0
 
 
@@ -314,7 +318,10 @@ def _select(frame: _Frame, cells, camera, R, t, rvec, extra_px, opts: RefineOpti
     grad_px = np.hypot(Px * kx, Py * ky)
     # A unit step blurred by s has gradient phi(d/s)/s; keep d < band_sigmas * s.
     thr = np.exp(-0.5 * opts.band_sigmas ** 2) / (_SQRT_2PI * s_sel)
-    sel = np.flatnonzero(grad_px > thr)
+    band = np.flatnonzero(grad_px > thr)
+    # Later stages have narrower bands: keep only this band as their candidates.
+    frame.pix, frame.rays, frame.basis = frame.pix[band], frame.rays[band], frame.basis[band]
+    sel = np.arange(len(band))
     limit = opts.max_samples if extra_px <= 0 else opts.coarse_samples
     if len(sel) > limit:
         sel = np.sort(np.random.default_rng(0).choice(sel, limit, replace=False))
@@ -325,7 +332,7 @@ def _select(frame: _Frame, cells, camera, R, t, rvec, extra_px, opts: RefineOpti
     frame.values = img[p[:, 1] - frame.origin[1], p[:, 0] - frame.origin[0]].astype(float)
     if frame.coef is None:
         B = frame.basis[sel]
-        A = np.column_stack([B, B * P[sel][:, None]])
+        A = np.column_stack([B, B * P[band][sel][:, None]])
         frame.coef = np.linalg.lstsq(A, frame.values, rcond=None)[0]
 
 
