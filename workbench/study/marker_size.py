@@ -7,7 +7,7 @@ detectable depth per pitch by the report's rule
 (:func:`workbench.analysis.max_detectable_depth`) and the mean/max pitch
 and depth error inside the required depth; an occlusion test (a disc over
 one outer corner, at ``occlusion_depth_mm``) gives the share of frames still
-posed. The recommendation: among candidates no wider than the manipulator,
+posed correctly (depth error within the rule's tolerance, pitch within 10 deg). The recommendation: among candidates no wider than the manipulator,
 with both pitch limits at or beyond the required depth and surviving the
 occlusion test, the one with the lowest mean depth error (then pitch error).
 The measured pixels-per-dot limit is fx x dot / (last detected depth) of the
@@ -29,7 +29,7 @@ from workbench.camera import CameraModel, load_camera, paper_camera
 from workbench.errors import UserError
 from workbench.fileio import check_overwrite, write_bytes_atomic, write_text_atomic
 from workbench.parallel import ProgressCallback, imap_ordered
-from workbench.sessions.results import results_frame
+from workbench.sessions.results import RESULT_COLUMNS, results_frame
 from workbench.simulate.scene import BENCHMARK_OPTIONS, SceneOptions
 from workbench.study.candidates import Candidate, candidates
 from workbench.study.frames import FrameJob, run_frame
@@ -56,8 +56,11 @@ class StudyOptions:
     min_occlusion_rate: float = 0.5
     seed: int = 0
     options: SceneOptions = BENCHMARK_OPTIONS
+    depths: tuple = ()  # explicit sweep depths, mm (overrides the default and ``full``)
 
     def depths_mm(self) -> list[float]:
+        if self.depths:
+            return sorted(float(d) for d in self.depths)
         step = 1000 if self.full else 2000
         return [float(d) for d in range(2000, 16001, step)]
 
@@ -111,6 +114,23 @@ def _jobs(cands: list[Candidate], camera: CameraModel, opts: StudyOptions) -> li
     return jobs
 
 
+OCCLUSION_MAX_PITCH_ERR_DEG = 10.0
+
+
+def _correct_rate(occ: pd.DataFrame) -> float:
+    """Share of occluded frames posed *correctly*: depth error within the
+    rule's tolerance and pitch error within 10 deg (a quad closed over the
+    occluder gives a pose, but a wrong one)."""
+    if not len(occ):
+        return float("nan")
+    occ = occ.reindex(columns=sorted(set(occ.columns) | {"depth_mm", "pitch_deg"}))
+    ok = occ["ok"].fillna(0).astype(int) == 1
+    depth_err = (occ["depth_mm"].astype(float) - occ["true_depth_mm"]).abs()
+    pitch_err = (occ["pitch_deg"].astype(float) - occ["true_pitch_deg"]).abs()
+    good = ok & (depth_err <= STUDY_RULE.tolerance_mm) & (pitch_err <= OCCLUSION_MAX_PITCH_ERR_DEG)
+    return float(good.mean())
+
+
 def _candidate_row(c: Candidate, rows: pd.DataFrame, camera: CameraModel, opts: StudyOptions) -> dict:
     rng = rows[rows["test"] == "range"]
     occ = rows[rows["test"] == "occlusion"]
@@ -122,7 +142,8 @@ def _candidate_row(c: Candidate, rows: pd.DataFrame, camera: CameraModel, opts: 
     out = {"candidate": c.name, "family": c.family, "kind": c.kind, "size_mm": c.size_mm, "rows": c.rows,
            "cols": c.cols, "points": c.n_points, "feature_mm": c.feature_mm,
            "fits": bool(c.size_mm <= opts.manipulator_width_mm + 1e-9),
-           "occlusion_rate": float(occ["ok"].mean()) if len(occ) else np.nan,
+           "occlusion_posed_rate": float(occ["ok"].mean()) if len(occ) else np.nan,
+           "occlusion_rate": _correct_rate(occ),
            "mean_depth_err_mm": ok["err_depth_mm"].mean(), "max_depth_err_mm": ok["err_depth_mm"].max(),
            "mean_pitch_err_deg": ok["err_pitch_deg"].mean(), "max_pitch_err_deg": ok["err_pitch_deg"].max(),
            "frames_in_required_depth": int(len(ok))}
@@ -154,9 +175,9 @@ def _recommend(table: pd.DataFrame, opts: StudyOptions) -> tuple[str, str]:
     best = good.sort_values(["mean_depth_err_mm", "mean_pitch_err_deg"]).iloc[0]
     return str(best["candidate"]), (
         f"{best['candidate']}: reaches {best['max_depth_p0_mm'] / 1000:.0f} m (pitch 0) and "
-        f"{best['max_depth_p45_mm'] / 1000:.0f} m (pitch 45), mean depth error {best['mean_depth_err_mm']:.1f} mm "
+        f"{best['max_depth_p45_mm'] / 1000:.0f} m (pitch 45){' or more' if best['beyond_tested_p45'] else ''}, mean depth error {best['mean_depth_err_mm']:.1f} mm "
         f"and mean pitch error {best['mean_pitch_err_deg']:.2f} deg within {opts.required_depth_mm / 1000:g} m, "
-        f"{best['occlusion_rate']:.0%} of occluded frames posed")
+        f"{best['occlusion_rate']:.0%} of occluded frames posed correctly")
 
 
 def run_marker_size_study(opts: StudyOptions = StudyOptions(), camera_file: str | Path | None = None,
@@ -175,7 +196,8 @@ def run_marker_size_study(opts: StudyOptions = StudyOptions(), camera_file: str 
     rows = list(imap_ordered(run_frame, jobs, workers=workers, progress=progress))
     for i, r in enumerate(rows):
         r["frame"] = i
-    frames = pd.DataFrame(rows)
+    frames = pd.DataFrame(rows).reindex(columns=["frame", "candidate", "test"] + [
+        c for c in RESULT_COLUMNS if c != "frame"])
     table = pd.DataFrame([_candidate_row(c, frames[frames["candidate"] == c.name], camera, opts) for c in cands])
     recommended, text = _recommend(table, opts)
     ppd = table["px_per_dot_at_limit"].dropna()

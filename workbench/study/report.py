@@ -54,7 +54,7 @@ def study_pdf(result, png: bytes) -> bytes:
     t = result.table
     o = result.options
     header = ["candidate", "fits", "points", "dot/cell mm", "max depth 0° m", "max depth 45° m",
-              "occluded posed %", "mean |depth err| mm", "max mm", "mean |pitch err| °", "max °"]
+              "occluded posed right %", "mean |depth err| mm", "max mm", "mean |pitch err| °", "max °"]
     rows = [header]
     extra = []
     for i, r in enumerate(t.itertuples(), start=1):
@@ -71,7 +71,7 @@ def study_pdf(result, png: bytes) -> bytes:
     depths = o["depths_mm"]
     story = [Paragraph("Marker-size study", st["h1"]),
              Paragraph(f"Camera: {o['camera']} (fx {o['fx_px']:.1f} px). Range sweep: true depths "
-                       f"{depths[0] / 1000:g}–{depths[-1] / 1000:g} m every {(depths[1] - depths[0]) / 1000:g} m at "
+                       f"{', '.join(f'{d / 1000:g}' for d in depths)} m at "
                        f"pitch 0° and 45°, {o['frames_per_point']} frame(s) per point, the detector benchmark's noise; "
                        f"occlusion test: a disc of 0.2 × size over one outer corner at "
                        f"{o['occlusion_depth_mm'] / 1000:g} m. CALTag through the workbench detector, AprilTag 36h11 "
