@@ -73,6 +73,10 @@ class WorkbenchApp(App):
         log = self.query_one("#log", RichLog)
         log.display = not log.display
 
+    def session_selected(self, path: str) -> None:
+        """A session picked in the Sessions tab becomes the Reports tab's session."""
+        self.query_one(ReportsPane).set_session(path)
+
     # ---- services for the panes (safe from worker threads) ----------------------
     def _on_ui_thread(self, func: Callable, *args) -> None:
         if threading.get_ident() == self._thread_id:

@@ -1,18 +1,186 @@
-"""Calibration tab (wired to its core package as it lands)."""
+"""Calibration tab: image folder, target spec, model options, Run, results, Save.
+
+Same core calls as ``workbench calibrate``: :func:`workbench.targets.parse_target`
+for the spec, the calibration package for detection + Zhang + diagnostics,
+:func:`workbench.camera.save_camera` and the calibration report writer.
+"""
 
 from __future__ import annotations
 
+import glob
+import threading
 from pathlib import Path
 
+from textual import on, work
 from textual.app import ComposeResult
-from textual.containers import VerticalScroll
-from textual.widgets import Label
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical, VerticalScroll
+from textual.widgets import Button, Checkbox, DirectoryTree, Input, Label, ProgressBar, Static
+
+from workbench.errors import UserError
+from workbench.tui import adapters
+from workbench.tui.widgets import Field, NotAvailable, SortableTable, text_value
+
+MODEL_OPTIONS = (("fix_aspect_ratio", "fix aspect ratio"), ("fix_principal_point", "principal point at centre"),
+                 ("zero_tangent", "zero tangential"), ("fix_k3", "fix k3"), ("rational", "rational k4-k6"))
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm")
+
+
+def image_files(folder: Path, pattern: str) -> list[str]:
+    """Image files of ``folder`` matching the glob ``pattern`` (sorted), as the shell would expand them."""
+    return sorted(p for p in glob.glob(str(folder / pattern)) if Path(p).suffix.lower() in IMAGE_SUFFIXES)
 
 
 class CalibrationPane(VerticalScroll):
+    """Calibrate a camera from a folder of target images."""
+
+    BINDINGS = [Binding("ctrl+r", "run", "Run"), Binding("ctrl+s", "save", "Save camera"),
+                Binding("ctrl+w", "report", "Write report")]
+
     def __init__(self, start_dir: Path, **kwargs):
         super().__init__(**kwargs)
         self.start_dir = start_dir
+        self.result = None
 
     def compose(self) -> ComposeResult:
-        yield Label("Calibration: not available yet")
+        with Horizontal(classes="columns"):
+            with Vertical(classes="form"):
+                yield Field("Image folder", Input(str(self.start_dir), id="calib-folder"))
+                yield Field("Images", Input("*.png", id="calib-glob", placeholder="glob, e.g. *.png"))
+                yield Field("Target", Input("", id="calib-target",
+                                            placeholder="chessboard:9x6:25 | caltag:LAYOUT.json"))
+                yield Field("Guess camera", Input("", id="calib-guess", placeholder="optional CAM.yaml"))
+                for key, label in MODEL_OPTIONS:
+                    yield Checkbox(label, id=f"opt-{key}", compact=True)
+                yield Label("", id="calib-status")
+                with Horizontal(classes="buttons"):
+                    yield Button("Run ^R", compact=True, id="calib-run", variant="primary")
+            yield DirectoryTree(str(self.start_dir), id="calib-tree", classes="side tree")
+        yield ProgressBar(id="calib-progress", show_eta=False)
+        yield Static("", id="calib-summary")
+        with Horizontal(classes="columns"):
+            yield SortableTable(id="calib-params", classes="half")
+            yield SortableTable(id="calib-views", classes="half")
+        yield Static("", id="calib-advice")
+        yield Field("Camera file", Input(str(self.start_dir / "camera.yaml"), id="calib-out"))
+        yield Field("Report PDF", Input(str(self.start_dir / "calib.pdf"), id="calib-report"))
+        with Horizontal(classes="buttons"):
+            yield Button("Save camera ^S", compact=True, id="calib-save", disabled=True)
+            yield Button("Write report ^W", compact=True, id="calib-write-report", disabled=True)
+
+    # ---- input -----------------------------------------------------------------
+    def value(self, fid: str) -> str:
+        return text_value(self.query_one(f"#{fid}"))
+
+    @on(DirectoryTree.DirectorySelected, "#calib-tree")
+    def _folder_picked(self, event: DirectoryTree.DirectorySelected) -> None:
+        self.query_one("#calib-folder", Input).value = str(event.path)
+
+    @on(Input.Changed, "#calib-folder, #calib-glob, #calib-target")
+    def _validate(self) -> None:
+        """Validate as you type: image count and the target parser's own message."""
+        status = self.query_one("#calib-status", Label)
+        try:
+            n = len(self.images())
+            spec = self.value("calib-target")
+            if spec:
+                adapters.parse_target(spec)
+            status.update(f"{n} images" + ("" if spec else "; enter a target spec"))
+            status.set_class(False, "error")
+        except (UserError, NotAvailable) as exc:
+            status.update(str(exc))
+            status.set_class(True, "error")
+
+    def images(self) -> list[str]:
+        folder = Path(self.value("calib-folder")).expanduser()
+        if not folder.is_dir():
+            raise UserError(f"{folder}: no such image folder; pick one in the tree")
+        return image_files(folder, self.value("calib-glob") or "*")
+
+    def options(self) -> dict:
+        opts = {key: self.query_one(f"#opt-{key}", Checkbox).value for key, _ in MODEL_OPTIONS}
+        opts["guess"] = self.value("calib-guess") or None
+        return opts
+
+    # ---- run -------------------------------------------------------------------
+    @on(Button.Pressed, "#calib-run")
+    def action_run(self) -> None:
+        try:
+            images = self.images()
+            spec = self.value("calib-target")
+            if not spec:
+                raise UserError("--target is required, e.g. chessboard:9x6:25 or caltag:markers/m228.json")
+        except UserError as exc:
+            self.app.show_error(exc, "calibrate")
+            return
+        self.query_one("#calib-run", Button).disabled = True
+        self.app.log_action(f"calibrate: {len(images)} images from {self.value('calib-folder')}, target {spec}")
+        self._run(images, spec, self.options())
+
+    def _progress(self, done: int, total: int) -> None:
+        self.app.call_from_thread(self.query_one("#calib-progress", ProgressBar).update,
+                                  total=total, progress=done)
+
+    @work(thread=True, exclusive=True, group="calibrate")
+    def _run(self, images: list[str], spec: str, options: dict) -> None:
+        try:
+            result = adapters.calibrate(images, spec, options, progress=self._progress,
+                                        cancel=threading.Event())
+        except (UserError, NotAvailable) as exc:
+            self.app.show_error(exc, "calibrate")
+            self.app.call_from_thread(self._enable_run)
+            return
+        self.app.call_from_thread(self.show_result, result)
+
+    def _enable_run(self) -> None:
+        self.query_one("#calib-run", Button).disabled = False
+
+    def show_result(self, result) -> None:
+        """Present a calibration result (see :func:`adapters.calibration_view`)."""
+        self.result = result
+        self._enable_run()
+        view = adapters.calibration_view(result)
+        self.query_one("#calib-summary", Static).update(view["summary"])
+        self.query_one("#calib-params", SortableTable).fill(["param", "value", "± σ"], view["params"])
+        views = self.query_one("#calib-views", SortableTable)
+        views.fill(["view", "RMS px", "points", "status"], view["views"])
+        self.query_one("#calib-advice", Static).update(view["advice"])
+        self.query_one("#calib-save", Button).disabled = False
+        self.query_one("#calib-write-report", Button).disabled = False
+        self.app.log_action(f"calibrate: {view['log']}")
+
+    # ---- outputs ---------------------------------------------------------------
+    @on(Button.Pressed, "#calib-save")
+    def action_save(self) -> None:
+        if self.result is None:
+            self.app.show_error(UserError("run a calibration first (Ctrl+R)"), "calibrate")
+            return
+        path = Path(self.value("calib-out")).expanduser()
+        self.app.confirm_overwrite([path], lambda force: self._save(path, force))
+
+    def _save(self, path: Path, force: bool) -> None:
+        try:
+            out = adapters.save_calibration(self.result, path, force)
+        except (UserError, NotAvailable) as exc:
+            self.app.show_error(exc, "calibrate")
+            return
+        self.app.log_action(f"calibrate: wrote camera file {out}")
+        self.app.notify(f"wrote {out}", title="calibrate")
+
+    @on(Button.Pressed, "#calib-write-report")
+    def action_report(self) -> None:
+        if self.result is None:
+            self.app.show_error(UserError("run a calibration first (Ctrl+R)"), "calibrate")
+            return
+        path = Path(self.value("calib-report")).expanduser()
+        self.app.confirm_overwrite([path], lambda force: self._report(path, force))
+
+    @work(thread=True, exclusive=True, group="calib-report")
+    def _report(self, path: Path, force: bool) -> None:
+        try:
+            out = adapters.write_calibration_report(self.result, path, force)
+        except (UserError, NotAvailable) as exc:
+            self.app.show_error(exc, "calibrate")
+            return
+        self.app.log_action(f"calibrate: wrote report {out}")
+        self.app.call_from_thread(self.app.notify, f"wrote {out}", title="calibrate")

@@ -90,8 +90,8 @@ class MarkersPane(VerticalScroll):
                 yield Field("Output prefix", Input(str(self.start_dir / "markers" / "marker"), id="out"))
                 yield Label("", id="marker-status")
                 with Horizontal(classes="buttons"):
-                    yield Button("Fit ^F", id="fit")
-                    yield Button("Generate ^G", id="generate", variant="primary")
+                    yield Button("Fit ^F", compact=True, id="fit")
+                    yield Button("Generate ^G", compact=True, id="generate", variant="primary")
             with Vertical(classes="side"):
                 yield MarkerPreview(id="preview")
                 yield Label("Fit candidates (Enter on a row fills the form)", classes="caption")

@@ -1,18 +1,125 @@
-"""Reports tab (wired to its core package as it lands)."""
+"""Reports tab: pick a session and thresholds, Build report with a progress bar,
+then the acceptance table, the headline figures and the PDF's path.
+
+Same core calls as ``workbench report`` (through :mod:`workbench.tui.adapters`).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from textual import on, work
 from textual.app import ComposeResult
-from textual.containers import VerticalScroll
-from textual.widgets import Label
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical, VerticalScroll
+from textual.validation import Number
+from textual.widgets import Button, Input, Label, ProgressBar, Static
+
+from workbench.errors import UserError
+from workbench.tui import adapters
+from workbench.tui.widgets import Field, NotAvailable, SortableTable, text_value
+
+# (Thresholds field, label, placeholder): blank keeps the session's / the default value.
+THRESHOLD_FIELDS = (
+    ("max_pitch_error_deg", "Max pitch err °", "8.5"),
+    ("max_depth_error_mm", "Max depth err mm", "22"),
+    ("required_depth_mm", "Work depth mm", "7000"),
+    ("min_detection_rate", "Min detect rate", "0.8"),
+)
 
 
 class ReportsPane(VerticalScroll):
+    """Build the site-acceptance report of a session that has been run."""
+
+    BINDINGS = [Binding("ctrl+b", "build", "Build report")]
+
     def __init__(self, start_dir: Path, **kwargs):
         super().__init__(**kwargs)
         self.start_dir = start_dir
+        self.outcome = None
 
     def compose(self) -> ComposeResult:
-        yield Label("Reports: not available yet")
+        with Horizontal(classes="columns"):
+            with Vertical(classes="form"):
+                yield Field("Session", Input("", id="report-session", placeholder="sessions/yard-1"))
+                yield Field("Report PDF", Input("", id="report-out", placeholder="default: SESSION/report.pdf"))
+                yield Field("Threshold file", Input("", id="report-thresholds", placeholder="optional .toml/.json"))
+            with Vertical(classes="form"):
+                for key, label, placeholder in THRESHOLD_FIELDS:
+                    yield Field(label, Input("", id=f"th-{key}", placeholder=placeholder,
+                                             validators=[Number(minimum=0)], valid_empty=True))
+        with Horizontal(classes="buttons"):
+            yield Button("Build report ^B", compact=True, id="report-build", variant="primary")
+        yield ProgressBar(id="report-progress", show_eta=False)
+        yield Static("", id="report-headline")
+        yield SortableTable(id="report-criteria")
+        yield Label("", id="report-path")
+
+    def value(self, fid: str) -> str:
+        return text_value(self.query_one(f"#{fid}"))
+
+    def resolve(self, text: str) -> Path:
+        path = Path(text).expanduser()
+        return path if path.is_absolute() else self.start_dir / path
+
+    def set_session(self, path: str) -> None:
+        self.query_one("#report-session", Input).value = path
+
+    def thresholds(self) -> dict:
+        """Thresholds typed in the form (the core validates and merges them)."""
+        out = {}
+        for key, _, _ in THRESHOLD_FIELDS:
+            text = self.value(f"th-{key}")
+            if text:
+                try:
+                    out[key] = float(text)
+                except ValueError:
+                    raise UserError(f"threshold {key} must be a number (got {text!r})")
+        return out
+
+    @on(Button.Pressed, "#report-build")
+    def action_build(self) -> None:
+        try:
+            if not self.value("report-session"):
+                raise UserError("pick a session (Sessions tab) or enter its folder")
+            session = self.resolve(self.value("report-session"))
+            out = self.resolve(self.value("report-out")) if self.value("report-out") else \
+                adapters.default_report_path(session)
+            thresholds_file = self.resolve(self.value("report-thresholds")) if self.value("report-thresholds") \
+                else None
+            thresholds = self.thresholds()
+        except (UserError, NotAvailable) as exc:
+            self.app.show_error(exc, "report")
+            return
+        self.app.confirm_overwrite([out], lambda force: self._build(session, out, thresholds_file,
+                                                                     thresholds, force))
+
+    def _progress(self, done: int, total: int) -> None:
+        self.app.call_from_thread(self.query_one("#report-progress", ProgressBar).update,
+                                  total=total, progress=done)
+
+    @work(thread=True, exclusive=True, group="report")
+    def _build(self, session: Path, out: Path, thresholds_file, thresholds: dict, force: bool) -> None:
+        self.app.call_from_thread(self._busy, True)
+        try:
+            outcome = adapters.build_report(session, out, thresholds_file, thresholds, force=force,
+                                            progress=self._progress)
+        except (UserError, NotAvailable) as exc:
+            self.app.show_error(exc, "report")
+            self.app.call_from_thread(self._busy, False)
+            return
+        self.app.call_from_thread(self.show_outcome, outcome)
+
+    def _busy(self, busy: bool) -> None:
+        self.query_one("#report-build", Button).disabled = busy
+
+    def show_outcome(self, outcome) -> None:
+        self.outcome = outcome
+        self._busy(False)
+        view = adapters.report_view(outcome)
+        self.query_one("#report-headline", Static).update(view["headline"])
+        self.query_one("#report-criteria", SortableTable).fill(view["columns"], view["rows"])
+        self.query_one("#report-path", Label).update(f"PDF: {view['pdf']}")
+        self.app.log_action(f"report: wrote {view['pdf']} ({view['overall']})" +
+                            (f"; also {', '.join(view['also'])}" if view["also"] else ""))
+        self.app.notify(f"{view['overall']}: wrote {view['pdf']}", title="report")

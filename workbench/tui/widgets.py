@@ -12,10 +12,11 @@ from typing import Callable
 import numpy as np
 from rich.text import Text
 from textual.app import ComposeResult
+from textual.binding import Binding
 from textual.containers import Grid, Horizontal
 from textual.screen import ModalScreen
 from textual.widget import Widget
-from textual.widgets import Button, Input, Label, Static
+from textual.widgets import Button, DataTable, Input, Label, Static
 
 HALF_BLOCK = "▀"  # top half in the foreground colour, bottom half in the background colour
 
@@ -138,3 +139,61 @@ def existing(paths) -> list[str]:
 
 def text_value(widget: Widget) -> str:
     return str(getattr(widget, "value", "")).strip()
+
+
+def sort_key(value):
+    """Numbers before text, numbers by value (cells are shown as strings)."""
+    text = str(value).strip()
+    try:
+        return (0, float(text.split()[0]), "")
+    except (ValueError, IndexError):
+        return (1, 0.0, text)
+
+
+def cell(value) -> str:
+    """A table cell: floats to 4 significant digits, None as blank."""
+    if isinstance(value, float):
+        return "" if value != value else f"{value:.4g}"
+    if hasattr(value, "item") and not isinstance(value, str):  # numpy scalar
+        return cell(value.item())
+    return "" if value is None else str(value)
+
+
+class SortableTable(DataTable):
+    """A DataTable sorted by clicking a column header or pressing ``s`` (next
+    column) / ``r`` (reverse), numbers by value."""
+
+    BINDINGS = [Binding("s", "sort_next", "Sort"), Binding("r", "sort_reverse", "Reverse")]
+
+    def __init__(self, **kwargs):
+        kwargs.setdefault("cursor_type", "row")
+        kwargs.setdefault("zebra_stripes", True)
+        super().__init__(**kwargs)
+        self.sorted_by: int | None = None
+        self.sort_reversed = False
+
+    def fill(self, columns: list[str], rows) -> None:
+        """Replace columns and rows (values shown through :func:`cell`)."""
+        self.clear(columns=True)
+        self.add_columns(*columns)
+        for row in rows:
+            self.add_row(*(cell(v) for v in row))
+        self.sorted_by, self.sort_reversed = None, False
+
+    def sort_by(self, index: int, reverse: bool = False) -> None:
+        columns = list(self.columns)
+        if not columns:
+            return
+        self.sorted_by, self.sort_reversed = index % len(columns), reverse
+        self.sort(columns[self.sorted_by], key=sort_key, reverse=reverse)
+
+    def on_data_table_header_selected(self, event: DataTable.HeaderSelected) -> None:
+        event.stop()
+        same = self.sorted_by == event.column_index
+        self.sort_by(event.column_index, reverse=(not self.sort_reversed) if same else False)
+
+    def action_sort_next(self) -> None:
+        self.sort_by(0 if self.sorted_by is None else self.sorted_by + 1)
+
+    def action_sort_reverse(self) -> None:
+        self.sort_by(self.sorted_by or 0, reverse=not self.sort_reversed)
