@@ -45,7 +45,8 @@ class DetectOptions:
     """Detector settings (defaults are the benchmarked ones).
 
     ``scales``: downsampling factors at which quads are searched (1 = full
-    resolution); ``block_px``/``offset``: local-mean window (px at that scale)
+    resolution), coarse first: once placements cover 80 % of the grid the
+    finer scales are skipped; ``block_px``/``offset``: local-mean window (px at that scale)
     and grey-level margin of the binarisation; ``refiner``: ``quadratic`` or
     ``cornersubpix``; ``window_frac``: saddle-fit half-window as a fraction of
     the local square size (clipped to ``[2, max_window_px]`` px);
@@ -55,9 +56,9 @@ class DetectOptions:
     ``grow``: predict and test the grid points not seen on a quad.
     """
 
-    scales: tuple[int, ...] = (1, 2, 4)
+    scales: tuple[int, ...] = (4, 2, 1)
     block_px: int = 31
-    offset: int = 6
+    offset: int = 10
     refiner: str = "quadratic"
     window_frac: float = 0.12
     max_window_px: int = 10
@@ -138,7 +139,8 @@ def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placem
         small = grey8 if s == 1 else cv2.resize(grey8, None, fx=1 / s, fy=1 / s, interpolation=cv2.INTER_AREA)
         if min(small.shape) < 16:
             continue
-        quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s)
+        # at full resolution dark squares alone seed the lattices (half the cost)
+        quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, light=s > 1)
         for lat in grow_lattices(quads):
             lat = _complete_lattice(grey, lat, layout, opts)
             if lat is None:
@@ -147,6 +149,9 @@ def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placem
                                  max_error_rate=opts.max_error_rate, z_chance=opts.z_chance)
             if placed is not None and len(placed.rows):
                 found.append(placed)
+        covered = {(int(r), int(c)) for p in found for r, c in zip(p.rows, p.cols)}
+        if len(covered) >= 0.8 * layout.n_points:  # the grid growth recovers the rest
+            break
     found.sort(key=lambda p: p.errors - p.n_dots)  # most well-read dots first
     return found
 

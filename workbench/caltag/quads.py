@@ -75,9 +75,9 @@ def to_grey(image: np.ndarray) -> np.ndarray:
     if img.ndim != 2:
         raise ValueError(f"image must be 2-D grey or 3-D colour (got shape {img.shape})")
     if img.dtype == np.uint8:
-        return img.astype(np.float32) * (1.0 / 255.0)
+        return np.multiply(img, np.float32(1.0 / 255.0), dtype=np.float32)
     if img.dtype == np.uint16:
-        return img.astype(np.float32) * (1.0 / 65535.0)
+        return np.multiply(img, np.float32(1.0 / 65535.0), dtype=np.float32)
     if img.dtype == bool:
         return img.astype(np.float32)
     return img.astype(np.float32)
@@ -92,25 +92,27 @@ def to_uint8(grey: np.ndarray) -> np.ndarray:
     return cv2.convertScaleAbs(grey, alpha=255.0 / (hi - lo), beta=-255.0 * lo / (hi - lo))
 
 
-def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 6, scale: float = 1.0,
-               min_side_px: float = 5.0) -> Quads:
+def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 10, scale: float = 1.0,
+               min_side_px: float = 5.0, light: bool = True) -> Quads:
     """Dark and light convex quadrilaterals of an 8-bit image.
 
     Binarisation is local: a pixel is dark below, light above its
     ``block_px`` box mean by ``offset`` grey levels (uneven light shifts the
-    mean, not the test). Each mask is eroded by one pixel so that squares
+    mean, not the test); ``light=False`` looks for dark squares only. Each mask is eroded by one pixel so that squares
     touching at a corner come apart. ``scale`` multiplies the corners (for
     images that were downsampled by ``1/scale``).
     """
     mean = cv2.blur(grey8, (block_px, block_px))
-    g = grey8.astype(np.int16)
-    m = mean.astype(np.int16)
     kernel = np.ones((3, 3), np.uint8)
     corners, dark = [], []
-    for is_dark, mask in ((True, g < m - offset), (False, g > m + offset)):
+    masks = [(True, lambda: cv2.compare(grey8, cv2.subtract(mean, offset), cv2.CMP_LT))]
+    if light:
+        masks.append((False, lambda: cv2.compare(grey8, cv2.add(mean, offset), cv2.CMP_GT)))
+    for is_dark, make_mask in masks:
+        mask = make_mask()
         # closing fills code dots of 1-2 px that would otherwise cut the thin
         # border ring of a small square; the erosion then separates the squares
-        mask = cv2.erode(cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel), kernel)
+        mask = cv2.erode(cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel), kernel)
         q = _quads_of_mask(mask, min_side_px)
         corners.append(q)
         dark.append(np.full(len(q), is_dark))
@@ -127,28 +129,27 @@ def _quads_of_mask(mask: np.ndarray, min_side_px: float) -> np.ndarray:
     contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if hierarchy is None:
         return np.zeros((0, 4, 2))
-    top = hierarchy[0][:, 3] < 0
+    lengths = np.fromiter(map(len, contours), dtype=np.int64, count=len(contours))
+    top = np.flatnonzero((hierarchy[0][:, 3] < 0) & (lengths >= 4))
     min_area = min_side_px ** 2
     max_area = mask.shape[0] * mask.shape[1] / 4
     out = []
-    for cnt, is_top in zip(contours, top):
-        if not is_top or len(cnt) < 4:
-            continue
+    for i in top:
+        cnt = contours[i]
         area = cv2.contourArea(cnt)
         if area < min_area or area > max_area:
             continue
-        peri = cv2.arcLength(cnt, True)
-        approx = cv2.approxPolyDP(cnt, 0.06 * peri, True)
-        if len(approx) != 4 or not cv2.isContourConvex(approx):
+        approx = cv2.approxPolyDP(cnt, 0.06 * cv2.arcLength(cnt, True), True)
+        if len(approx) != 4 or not cv2.isContourConvex(approx) or cv2.contourArea(approx) < 0.7 * area:
             continue
-        q = approx.reshape(4, 2).astype(np.float64)
-        sides = np.linalg.norm(q - np.roll(q, -1, 0), axis=1)
-        if sides.min() < 0.3 * sides.max() or cv2.contourArea(approx.astype(np.float32)) < 0.7 * area:
+        q = approx.reshape(4, 2)
+        sides = np.hypot(*(q - q[[1, 2, 3, 0]]).T)
+        if sides.min() < 0.3 * sides.max():
             continue
         out.append(q)
     if not out:
         return np.zeros((0, 4, 2))
-    q = np.stack(out)
+    q = np.stack(out).astype(np.float64)
     # order: cross((c1 - c0), (c3 - c0)) < 0
     e1, e3 = q[:, 1] - q[:, 0], q[:, 3] - q[:, 0]
     cross = e1[:, 0] * e3[:, 1] - e1[:, 1] * e3[:, 0]
@@ -183,6 +184,9 @@ def _project(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return p[:, :2] / p[:, 2:3]
 
 
+_NEIGHBOUR_CORNERS = np.concatenate([_UNIT + d for d in _NEIGHBOURS])  # (32, 2)
+
+
 def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.25) -> list[Lattice]:
     """Group quads into lattices by region growing.
 
@@ -193,13 +197,16 @@ def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.25)
     corner orders fits. Lattices with fewer than ``min_cells`` cells are dropped.
     """
     n = len(quads)
-    if n == 0:
+    if n < min_cells:
         return []
     corners = quads.corners_px
     centres, sizes = quads.centres_px, quads.sizes_px
     tree = cKDTree(centres)
-    used = np.zeros(n, bool)
-    shifts = [np.roll(np.arange(4), -k) for k in range(4)]
+    # a quad without another within 1.6 sides cannot have a neighbour cell
+    near, _ = tree.query(centres, k=2)
+    used = near[:, 1] > 1.6 * sizes
+    shifted = corners[:, [np.roll(np.arange(4), -k) for k in range(4)]]  # (n, 4 shifts, 4, 2)
+    want_flip = np.array([not (da and db) for da, db in _NEIGHBOURS])
     lattices = []
     for seed in np.argsort(-sizes):
         if used[seed]:
@@ -211,31 +218,29 @@ def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.25)
             a, b = queue.popleft()
             qi, cc = cells[(a, b)]
             H = cv2.getPerspectiveTransform(_UNIT.astype(np.float32), cc.astype(np.float32)).astype(np.float64)
+            pred_all = _project(H, _NEIGHBOUR_CORNERS).reshape(8, 4, 2)
             size = sizes[qi]
-            for da, db in _NEIGHBOURS:
+            hits = tree.query_ball_point(pred_all.mean(axis=1), 0.4 * size)
+            for k, (da, db) in enumerate(_NEIGHBOURS):
                 key = (a + da, b + db)
-                if key in cells:
+                if key in cells or not hits[k]:
                     continue
-                pred = _project(H, _UNIT + [da, db])
-                want_dark = quads.dark[qi] if (da and db) else not quads.dark[qi]
-                best, best_err = None, corner_tol * size
-                for j in tree.query_ball_point(pred.mean(axis=0), 0.4 * size):
-                    if used[j] or quads.dark[j] != want_dark:
-                        continue
-                    for s in shifts:
-                        err = np.max(np.hypot(*(corners[j][s] - pred).T))
-                        if err < best_err:
-                            best, best_err = (j, corners[j][s]), err
-                if best is not None:
-                    used[best[0]] = True
-                    cells[key] = best
+                want_dark = quads.dark[qi] != want_flip[k]
+                cand = [j for j in hits[k] if not used[j] and quads.dark[j] == want_dark]
+                if not cand:
+                    continue
+                err = np.hypot(*(shifted[cand] - pred_all[k][None, None]).transpose(3, 0, 1, 2)).max(axis=2)
+                j, s = np.unravel_index(np.argmin(err), err.shape)
+                if err[j, s] < corner_tol * size:
+                    used[cand[j]] = True
+                    cells[key] = (cand[j], shifted[cand[j], s])
                     queue.append(key)
         if len(cells) >= min_cells:
-            lattices.append(_lattice_from_cells(cells, quads))
+            lattices.append(_lattice_from_cells(cells, quads, sizes))
     return lattices
 
 
-def _lattice_from_cells(cells: dict, quads: Quads) -> Lattice:
+def _lattice_from_cells(cells: dict, quads: Quads, sizes: np.ndarray) -> Lattice:
     acc: dict[tuple[int, int], list] = {}
     for (a, b), (_qi, cc) in cells.items():
         for (ua, ub), p in zip(_UNIT.astype(int), cc):
@@ -245,4 +250,4 @@ def _lattice_from_cells(cells: dict, quads: Quads) -> Lattice:
     pts_px = np.array([np.mean(acc[k], axis=0) for k in keys])
     ckeys = sorted(cells)
     return Lattice(np.array(ckeys, dtype=int), np.array([quads.dark[cells[k][0]] for k in ckeys]),
-                   pts, pts_px, float(np.median([quads.sizes_px[cells[k][0]] for k in ckeys])))
+                   pts, pts_px, float(np.median([sizes[cells[k][0]] for k in ckeys])))

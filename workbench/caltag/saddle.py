@@ -22,6 +22,7 @@ every patch, one matrix product fits every surface.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -48,6 +49,7 @@ def smoothed(grey: np.ndarray, sigma_px: float) -> np.ndarray:
     return cv2.GaussianBlur(grey.astype(np.float32, copy=False), (0, 0), sigma_px)
 
 
+@lru_cache(maxsize=32)
 def _design(half_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Patch offsets ``(K,)`` and the weighted least-squares solver ``(6, K)``."""
     r = np.arange(-half_px, half_px + 1, dtype=np.float64)
@@ -67,9 +69,11 @@ def sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     my = np.ascontiguousarray(np.reshape(y, (1, -1)), dtype=np.float32)
     if mx.size == 0:
         return np.zeros(shape, np.float32)
-    # remap rows are limited to 32767 samples: fold long vectors into 2-D maps
     n = mx.shape[1]
-    width = min(n, 4096)
+    if n <= 32000:
+        return cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(shape)
+    # remap rows are limited to 32767 samples: fold long vectors into 2-D maps
+    width = 4096
     pad = (-n) % width
     mx = np.pad(mx, ((0, 0), (0, pad)), mode="edge").reshape(-1, width)
     my = np.pad(my, ((0, 0), (0, pad)), mode="edge").reshape(-1, width)
