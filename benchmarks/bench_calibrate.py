@@ -11,7 +11,9 @@ Data: the 25 real photos of ../shared/reference/circles-ximea (acircles:4x11:20,
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -33,6 +35,32 @@ def best_of(n, func):
     return min(times), out
 
 
+def caltag_detection(repeat: int) -> None:
+    """Detection where it costs: 12 rendered 1280 x 960 CALTag photos, 1 vs 2 processes."""
+    try:
+        from workbench.caltag.layout import create_layout, save_layout
+        from workbench.pose.angles import pose_looking_at_centre
+        from workbench.simulate.scene import SceneOptions, render_scene
+        import workbench.caltag.detect  # noqa: F401
+    except ImportError as exc:
+        print(f"CALTag detection: skipped ({exc})")
+        return
+    layout = create_layout(4, 4, 45.6)
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = f"caltag:{save_layout(layout, Path(tmp) / 'm.json')}"
+        paths = []
+        for i in range(12):
+            R, t = pose_looking_at_centre(layout.centre_mm(), 900 + 150 * i, 0, 30 * np.sin(i), 30 * np.cos(i),
+                                          (40 * np.sin(2 * i), 30 * np.cos(3 * i)))
+            paths.append(str(Path(tmp) / f"v{i:02d}.png"))
+            cv2.imwrite(paths[-1], render_scene(layout, None, R, t, SceneOptions(), seed=i).image)
+        target = parse_target(spec)
+        t1, (views, _, _) = best_of(repeat, lambda: detect_views(paths, target, workers=1))
+        t2, _ = best_of(repeat, lambda: detect_views(paths, target, workers=2))
+    print(f"CALTag detection, {len(paths)} rendered 1280x960 photos ({len(views)} found): 1 process {t1:.2f} s, "
+          f"2 processes {t2:.2f} s (speed-up x{t1 / t2:.2f}; {1000 * t2 / len(paths):.0f} ms/image)")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
@@ -41,12 +69,16 @@ def main() -> int:
     if not photos:
         print("circles-ximea photos not found", file=sys.stderr)
         return 1
+    print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores "
+          "(the 2-process speed-up needs an idle machine)")
     target = parse_target("acircles:4x11:20")
     t1, (views, _, size) = best_of(args.repeat, lambda: detect_views(photos, target, workers=1))
     t2, _ = best_of(args.repeat, lambda: detect_views(photos, target, workers=2))
     n_pts = sum(len(v.ids) for v in views)
     print(f"detection, {len(photos)} photos: 1 process {t1:.3f} s, 2 processes {t2:.3f} s "
           f"(speed-up x{t1 / t2:.2f}; {1000 * t2 / len(photos):.1f} ms/image)")
+
+    caltag_detection(args.repeat)
 
     opts = CalibrationOptions(fix_aspect_ratio=True, fix_principal_point=True, zero_tangent=True)
     obj = [v.object_mm.astype(np.float32) for v in views]
