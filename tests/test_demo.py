@@ -1,0 +1,58 @@
+"""The demo pipeline end to end on a small set-up: marker PDF, camera,
+simulated session, real detection + pose, report; headline figures agree
+with the report's summary and the planted range limit is found."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from workbench.cli import main
+from workbench.demo import run_demo
+from workbench.errors import UserError
+from workbench.simulate.presets import ConfigSpec, preset
+
+
+def small_spec():
+    spec = preset("smoke")
+    spec.configs = [ConfigSpec("near_p00", 2000.0), ConfigSpec("mid_p00", 3000.0),
+                    ConfigSpec("far_p00", 4000.0), ConfigSpec("moon_p00", 60000.0)]  # 60 m: 0.5 px per square
+    return spec
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "demo"
+    calls = []
+    result = run_demo(out, frames_per_config=1, spec=small_spec(), progress=lambda d, t: calls.append((d, t)))
+    return result, out, calls
+
+
+def test_demo_outputs_and_headline(demo):
+    result, out, calls = demo
+    for path in (result.marker_pdf, result.marker_json, result.camera_file, result.results_csv, result.report_pdf):
+        assert Path(path).is_file() and Path(path).is_relative_to(out)
+    summary = json.loads(open(result.report_summary).read())
+    md = {m["pitch_group_deg"]: m for m in summary["max_detectable_depth"]}
+    assert result.max_depth_0_mm == md[0.0]["depth_mm"] == 4000 and md[0.0]["ended_by"] == "detection-rate"
+    assert result.mean_depth_error_mm == pytest.approx(summary["errors_in_range"]["depth_mm"]["mean"])
+    assert result.max_pitch_error_deg == pytest.approx(summary["errors_in_range"]["pitch_deg"]["max"])
+    assert result.max_depth_error_mm < 22 and result.frames == 4  # the real pipeline at 2-4 m
+    assert calls[-1][0] == calls[-1][1] and all(d <= t for d, t in calls)
+    saved = json.loads((out / "demo.json").read_text())
+    assert saved["max_depth_0_mm"] == 4000 and saved["overall"] == result.overall
+    assert "max detectable depth: pitch 0 deg 4.00 m" in result.headline_text()
+
+
+def test_demo_refuses_to_overwrite(demo):
+    _, out, _ = demo
+    with pytest.raises(UserError, match="--force"):
+        run_demo(out, frames_per_config=1, spec=small_spec())
+    with pytest.raises(UserError, match="frames-per-config"):
+        run_demo(out.parent / "other", frames_per_config=-1, spec=small_spec())
+
+
+def test_cli_demo_help_has_example(capsys):
+    with pytest.raises(SystemExit):
+        main(["demo", "--help"])
+    assert "workbench demo --frames-per-config" in capsys.readouterr().out
