@@ -60,10 +60,38 @@ def corner_only(session, points, df):
 
 
 def honesty(err, sigma):
+    """(share within 3 sigma, RMS of err/sigma frame by frame)."""
     e, s = np.asarray(err, float), np.asarray(sigma, float)
     m = np.isfinite(e) & np.isfinite(s)
     e, s = e[m], s[m]
-    return float(np.mean(np.abs(e) <= 3 * s)), float(np.sqrt(np.mean(e ** 2)) / np.mean(s))
+    return float(np.mean(np.abs(e) <= 3 * s)), float(np.sqrt(np.mean((e / s) ** 2)))
+
+
+def detector_floor(session, points, df, seed0=0):
+    """Per depth configuration at pitch 0: detected vs true saddle points of its first frame
+    (re-rendered with the same seed) and the corner-only rotation error from each."""
+    from workbench.pose.angles import pose_looking_at_centre
+    from workbench.simulate.scene import BENCHMARK_OPTIONS, render_scene
+
+    lay, cam = session.layout, session.camera
+    d0 = df[df["config"].str.startswith("depth_") & (df["true_pitch_deg"] == 0)]
+    labels = list(dict.fromkeys(d0["config"]))
+    print("detector floor (first frame per config): point error RMS px, rotation error from detected / true points")
+    for label in labels:
+        rec = d0[d0["config"] == label].iloc[0]
+        f = int(rec["frame"])
+        if f not in points:
+            continue
+        R, t = pose_looking_at_centre(lay.centre_mm(), rec["true_depth_mm"])
+        seed = seed0 + 1000 * list(dict.fromkeys(df["config"])).index(label)  # as simulate_session
+        r = render_scene(lay, cam, R, t, BENCHMARK_OPTIONS, seed)
+        rows, cols, board, img = points[f]
+        truth = r.points_px[rows * (lay.cols + 1) + cols]
+        p_det = estimate_pose(board, img, cam, centre_mm=lay.centre_mm())
+        p_true = estimate_pose(board, truth, cam, centre_mm=lay.centre_mm())
+        err = np.sqrt(np.mean(np.sum((img - truth) ** 2, axis=1)))
+        print(f"  {label:20s} {err:6.3f} px   {rotation_angle_deg(R, p_det.R):5.2f} / "
+              f"{rotation_angle_deg(R, p_true.R):7.4f} deg")
 
 
 def main() -> int:
@@ -73,6 +101,7 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--force", action="store_true", help="rerun every frame of an existing session")
     args = ap.parse_args()
     out = Path(args.out)
     t0 = time.monotonic()
@@ -80,7 +109,7 @@ def main() -> int:
         simulate_session(preset("paper-2021", args.parts.split(",")), out, frames_per_config=args.frames,
                          seed=args.seed, workers=args.workers)
     t1 = time.monotonic()
-    res = run_session(out, workers=args.workers)
+    res = run_session(out, workers=args.workers, force=args.force)
     t2 = time.monotonic()
     session = load_session(out, check_size=False)
     df = read_results_csv(out / "results.csv")
@@ -123,14 +152,17 @@ def main() -> int:
         print(f"pitch sweep >= 20 deg: rotation max cv {ps['cv_rot'].max():.2f} lm {ps['lm_rot'].max():.2f} "
               f"wb {ps['err_rot_deg'].max():.2f} deg")
         checks.append(("pitch sweep >= 20 deg rotation max <= 1.0 deg", ps["err_rot_deg"].max(), 1.0))
+    detector_floor(session, read_points_csv(out / "points.csv"), df, args.seed)
     ok = df[df["ok"] == 1]
     for q, err, sig in (("pitch", ok["pitch_deg"] - ok["true_pitch_deg"], ok["sigma_pitch_deg"]),
                         ("depth", ok["depth_mm"] - ok["true_depth_mm"], ok["sigma_depth_mm"])):
         share, ratio = honesty(err, sig)
-        print(f"honesty {q} (wb): {100 * share:.0f} % within 3 sigma, RMS error / mean sigma {ratio:.2f}")
-        checks += [(f"{q}: >= 90 % within 3 sigma", -share, -0.9), (f"{q}: RMS / mean sigma <= 1.5", ratio, 1.5)]
+        print(f"honesty {q} (wb): {100 * share:.0f} % within 3 sigma, RMS of error/sigma {ratio:.2f}")
+        checks += [(f"{q}: >= 90 % within 3 sigma", -share, -0.9), (f"{q}: RMS error/sigma <= 1.5", ratio, 1.5)]
+        per_cfg = [np.sqrt(np.mean(np.square(err[g.index]))) / g.mean() for _, g in sig.groupby(ok["config"])]
+        print(f"  per configuration RMS error / mean sigma: median {np.median(per_cfg):.2f}, max {np.max(per_cfg):.2f}")
     share, ratio = honesty(ok["lm_err_pitch"], ok["lm_sigma_pitch"])
-    print(f"honesty pitch (corner lm): {100 * share:.0f} % within 3 sigma, RMS error / mean sigma {ratio:.2f}")
+    print(f"honesty pitch (corner lm, own sigma): {100 * share:.0f} % within 3 sigma, RMS of error/sigma {ratio:.2f}")
     print()
     for name, value, limit in checks:
         print(f"{'PASS' if value <= limit else 'FAIL'}  {name}: {abs(value):.3g}")

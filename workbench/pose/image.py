@@ -66,6 +66,19 @@ def refine_outcome(info) -> tuple[bool, np.ndarray | None]:
     return bool(ok), cov
 
 
+def honest_sigma(corner: dict, refined: dict | None) -> dict:
+    """Sigmas of a refined pose: per quantity the larger of the corner and refiner sigma.
+
+    The refiner's pixel-level covariance knows only the image noise, not the model error
+    (pattern, blur, photometry) nor the detector's systematic corner error; on the paper-2021
+    benchmark it understates the error about tenfold, while the corner covariance (scaled by
+    the observed corner residuals) holds 94 % of the refined errors within 3 sigma.
+    """
+    if refined is None:
+        return dict(corner)
+    return {k: float(np.fmax(corner.get(k, np.nan), refined.get(k, np.nan))) for k in corner}
+
+
 def detector():
     """The CALTag detector function ``detect(image, layout)``."""
     try:
@@ -103,8 +116,7 @@ def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, r
         if ok and np.all(np.isfinite(R2)) and np.all(np.isfinite(t2)):
             better = pose_from_rt(R2, t2, board, img, camera, R_ref=R_ref, centre_mm=centre, cov6=cov6)
             better.ambiguous, better.alt_rms_px = pose.ambiguous, pose.alt_rms_px
-            if cov6 is None:
-                better.sigma = pose.sigma  # no refiner covariance: keep the corner-based sigma
+            better.sigma = honest_sigma(pose.sigma, better.sigma if cov6 is not None else None)
             pose, refined = better, True
     return ImagePose(pose, n_ids, refined, rows, cols, img)
 

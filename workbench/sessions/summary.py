@@ -38,15 +38,20 @@ def _stats(values) -> dict:
 
 
 def honesty(err, sigma) -> dict:
-    """Share of |err| <= 3 sigma and RMS(err) / mean(sigma) over frames with both known."""
+    """How well the predicted sigmas hold the errors, over frames with both known.
+
+    ``within_3sigma``: share of |err| <= 3 sigma; ``rms_z``: RMS of err / sigma (1 = exact,
+    frame by frame); ``rms_over_mean_sigma``: RMS(err) / mean(sigma), meaningful within one
+    configuration (over mixed configurations the largest errors dominate it).
+    """
     e, s = np.asarray(err, float), np.asarray(sigma, float)
-    m = np.isfinite(e) & np.isfinite(s)
+    m = np.isfinite(e) & np.isfinite(s) & (s > 0)
     if not m.any():
-        return {"n": 0, "within_3sigma": None, "rms_over_mean_sigma": None}
+        return {"n": 0, "within_3sigma": None, "rms_z": None, "rms_over_mean_sigma": None}
     e, s = e[m], s[m]
-    ratio = np.sqrt(np.mean(e ** 2)) / s.mean() if s.mean() > 0 else math.inf
     return {"n": int(m.sum()), "within_3sigma": _f(np.mean(np.abs(e) <= 3 * s)),
-            "rms_over_mean_sigma": _f(ratio)}
+            "rms_z": _f(np.sqrt(np.mean((e / s) ** 2))),
+            "rms_over_mean_sigma": _f(np.sqrt(np.mean(e ** 2)) / s.mean())}
 
 
 def error_stats(df: pd.DataFrame) -> dict:
@@ -122,6 +127,8 @@ def summarize(df: pd.DataFrame, session, points: dict, R_ref, complete: bool = T
             "config": label, "n_frames": len(g), "n_ok": len(gok), "n_ambiguous": int(gok["ambiguous"].sum()),
             **{k: _f(truth[k]) for k in truth if k.startswith("true_")},
             "errors": error_stats(g),
+            "honesty": {"pitch_deg": honesty(gok["true_pitch_deg"] - gok["pitch_deg"], gok["sigma_pitch_deg"]),
+                        "depth_mm": honesty(gok["true_depth_mm"] - gok["depth_mm"], gok["sigma_depth_mm"])},
             "joint": joint_estimate(frames, points, session, R_ref, truth),
             "fused": fused_estimate(g, R_ref, truth),
         })
