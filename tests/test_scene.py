@@ -210,3 +210,19 @@ def test_far_off_axis_points_have_no_position():
     render = render_at(layout, 1000.0, offset_mm=(1000.0, 0.0), options=NOISELESS_OPTIONS)
     assert not render.visible.any()
     assert np.isnan(render.points_px).any()
+
+
+@pytest.mark.parametrize("maker", ["blobs", "bar"])
+def test_random_occluders_cover_the_asked_fraction(maker):
+    from workbench.simulate.occlusion import pattern_coverage, random_bar, random_blobs
+    layout = create_layout(4, 4, 57.0)
+    make = random_blobs if maker == "blobs" else random_bar
+    for seed, fraction in ((1, 0.25), (2, 0.35)):
+        occ = make(layout, fraction, seed=seed)
+        assert abs(pattern_coverage(layout, occ) - fraction) < 0.005
+    render = render_at(layout, 3000.0, pitch_deg=20.0, options=NOISELESS_OPTIONS.with_(occluders=tuple(occ)))
+    hidden = np.zeros(layout.n_points, dtype=bool)
+    for o in occ:
+        hidden |= o.contains(*layout.points_mm().T)
+    assert hidden.any() and not render.visible[hidden].any()
+    assert 0.4 < render.visible.mean() < 0.9
