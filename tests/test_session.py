@@ -288,3 +288,32 @@ def test_setup_file(tmp_path):
     p.write_text('[[config]]\nlabel = "a"\n')
     with pytest.raises(UserError, match="needs label and depth_mm"):
         load_spec(p)
+
+
+def test_reference_frame_sets_the_zero_of_the_angles(session_copy):
+    p = session_copy / "session.toml"
+    p.write_text(p.read_text().replace('reference_frame = ""', 'reference_frame = "frames/00000_near_p00.png"'))
+    run_session(session_copy, workers=1)
+    df = read_results_csv(session_copy / "results.csv")
+    assert abs(df.loc[0, "pitch_deg"]) < 1e-6 and abs(df.loc[0, "yaw_deg"]) < 1e-6
+    # frame 0 is facing the camera within its error, so frame 2 is still ~30 deg relative to it
+    assert abs(df.loc[2, "pitch_deg"] - 30) < 2.0
+    assert json.loads((session_copy / "summary.json").read_text())["reference_frame"] == "frames/00000_near_p00.png"
+    p.write_text(p.read_text().replace('"frames/00000_near_p00.png"', '"99"'))
+    with pytest.raises(UserError, match="reference_frame '99'"):
+        run_session(session_copy, workers=1)
+
+
+def test_whole_marker_refinement_hook(smoke):
+    from workbench.pose.image import pose_from_image, whole_marker_refiner
+
+    if whole_marker_refiner("auto") is None:
+        pytest.skip("workbench.pose.marker_refine provides no refine_pose_to_image yet")
+    s = load_session(smoke)
+    image = s.frames.read(2)  # 3000 mm, pitch 30
+    corner = pose_from_image(image, s.layout, s.camera, refine="off")
+    whole = pose_from_image(image, s.layout, s.camera, refine="on")
+    assert whole.refined and not corner.refined and whole.pose.ok
+    assert abs(whole.pose.depth_mm - 3000) < 2 and abs(whole.pose.pitch_deg - 30) < 0.5
+    for k in ("pitch_deg", "depth_mm"):  # refined sigmas never claim more than the corners support
+        assert whole.pose.sigma[k] >= corner.pose.sigma[k] * 0.999
