@@ -85,7 +85,7 @@ def test_refinement_from_a_perturbed_pose_beats_corner_only(depth_mm, bound_deg)
     assert err < bound_deg
     assert err < rotation_angle_deg(render.R, Rc)
     assert abs(_depth_err(R1, t1, render)) < 2.0
-    assert 0.5 < info.blur_px[0] < 0.8          # 0.6 px optics + pixel area, sigma ~0.66
+    assert 0.45 < info.blur_px[0] < 0.7         # optical sigma 0.6 px (pixel area modelled apart)
     assert info.covariance.shape == (6, 6) and np.all(np.linalg.eigvalsh(info.covariance) > 0)
 
 

@@ -58,7 +58,7 @@ class RefineOptions:
 
     schedule_px: tuple[float, ...] = (2.0, 0.8, 0.0)  # extra blur of image and model per stage
     iterations: tuple[int, ...] = (3, 3, 10)           # max Gauss-Newton iterations per stage
-    blur_px: float = 0.8           # start value of the image blur sigma (optics + pixel area)
+    blur_px: float = 0.6           # start value of the optical blur sigma (pixel area is modelled)
     fix_blur: bool = False         # keep blur_px instead of estimating it
     photometric: str = "affine"    # "affine" (a, b vary linearly across the marker) or "constant"
     band_sigmas: float = 3.0       # samples within this many (stage) sigma of an edge
@@ -132,16 +132,20 @@ def _cell_table(layout: Layout) -> _Cells:
     return _Cells(table, x0, y0, dot, dist)
 
 
-def _blurred_pattern(cells: _Cells, X: np.ndarray, sx: np.ndarray, sy: np.ndarray, nwin: int):
-    """Pattern blurred by axis-aligned Gaussians (sx, sy mm per sample) at board points X (N, 2).
+def _blurred_pattern(cells: _Cells, X: np.ndarray, sx: np.ndarray, sy: np.ndarray, nwin: int,
+                     hx: np.ndarray | None = None, hy: np.ndarray | None = None):
+    """Pattern at board points X (N, 2) blurred by axis-aligned Gaussians (sigma sx, sy mm per
+    sample) convolved with boxes (widths hx, hy mm: the pixel; tiny when None).
 
     Returns P and its derivatives d/dx, d/dy (per mm) and d/dsx, d/dsy (per mm).
     """
     d = cells.dot_mm
     xd, yd = (X[:, 0] - cells.x0_mm) / d, (X[:, 1] - cells.y0_mm) / d
     sxd, syd = sx / d, sy / d
-    wx, dwx, swx, jx = _weights_1d(xd, sxd, nwin)
-    wy, dwy, swy, jy = _weights_1d(yd, syd, nwin)
+    hxd = np.full(len(X), 1e-6) if hx is None else hx / d
+    hyd = np.full(len(X), 1e-6) if hy is None else hy / d
+    wx, dwx, swx, jx = _weights_1d(xd, sxd, hxd, nwin)
+    wy, dwy, swy, jy = _weights_1d(yd, syd, hyd, nwin)
     ny, nx = cells.table.shape
     k = np.arange(nwin)
     iy = np.clip(jy[:, None] + k, 0, ny - 1)
@@ -156,23 +160,27 @@ def _blurred_pattern(cells: _Cells, X: np.ndarray, sx: np.ndarray, sy: np.ndarra
     return P, Px, Py, Psx, Psy
 
 
-def _weights_1d(xd: np.ndarray, sd: np.ndarray, nwin: int):
-    """Gaussian mass of each of ``nwin`` unit cells starting at ``j0``; the outer cells are
+def _weights_1d(xd: np.ndarray, sd: np.ndarray, hd: np.ndarray, nwin: int):
+    """Mass of each of ``nwin`` unit cells starting at ``j0`` under a Gaussian (sigma ``sd``)
+    convolved with a box (width ``hd``, the pixel), all in dot units; the outer cells are
     open-ended so the weights sum to one. Also d/dxd and d/dsd of the weights."""
     j0 = np.floor(xd).astype(int) - (nwin - 1) // 2
-    z = (j0[:, None] + np.arange(1, nwin) - xd[:, None]) / sd[:, None]   # inner boundaries
+    d = j0[:, None] + np.arange(1, nwin) - xd[:, None]          # inner boundaries - x
+    s, h = sd[:, None], hd[:, None]
+    zp, zm = (d + h / 2) / s, (d - h / 2) / s
+    cp, cm = ndtr(zp), ndtr(zm)
+    pp, pm = np.exp(-0.5 * zp * zp) / _SQRT_2PI, np.exp(-0.5 * zm * zm) / _SQRT_2PI
     n = len(xd)
-    cdf = np.empty((n, nwin + 1))
-    pdf = np.zeros((n, nwin + 1))
-    zpdf = np.zeros((n, nwin + 1))
-    cdf[:, 0], cdf[:, -1] = 0.0, 1.0
-    cdf[:, 1:-1] = ndtr(z)
-    pdf[:, 1:-1] = np.exp(-0.5 * z * z) / _SQRT_2PI
-    zpdf[:, 1:-1] = z * pdf[:, 1:-1]
-    inv = 1.0 / sd[:, None]
-    w = cdf[:, 1:] - cdf[:, :-1]
-    dw = (pdf[:, :-1] - pdf[:, 1:]) * inv
-    sw = (zpdf[:, :-1] - zpdf[:, 1:]) * inv
+    F = np.empty((n, nwin + 1))          # box-averaged Gaussian CDF at each boundary
+    dF = np.zeros((n, nwin + 1))         # d F / d boundary
+    sF = np.zeros((n, nwin + 1))         # d F / d sigma
+    F[:, 0], F[:, -1] = 0.0, 1.0
+    F[:, 1:-1] = s / h * (zp * cp + pp - zm * cm - pm)
+    dF[:, 1:-1] = (cp - cm) / h
+    sF[:, 1:-1] = (pp - pm) / h
+    w = F[:, 1:] - F[:, :-1]
+    dw = dF[:, :-1] - dF[:, 1:]          # moving x by +1 moves every boundary by -1
+    sw = sF[:, 1:] - sF[:, :-1]
     return w, dw, sw, j0
 
 
@@ -299,8 +307,8 @@ def _model(frame: _Frame, cells: _Cells, camera: CameraModel, R, t, rvec, extra_
     kx, ky = _board_scale(Xh, Hinv, camera)
     s_tot = np.hypot(frame.blur_px, extra_px)
     sx, sy = s_tot * kx, s_tot * ky
-    nwin = int(np.ceil(8 * max(sx.max(), sy.max()) / cells.dot_mm)) + 2
-    P, Px, Py, Psx, Psy = _blurred_pattern(cells, X, sx, sy, nwin)
+    nwin = int(np.ceil((8 * max(sx.max(), sy.max()) + max(kx.max(), ky.max())) / cells.dot_mm)) + 2
+    P, Px, Py, Psx, Psy = _blurred_pattern(cells, X, sx, sy, nwin, kx, ky)
     if not need_jac:
         return P, None, None, (Px, Py, kx, ky)
     dX = _pose_derivatives(Xh, Hinv, rvec)
