@@ -91,48 +91,54 @@ def calibrate_views(views: list[View], image_size: tuple[int, int], options: Cal
                     *, target: str = "", missing: list[str] | None = None,
                     progress: ProgressCallback | None = None) -> CalibrationResult:
     """Zhang calibration of ``views`` (image ``(width, height)`` px) with outlier
-    views dropped (rule in :mod:`workbench.calibration.fit`) and all diagnostics."""
+    views dropped (rule in :mod:`workbench.calibration.fit`) and all diagnostics.
+    ``progress(done, total)`` is called after each of its 4 stages."""
     options = options or CalibrationOptions()
     missing = list(missing or [])
     if len(views) < MIN_VIEWS:
         found = f"only {len(views)} image(s) show the target" + (f" ({len(missing)} without it)" if missing else "")
         raise UserError(f"{found}; calibration needs at least {MIN_VIEWS}: add varied views of the whole target")
-    steps = 4
-    tick = (lambda i: progress(i, steps)) if progress else (lambda i: None)
+    tick = (lambda i: progress(i, 4)) if progress else (lambda i: None)
     tick(0)
     fit, dropped = fit_dropping_outliers(views, image_size, options)
     tick(1)
     cov, names, _ = dg.covariance(fit, options)
+    std, std_cv, ci95 = _sigmas(fit, options, cov, names)
+    tick(2)
+    cross = dg.cross_validate(fit.views, image_size, options)
+    tick(3)
+    res = dg.residuals(fit)
+    cover = dg.coverage(fit.views, image_size, options.grid_cells)
+    camera = _camera(fit, image_size, options, std, target, dropped, cross, cover)
+    result = CalibrationResult(
+        camera=camera, fit=fit, options=options, dropped=dropped, missing=missing, residuals_px=res, std=std,
+        std_opencv=std_cv, ci95=ci95, covariance=cov, covariance_names=names, cross_validation=cross,
+        uncertainty=dg.projection_uncertainty(fit, cov, image_size, options.working_distance_mm),
+        coverage=cover, tilt_deg=dg.tilt_deg(fit), radial=dg.radial_profile(fit, res))
+    result.recommendations = recommendations(result)
+    tick(4)
+    return result
+
+
+def _sigmas(fit: Fit, options: CalibrationOptions, cov: np.ndarray, names: list[str]):
+    """``(std, std_opencv, ci95)`` dicts over the free parameters."""
     sig = dict(zip(names, np.sqrt(np.clip(np.diag(cov), 0, None))))
     values = full_params(fit.K, fit.dist)
     free = set(options.free_names()) | ({"fx", "fy"} if options.fix_aspect_ratio else set())
     std = {n: float(sig[n]) for n in names if n in free}
     std_cv = {n: float(s) for n, s in zip(names, fit.std_opencv) if n in free}
     ci95 = {n: (values[n] - Z95 * s, values[n] + Z95 * s) for n, s in std.items()}
-    tick(2)
-    cross = dg.cross_validate(fit.views, image_size, options)
-    tick(3)
-    res = dg.residuals(fit)
-    result = CalibrationResult(
-        camera=_camera(fit, image_size, options, std, target, dropped), fit=fit, options=options,
-        dropped=dropped, missing=missing, residuals_px=res, std=std, std_opencv=std_cv, ci95=ci95,
-        covariance=cov, covariance_names=names, cross_validation=cross,
-        uncertainty=dg.projection_uncertainty(fit, cov, image_size, options.working_distance_mm),
-        coverage=dg.coverage(fit.views, image_size, options.grid_cells), tilt_deg=dg.tilt_deg(fit),
-        radial=dg.radial_profile(fit, res))
-    result.recommendations = recommendations(result)
-    if cross:
-        result.camera.extra.update(cross_validation_max_px=cross["max_px"], cross_validation_rms_px=cross["rms_px"])
-    result.camera.extra["coverage"] = result.coverage["fraction"]
-    tick(4)
-    return result
+    return std, std_cv, ci95
 
 
-def _camera(fit: Fit, size, options, std, target, dropped) -> CameraModel:
+def _camera(fit: Fit, size, options, std, target, dropped, cross, cover) -> CameraModel:
     extra = {"views_used": len(fit.views),
              "view_names": " ".join(Path(v.name).name for v in fit.views),
              "views_dropped": " ".join(Path(n).name for n, _ in dropped),
              "working_distance_mm": float(options.working_distance_mm)}
+    if cross:
+        extra.update(cross_validation_max_px=cross["max_px"], cross_validation_rms_px=cross["rms_px"])
+    extra["coverage"] = cover["fraction"]
     return CameraModel(int(size[0]), int(size[1]), fit.K, fit.dist, rms_px=fit.rms_px,
                        per_view_rms_px=fit.per_view_rms_px, flags=options.flags(), std=std, target=target,
                        date=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"), extra=extra)
@@ -151,10 +157,12 @@ FEW_VIEWS = 10
 
 def recommendations(r: CalibrationResult) -> list[str]:
     """Plain-words advice for every figure that is poor (empty list: all fine)."""
-    out = []
-    for name, e in r.dropped:
-        out.append(f"View {Path(name).name} was dropped (RMS {e:.2f} px, far above the others): "
-                   "check it for blur, a mis-detection or a bent target, and retake it.")
+    return _view_advice(r) + _stability_advice(r) + _coverage_advice(r) + _model_advice(r)
+
+
+def _view_advice(r: CalibrationResult) -> list[str]:
+    out = [f"View {Path(name).name} was dropped (RMS {e:.2f} px, far above the others): check it for "
+           "blur, a mis-detection or a bent target, and retake it." for name, e in r.dropped]
     if r.missing:
         out.append(f"{len(r.missing)} image(s) did not show the target: "
                    + ", ".join(Path(m).name for m in r.missing[:8]) + (" ..." if len(r.missing) > 8 else "")
@@ -169,22 +177,17 @@ def recommendations(r: CalibrationResult) -> list[str]:
                    f"vs a median of {med:.2f} px) and recalibrate.")
     if len(r.views) < FEW_VIEWS:
         out.append(f"Only {len(r.views)} views were used: take 15-30 from different positions and angles.")
+    return out
+
+
+def _stability_advice(r: CalibrationResult) -> list[str]:
+    out = []
     cv = r.cross_validation
     if cv is None:
         out.append("Too few views to cross-validate (needs 6): add views to check the result is stable.")
     elif cv["max_px"] > CROSS_POOR_PX:
         out.append(f"Two halves of the views disagree by up to {cv['max_px']:.2f} px (RMS {cv['rms_px']:.2f} px): "
                    "add more views, especially tilted ones and ones reaching the image borders.")
-    regions = r.coverage["regions"]
-    for side in ("left", "right", "top", "bottom"):
-        if regions[side] < REGION_POOR:
-            out.append(f"Cover the {side} border: only {regions[side]:.0%} of its cells saw a target point.")
-    corners = [k for k in ("top-left", "top-right", "bottom-left", "bottom-right") if regions[k] == 0]
-    if corners:
-        out.append("No points reached the " + ", ".join(corners) + " corner(s): place the target there too.")
-    if r.coverage["fraction"] < COVERAGE_POOR:
-        out.append(f"The target points reached only {r.coverage['fraction']:.0%} of the image: "
-                   "move it over the whole frame, borders and corners included.")
     if r.tilt_deg.size and r.tilt_deg.max() < TILT_POOR_DEG:
         out.append(f"All views are nearly frontal (max tilt {r.tilt_deg.max():.0f} deg): add views tilted "
                    "30-45 deg left/right and up/down; they fix the focal length.")
@@ -194,10 +197,26 @@ def recommendations(r: CalibrationResult) -> list[str]:
     if r.uncertainty["max_px"] > UNCERTAINTY_POOR_PX:
         out.append(f"Projection uncertainty reaches {r.uncertainty['max_px']:.2f} px (1 sigma) somewhere in the "
                    "image: add views where the uncertainty map is brightest.")
-    prof = r.radial["mean_px"]
-    inner = np.nanmean(prof[: len(prof) // 2])
-    outer = np.nanmean(prof[-2:])
-    if not r.options.rational and np.isfinite(outer) and outer > 2 * inner and outer > 0.3:
-        out.append(f"Residuals grow toward the image corners ({outer:.2f} px vs {inner:.2f} px near the centre): "
-                   "the lens may need the rational model (--rational).")
     return out
+
+
+def _coverage_advice(r: CalibrationResult) -> list[str]:
+    regions = r.coverage["regions"]
+    out = [f"Cover the {side} border: only {regions[side]:.0%} of its cells saw a target point."
+           for side in ("left", "right", "top", "bottom") if regions[side] < REGION_POOR]
+    corners = [k for k in ("top-left", "top-right", "bottom-left", "bottom-right") if regions[k] == 0]
+    if corners:
+        out.append("No points reached the " + ", ".join(corners) + " corner(s): place the target there too.")
+    if r.coverage["fraction"] < COVERAGE_POOR:
+        out.append(f"The target points reached only {r.coverage['fraction']:.0%} of the image: "
+                   "move it over the whole frame, borders and corners included.")
+    return out
+
+
+def _model_advice(r: CalibrationResult) -> list[str]:
+    prof = r.radial["mean_px"]
+    inner, outer = np.nanmean(prof[: len(prof) // 2]), np.nanmean(prof[-2:])
+    if not r.options.rational and np.isfinite(outer) and outer > 2 * inner and outer > 0.3:
+        return [f"Residuals grow toward the image corners ({outer:.2f} px vs {inner:.2f} px near the centre): "
+                "the lens may need the rational model (--rational)."]
+    return []
