@@ -179,10 +179,10 @@ def _complete_lattice(grey, lat: Lattice, layout: Layout, opts: DetectOptions) -
     if opts.grow:
         big, small = max(layout.rows, layout.cols), min(layout.rows, layout.cols)
 
-        def allowed(x, y, known):
-            sx = max(known[:, 0].max(), x) - min(known[:, 0].min(), x)
-            sy = max(known[:, 1].max(), y) - min(known[:, 1].min(), y)
-            return sx <= big and sy <= big and min(sx, sy) <= small
+        def allowed(cand, known):
+            lo, hi = known.min(axis=0), known.max(axis=0)
+            span = np.maximum(hi, cand) - np.minimum(lo, cand)
+            return (span.max(axis=1) <= big) & (span.min(axis=1) <= small)
 
         pts = grid.grow(grey, pts, _refiner(grey, opts), dark, allowed, contrast, min_quality=opts.min_quality)
     have = {tuple(k) for k in pts.keys.tolist()}
@@ -274,8 +274,8 @@ def _grid_points(grey, layout: Layout, placements, opts: DetectOptions) -> Detec
     keep = ref.ok & (quality >= opts.min_quality)
     pts = grid.GridPoints(keys[keep], ref.points_px[keep], quality[keep])
     if opts.grow and len(pts.keys) >= 4:
-        def allowed(x, y, _known):
-            return 0 <= x <= layout.cols and 0 <= y <= layout.rows
+        def allowed(cand, _known):
+            return (cand[:, 0] >= 0) & (cand[:, 0] <= layout.cols) & (cand[:, 1] >= 0) & (cand[:, 1] <= layout.rows)
         pts = grid.grow(grey, pts, _refiner(grey, opts), _board_dark, allowed, contrast,
                         min_quality=opts.min_quality)
     if len(pts.keys) < 4:

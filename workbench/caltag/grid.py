@@ -47,6 +47,20 @@ def square_px(H, pts) -> np.ndarray:
     return np.sqrt(np.abs(ex[:, 0] * ey[:, 1] - ex[:, 1] * ey[:, 0]))
 
 
+def _apply_each(Hs: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    p = np.einsum("nij,nj->ni", Hs, np.concatenate([pts, np.ones((len(pts), 1))], axis=1))
+    return p[:, :2] / p[:, 2:3]
+
+
+def square_px_each(Hs: np.ndarray, pts) -> np.ndarray:
+    """:func:`square_px` with one homography per point, ``Hs`` ``(N, 3, 3)``."""
+    pts = np.asarray(pts, float).reshape(-1, 2)
+    a = _apply_each(Hs, pts)
+    ex = _apply_each(Hs, pts + [1, 0]) - a
+    ey = _apply_each(Hs, pts + [0, 1]) - a
+    return np.sqrt(np.abs(ex[:, 0] * ey[:, 1] - ex[:, 1] * ey[:, 0]))
+
+
 def fit_homography(grid_xy, px, thresh_px: float):
     """RANSAC homography grid -> px and its inlier mask, refitted on the inliers.
 
@@ -144,38 +158,42 @@ class GridPoints:
     quality: np.ndarray
 
 
-def grow(grey, points: GridPoints, refine, dark: DarkFn, allowed: Callable[[int, int, np.ndarray], bool],
+def grow(grey, points: GridPoints, refine, dark: DarkFn, allowed: Callable[[np.ndarray, np.ndarray], np.ndarray],
          contrast: float, *, min_quality: float, max_rounds: int = 30) -> GridPoints:
     """Add the grid points next to known ones that pass the saddle test, ring by ring.
 
+    Predictions come from one homography of all known points while it fits
+    them within 2 % of a square, else (strong lens distortion) from local
+    homographies of each candidate's nearest known points.
     ``refine(px, square_px) -> (px, ok)`` refines predictions;
-    ``allowed(x, y, keys)`` says whether a point may exist (board bounds).
+    ``allowed(candidates, keys)`` says which ``(N, 2)`` candidates may exist (board bounds).
     """
     found = {(int(x), int(y)): (p, q) for (x, y), p, q in zip(points.keys, points.px, points.quality)}
     tried: set = set()
     h, w = grey.shape
+    steps = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
     for _ in range(max_rounds):
         keys = np.array(list(found), int)
-        pxs = np.array([found[k][0] for k in map(tuple, keys)])
-        ring = set()
-        for x, y in keys.tolist():
-            for dx in (-1, 0, 1):
-                for dy in (-1, 0, 1):
-                    k = (x + dx, y + dy)
-                    if k not in found and k not in tried and allowed(k[0], k[1], keys):
-                        ring.add(k)
-        cand, preds, Hs = [], [], []
-        for x, y in sorted(ring):
-            H = local_homography(keys, pxs, x, y)
-            if H is not None:
-                cand.append((x, y))
-                preds.append(project(H, [(x, y)])[0])
-                Hs.append(H)
+        pxs = np.array([found[k][0] for k in map(tuple, keys.tolist())])
+        ring = {(x + dx, y + dy) for x, y in keys.tolist() for dx, dy in steps} - found.keys() - tried
         tried.update(ring)
-        if not cand:
+        cand = np.array(sorted(ring), int).reshape(-1, 2)
+        cand = cand[allowed(cand, keys)]
+        if not len(cand):
             break
-        cand, preds, Hs = np.array(cand), np.array(preds), np.array(Hs)
-        sq = np.array([square_px(H, [k])[0] for H, k in zip(Hs, cand)])
+        H = dlt_homography(keys, pxs) if len(keys) >= 4 else None
+        sq_all = square_px(H, keys) if H is not None else None
+        if H is not None and np.max(np.hypot(*(project(H, keys) - pxs).T)) <= 0.02 * np.median(sq_all):
+            Hs = np.repeat(H[None], len(cand), axis=0)
+        else:
+            local = [local_homography(keys, pxs, x, y) for x, y in cand.tolist()]
+            keep = np.array([L is not None for L in local])
+            if not keep.any():
+                break
+            cand = cand[keep]
+            Hs = np.array([L for L in local if L is not None])
+        preds = _apply_each(Hs, cand.astype(float))
+        sq = square_px_each(Hs, cand)
         inside = (preds[:, 0] >= 1) & (preds[:, 0] <= w - 2) & (preds[:, 1] >= 1) & (preds[:, 1] <= h - 2)
         ref_px, ok = refine(preds, sq)
         q, _ = quadrant_quality(grey, cand, ref_px, Hs, dark, contrast)
