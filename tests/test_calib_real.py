@@ -59,3 +59,20 @@ def test_diagnostics_tell_the_truth_about_these_photos(ximea):
     assert cv["views_a"] == 13 and cv["views_b"] == 12
     m = cv["map_px"]  # the halves agree where the board was and disagree in the uncovered corners
     assert m[m.shape[0] // 2, m.shape[1] // 2] < 0.2 < m[0, 0]
+
+
+def test_calibrate_images_progress_and_cancel(shared):
+    import threading
+
+    from workbench.calibration import calibrate_images
+    from workbench.errors import UserError
+
+    paths = sorted(str(p) for p in (shared / "reference" / "circles-ximea").glob("*.jpg"))[:8]
+    calls = []
+    result = calibrate_images(paths, SPEC, workers=1, progress=lambda d, t: calls.append((d, t)))
+    assert calls[-1] == (12, 12) and len(result.views) == 8 and result.camera.target == SPEC
+    assert [d for d, _ in calls] == sorted(d for d, _ in calls)
+    stop = threading.Event()
+    stop.set()
+    with pytest.raises(UserError, match="cancelled"):
+        calibrate_images(paths, SPEC, workers=2, cancel=stop)

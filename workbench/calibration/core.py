@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import datetime as _dt
 from dataclasses import dataclass, field
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from workbench.calibration.fit import (MIN_POINTS_PER_VIEW, MIN_VIEWS, Calibrati
 from workbench.camera import CameraModel
 from workbench.errors import UserError
 from workbench.parallel import ProgressCallback, imap_ordered
-from workbench.targets import Target, find_in_file
+from workbench.targets import Target, find_in_file, parse_target
 
 Z95 = 1.959964
 
@@ -65,15 +66,20 @@ class CalibrationResult:
 
 # ---- detection ------------------------------------------------------------------
 def detect_views(paths: list[str], target: Target, *, workers: int | None = None,
-                 progress: ProgressCallback | None = None) -> tuple[list[View], list[str], tuple[int, int]]:
+                 progress: ProgressCallback | None = None,
+                 cancel: threading.Event | None = None) -> tuple[list[View], list[str], tuple[int, int]]:
     """Find the target in every image (both cores). Returns the views, the paths
     where it was not found (or had fewer than MIN_POINTS_PER_VIEW points) and
-    the image size (width, height) px; mixed sizes are a :class:`UserError`."""
+    the image size (width, height) px; mixed sizes are a :class:`UserError`,
+    and so is ``cancel`` being set (the remaining images are not started)."""
     if not paths:
         raise UserError("no images given; pass the calibration photos, e.g. imgs/*.png")
     views, missing, size = [], [], None
     jobs = [(target, str(p)) for p in paths]
-    for path, (shape, pts) in zip(paths, imap_ordered(find_in_file, jobs, workers=workers, progress=progress)):
+    for i, (path, (shape, pts)) in enumerate(zip(paths, imap_ordered(find_in_file, jobs, workers=workers,
+                                                                      progress=progress))):
+        if cancel is not None and cancel.is_set():
+            raise UserError(f"calibration cancelled after {i} of {len(paths)} images; nothing was written")
         if size is None:
             size = shape
         elif shape != size:
@@ -87,6 +93,19 @@ def detect_views(paths: list[str], target: Target, *, workers: int | None = None
 
 
 # ---- calibration ----------------------------------------------------------------
+def calibrate_images(paths: list[str], target: Target | str, options: CalibrationOptions | None = None, *,
+                     workers: int | None = None, progress: ProgressCallback | None = None,
+                     cancel: threading.Event | None = None) -> CalibrationResult:
+    """:func:`detect_views` then :func:`calibrate_views`, as ``workbench calibrate``
+    does; ``progress(done, total)`` counts the images, then the 4 calibration stages."""
+    target = parse_target(target) if isinstance(target, str) else target
+    n = len(paths)
+    views, missing, size = detect_views(paths, target, workers=workers, cancel=cancel,
+                                        progress=(lambda d, t: progress(d, n + 4)) if progress else None)
+    stage = (lambda d, t: progress(n + d, n + t)) if progress else None
+    return calibrate_views(views, size, options, target=target.spec, missing=missing, progress=stage)
+
+
 def calibrate_views(views: list[View], image_size: tuple[int, int], options: CalibrationOptions | None = None,
                     *, target: str = "", missing: list[str] | None = None,
                     progress: ProgressCallback | None = None) -> CalibrationResult:
