@@ -59,6 +59,10 @@ def _fmt_mm(v) -> str:
     return "–" if v is None or not math.isfinite(v) else f"{v:.0f} mm"
 
 
+def _num(v: float) -> str:
+    return "–" if not math.isfinite(v) else (f"{v:.0f}" if abs(v) >= 100 else f"{v:.3g}")
+
+
 def _print_analysis(analysis, files) -> None:
     print(f"report:   {files.pdf}")
     print(f"summary:  {files.summary_json}")
@@ -69,8 +73,9 @@ def _print_analysis(analysis, files) -> None:
         label = "all" if not math.isfinite(m.pitch_group_deg) else f"{m.pitch_group_deg:g} deg"
         print(f"max detectable depth at pitch {label}: {_fmt_mm(m.depth_mm)}{more}")
     for c in analysis.criteria:
-        print(f"  {'PASS' if c.passed else 'FAIL'}  {c.name}: {c.measured:.4g} {c.unit} "
-              f"(required {c.comparison} {c.threshold:g}, margin {c.margin:+.4g})")
+        sign = "+" if math.isfinite(c.margin) and c.margin >= 0 else ""
+        print(f"  {'PASS' if c.passed else 'FAIL'}  {c.name}: {_num(c.measured)} {c.unit} "
+              f"(required {c.comparison} {c.threshold:g}, margin {sign}{_num(c.margin)})")
     print(f"overall: {'PASS' if analysis.passed else 'FAIL'}")
 
 

@@ -263,7 +263,7 @@ def build_pdf(a: Analysis, pngs: dict[str, bytes], camera: CameraModel | None, c
     story = _title_page(a, st, camera_text) + _criteria_part(a, st)
     story += [Paragraph(HEADINGS[2], st["h1"]),
               Paragraph("Absolute pitch error (the paper's Fig. 8) and absolute depth error (Fig. 10) per "
-                        "frame, grouped by depth configuration (left) and by pitch configuration (right). "
+                        "frame, grouped by depth configuration and by pitch configuration. "
                         "Boxes: quartiles and median; whiskers 1.5 IQR; red dashed line: the acceptance limit.",
                         st["body"]),
               KeepTogether([Paragraph("Pitch error", st["h2"]), _image(pngs["fig-pitch-error-boxes"])]),

@@ -19,10 +19,10 @@ WIDTH_IN = 6.7
 COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
 
 
-def new_figure(height_in: float = 3.4, ncols: int = 1, **kw) -> tuple[Figure, list]:
+def new_figure(height_in: float = 3.4, ncols: int = 1, nrows: int = 1, **kw) -> tuple[Figure, list]:
     fig = Figure(figsize=(WIDTH_IN, height_in), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(1, ncols, squeeze=False, **kw)[0]
+    axes = fig.subplots(nrows, ncols, squeeze=False, **kw).ravel()
     for ax in axes:
         ax.tick_params(labelsize=8)
         ax.grid(True, alpha=0.3, linewidth=0.5)
@@ -52,14 +52,17 @@ def range_groups(configs: pd.DataFrame, min_depths: int = 3) -> list[float]:
 
 def error_boxes(frames: pd.DataFrame, configs: pd.DataFrame, err_col: str, label: str, unit: str,
                 threshold: float | None = None) -> Figure:
-    """Box plots of one absolute error grouped by depth configuration (left,
-    boxes side by side per pitch group) and by pitch configuration (right) —
+    """Box plots of one absolute error grouped by depth configuration (left or
+    top, boxes side by side per pitch group) and by pitch configuration —
     the paper's Fig. 8 (pitch) and Fig. 10 (depth)."""
     det = _detected(frames).assign(_config=lambda d: config_labels(d))
     groups, all_groups = range_groups(configs), pitch_groups(configs)
     depths = sorted(configs[configs["pitch_group_deg"].isin(groups)]["depth_mm"].dropna().round().unique())
-    ratio = [max(len(depths) * len(groups), 3), max(1.6 * len(all_groups), 2.5)]
-    fig, (ax_d, ax_p) = new_figure(3.6, 2, width_ratios=ratio)
+    if len(all_groups) <= 3:
+        ratio = [max(len(depths) * len(groups), 3), max(1.6 * len(all_groups), 2.5)]
+        fig, (ax_d, ax_p) = new_figure(3.6, 2, width_ratios=ratio)
+    else:  # a pitch sweep: its own row, so the pitch labels have room
+        fig, (ax_d, ax_p) = new_figure(5.6, 1, 2)
     width = 0.8 / max(len(groups), 1)
     for gi, pitch in enumerate(groups):
         cfg = configs[_pitch_mask(configs["pitch_group_deg"], pitch)]
@@ -87,7 +90,9 @@ def error_boxes(frames: pd.DataFrame, configs: pd.DataFrame, err_col: str, label
         ax_p.boxplot([v for _, v in by_pitch], patch_artist=True, flierprops={"markersize": 2.5},
                      medianprops={"color": "black"})
         ax_p.set_xticks(range(1, len(by_pitch) + 1), [n.replace("pitch ", "") for n, _ in by_pitch])
-    ax_p.set_xlabel("pitch configuration", fontsize=9)
+    ax_p.set_xlabel("pitch configuration: true pitch", fontsize=9)
+    if len(all_groups) > 3:
+        ax_p.set_ylabel(f"absolute {label} error ({unit})", fontsize=9)
     for ax in (ax_d, ax_p):
         if threshold is not None:
             ax.axhline(threshold, color="red", linestyle="--", linewidth=1)
