@@ -50,6 +50,10 @@ _SQRT_2PI = np.sqrt(2 * np.pi)
 _TABLE_MARGIN_CELLS = 8
 _EDGE_RES = 8  # samples per dot of the edge-distance map
 _MIN_SAMPLES = 200
+_MAX_STEP_PX = 20.0   # a larger pose step means divergence
+_STALL_PX = 0.01      # no descent after steps smaller than this: converged
+_POOR_FIT = 0.15      # rms residual above this fraction of the contrast: not a fit
+_MAX_WINDOW = 64
 
 
 @dataclass(frozen=True)
@@ -308,6 +312,7 @@ def _model(frame: _Frame, cells: _Cells, camera: CameraModel, R, t, rvec, extra_
     s_tot = np.hypot(frame.blur_px, extra_px)
     sx, sy = s_tot * kx, s_tot * ky
     nwin = int(np.ceil((8 * max(sx.max(), sy.max()) + max(kx.max(), ky.max())) / cells.dot_mm)) + 2
+    nwin = min(nwin, _MAX_WINDOW)
     P, Px, Py, Psx, Psy = _blurred_pattern(cells, X, sx, sy, nwin, kx, ky)
     if not need_jac:
         return P, None, None, (Px, Py, kx, ky)
@@ -375,7 +380,8 @@ def _solve(frames, layout, cells, camera, R, t, opts: RefineOptions):
     rvec = cv2.Rodrigues(np.asarray(R, float))[0].ravel()
     t = np.asarray(t, float).ravel().copy()
     corners3 = _extent_corners(layout)
-    total_it, converged = 0, False
+    centre3 = np.array([*layout.centre_mm(), 0.0])
+    total_it, converged, move = 0, False, np.inf
     for stage, (extra, n_it) in enumerate(zip(opts.schedule_px, opts.iterations)):
         fit_blur = stage == len(opts.schedule_px) - 1 and not opts.fix_blur
         Rm = cv2.Rodrigues(rvec)[0]
@@ -406,7 +412,7 @@ def _solve(frames, layout, cells, camera, R, t, opts: RefineOptions):
                     rvec, t = prev[0], prev[1]
                     for f, (c0, b0) in zip(frames, prev[2]):
                         f.coef, f.blur_px = c0, b0
-                    converged = True
+                    converged = move < _STALL_PX   # no descent left: a minimum if steps were tiny
                     break
                 state = (rvec, t, [(f.coef, f.blur_px) for f in frames])
             blocks, cost = new, new_cost
@@ -416,6 +422,8 @@ def _solve(frames, layout, cells, camera, R, t, opts: RefineOptions):
             rv1, t1 = rvec + dp[:3], t + dp[3:]
             move = np.abs(camera.project(corners3, cv2.Rodrigues(rv1)[0], t1)
                           - camera.project(corners3, Rm, t)).max()
+            if not (np.isfinite(move) and move < _MAX_STEP_PX and (cv2.Rodrigues(rv1)[0] @ centre3 + t1)[2] > 0):
+                return None, "refinement diverged: start pose too far from the marker in the image"
             rvec, t = rv1, t1
             for f, d in zip(frames, dn):
                 f.coef, f.blur_px = _nuisance_update(f, d, fit_blur)
@@ -431,8 +439,12 @@ def _solve(frames, layout, cells, camera, R, t, opts: RefineOptions):
     cov = s2 * S_inv * NOISE_INFLATION ** 2
     n = sum(b["n"] for b in blocks)
     rms = float(np.sqrt(sum(b["rms"] ** 2 * b["n"] for b in blocks) / n))
+    contrast = [b["b"] for b in blocks]
+    message = "converged" if converged else "iteration limit"
+    if rms > _POOR_FIT * abs(float(np.mean(contrast))):
+        converged, message = False, "poor fit: residual large against the marker contrast (start pose off?)"
     info = RefineInfo(bool(converged), total_it, rms, int(n), [float(f.blur_px) for f in frames],
-                      [b["b"] for b in blocks], cov, "converged" if converged else "iteration limit")
+                      contrast, cov, message)
     return (Rm, t, info), ""
 
 
