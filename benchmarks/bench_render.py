@@ -10,6 +10,11 @@ noise, JPEG, clutter), and two peers measured in the same run:
   pattern rasterised at 4x into a 4x image then ``INTER_AREA`` down-sampling
   (no lens distortion, no clutter, no noise - less work than ours).
 
+Then the truth check: on noiseless 16-bit renders (16x super-sampling) the
+intensity-weighted position of every square edge, row by row, against the
+projected board edge (paper camera, 2 m, pitch 30, yaw 20, roll 5): RMS and max
+error in px, for ours and for the cv2 warp peer (which ignores lens distortion).
+
 Run: ``nice .venv/bin/python benchmarks/bench_render.py [--repeats 5]``
 """
 
@@ -29,6 +34,16 @@ from workbench.pose.angles import pose_looking_at_centre
 
 
 def _median_ms(func, repeats: int) -> float:
+    """Median CPU time of this process (one thread), ms: robust to other jobs on a shared machine."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        func()
+        times.append(time.process_time() - t0)
+    return 1000 * float(np.median(times))
+
+
+def _median_wall_ms(func, repeats: int) -> float:
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -57,6 +72,43 @@ def _warp_peer(layout, camera, R, t, n=4):
     return cv2.resize(big, camera.size, interpolation=cv2.INTER_AREA), f_px
 
 
+def edge_errors_px(img01, layout, camera, R, t) -> np.ndarray:
+    """Signed errors (px) of the intensity-weighted vertical square edges, per image row;
+    ``img01`` is 0 on ink and 1 on paper."""
+    s, unit = layout.square_mm, layout.dot_mm
+    errors = []
+    for r in range(layout.rows):
+        for c in range(layout.cols - 1):
+            x_mm = (c + 1) * s
+            ys = np.linspace(r * s, (r + 1) * s, 2000)
+            line = camera.project(np.column_stack([np.full_like(ys, x_mm), ys, np.zeros_like(ys)]), R, t)
+            band = camera.project(np.array([[x_mm, r * s + 1.5 * unit, 0], [x_mm, (r + 1) * s - 1.5 * unit, 0]]), R, t)
+            order = np.argsort(line[:, 1])
+            half = 0.6 * unit * camera.fx / t[2]
+            for row in range(int(np.ceil(band[:, 1].min())) + 1, int(np.floor(band[:, 1].max())) - 1):
+                x_true = float(np.interp(row, line[order, 1], line[order, 0]))
+                ja, jb = int(np.floor(x_true - half)), int(np.ceil(x_true + half))
+                white = img01[row, ja:jb + 1]
+                left = white if (r + c) % 2 == 0 else 1.0 - white
+                errors.append(ja - 0.5 + left.sum() - x_true)
+    return np.array(errors)
+
+
+def truth_check() -> None:
+    camera = paper_camera()
+    layout = create_layout(4, 4, 57.0)
+    R, t = pose_looking_at_centre(layout.centre_mm(), 2000.0, 5.0, 30.0, 20.0)
+    opts = scene.NOISELESS_OPTIONS.with_(supersample=16, bit_depth=16)
+    img = scene.render_scene(layout, camera, R, t, opts).image / 65535.0
+    ours = edge_errors_px((img - opts.paper_black) / (opts.paper_white - opts.paper_black), layout, camera, R, t)
+    warp, _ = _warp_peer(layout, camera, R, t, n=8)
+    peer = edge_errors_px(warp / 255.0, layout, camera, R, t)
+    print("\ntruth check: intensity-weighted square edges vs projected board edges, 2 m, pitch 30, yaw 20, roll 5")
+    print(f"{'renderer':>10} {'rows':>5} {'rms_px':>8} {'max_px':>8}")
+    for name, e in (("ours", ours), ("cv2 warp", peer)):
+        print(f"{name:>10} {len(e):>5} {np.sqrt(np.mean(e ** 2)):>8.4f} {np.abs(e).max():>8.4f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=5)
@@ -67,19 +119,22 @@ def main() -> None:
     opts = scene.BENCHMARK_OPTIONS
     print(f"renderer speed, {camera.width} x {camera.height}, 228 mm 4 x 4 checker, BENCHMARK_OPTIONS, "
           f"median of {args.repeats}, cv2 threads 1")
-    print(f"{'depth_m':>7} {'pitch':>5} {'ours_ms':>8} {'full_ss_ms':>10} {'cv2_warp_ms':>11} "
+    print("CPU ms per frame (wall ms for ours in brackets)")
+    print(f"{'depth_m':>7} {'pitch':>5} {'ours_ms':>8} {'(wall)':>7} {'full_ss_ms':>10} {'cv2_warp_ms':>11} "
           f"{'ours/full':>9} {'ours/warp':>9}")
     for depth_m in (2, 5, 8, 11, 16):
         for pitch in (0, 45):
             R, t = pose_looking_at_centre(layout.centre_mm(), depth_m * 1000.0, 0.0, pitch, 0.0)
             scene.render_scene(layout, camera, R, t, opts)  # warm the ray cache
             ours = _median_ms(lambda: scene.render_scene(layout, camera, R, t, opts, seed=1), args.repeats)
+            wall = _median_wall_ms(lambda: scene.render_scene(layout, camera, R, t, opts, seed=1), args.repeats)
             scene._ADAPTIVE = False
             full = _median_ms(lambda: scene.render_scene(layout, camera, R, t, opts, seed=1), args.repeats)
             scene._ADAPTIVE = True
             warp = _median_ms(lambda: _warp_peer(layout, camera, R, t), args.repeats)
-            print(f"{depth_m:>7} {pitch:>5} {ours:>8.0f} {full:>10.0f} {warp:>11.0f} "
+            print(f"{depth_m:>7} {pitch:>5} {ours:>8.0f} {f'({wall:.0f})':>7} {full:>10.0f} {warp:>11.0f} "
                   f"{ours / full:>9.2f} {ours / warp:>9.2f}")
+    truth_check()
 
 
 if __name__ == "__main__":
