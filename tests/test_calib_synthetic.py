@@ -2,7 +2,7 @@
 the calibration must recover it within 0.5 % and 3 reported sigma, and drop a
 deliberately corrupted view.
 
-ChArUco renders are made here (ray-cast through the true distortion, 3 x 3
+ChArUco renders are made here (ray-cast through the true distortion, 2 x 2
 supersampling); the CALTag variant uses the project's scene renderer and
 detector and skips until both exist.
 """
@@ -23,7 +23,7 @@ TRUE = CameraModel(W, H, np.array([[820.0, 0, 322.3], [0, 815.0, 238.7], [0, 0, 
                    np.array([-0.2, 0.08, 0.001, -0.0005, 0.0]))
 SPEC = "charuco:9x7:30:22:DICT_4X4_50"
 PX_PER_MM = 8
-SUPERSAMPLE = 3
+SUPERSAMPLE = 2
 CORRUPT = 5  # index of the view whose points get 1.5 px noise
 
 
