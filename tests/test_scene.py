@@ -226,3 +226,15 @@ def test_random_occluders_cover_the_asked_fraction(maker):
         hidden |= o.contains(*layout.points_mm().T)
     assert hidden.any() and not render.visible[hidden].any()
     assert 0.4 < render.visible.mean() < 0.9
+
+
+def test_cli_occlusion_hides_points(tmp_path):
+    marker = tmp_path / "m.json"
+    save_layout(create_layout(4, 4, 57.0), marker)
+    out = tmp_path / "occ.png"
+    base = ["simulate", "frame", "--marker", str(marker), "--depth-mm", "4000", "--seed", "3"]
+    assert main(base + ["--occlude", "bar", "--occlude-fraction", "0.3", "--out", str(out)]) == 0
+    truth = json.loads(out.with_suffix(".json").read_text())
+    assert truth["occluded_fraction"] == pytest.approx(0.3, abs=0.005)
+    assert 0 < sum(not p["visible"] for p in truth["points"]) < 25
+    assert main(base + ["--occlude", "bar", "--occlude-fraction", "1.5", "--out", str(tmp_path / "x.png")]) == 2

@@ -13,7 +13,9 @@ def register(sub) -> None:
         "(OpenCV pixels). Defaults are the detector benchmark's noise: blur 0.6 px, "
         "noise 1.2 %, JPEG 90, clutter.",
         example="workbench simulate frame --marker markers/m228.json --depth-mm 8000 --pitch-deg 45 "
-        "--out sim/m228_8m.png",
+        "--out sim/m228_8m.png\n"
+        "workbench simulate frame --marker markers/m228.json --depth-mm 4000 --occlude bar --occlude-fraction 0.3 "
+        "--out sim/m228_bar.png",
         func=run)
     p.add_argument("--marker", required=True, metavar="LAYOUT", help="layout .json or original .mat pattern")
     p.add_argument("--square-mm", type=float, help="square size for a .mat pattern (mm)")
@@ -31,6 +33,11 @@ def register(sub) -> None:
     p.add_argument("--bit-depth", type=int, choices=(8, 16), default=8, help="output bit depth")
     p.add_argument("--supersample", type=int, default=4, help="samples per pixel side")
     p.add_argument("--no-clutter", action="store_true", help="plain grey background")
+    p.add_argument("--distractors", action="store_true",
+                   help="add checkerboard patches and fake code squares to the clutter")
+    p.add_argument("--occlude", choices=("blobs", "bar"), help="hide part of the pattern with random blobs or a bar")
+    p.add_argument("--occlude-fraction", type=float, default=0.3,
+                   help="fraction of the printed pattern to hide with --occlude (default 0.3)")
     p.add_argument("--seed", type=int, default=0, help="noise and clutter seed")
     p.add_argument("--force", action="store_true", help="overwrite IMAGE and IMAGE.json")
     p.add_argument("--json", action="store_true", help="print a one-line JSON summary")
@@ -40,18 +47,25 @@ def register(sub) -> None:
 def run(args) -> int:
     from workbench.camera import load_camera, paper_camera
     from workbench.caltag.layout import load_marker
+    from workbench.simulate.occlusion import pattern_coverage, random_bar, random_blobs
     from workbench.simulate.scene import SceneOptions, render_at, write_render
 
     layout = load_marker(args.marker, square_mm=args.square_mm)
     camera = load_camera(args.camera) if args.camera else paper_camera()
+    occluders = []
+    if args.occlude:
+        make = random_blobs if args.occlude == "blobs" else random_bar
+        occluders = make(layout, args.occlude_fraction, seed=args.seed)
     options = SceneOptions(supersample=args.supersample, blur_px=args.blur_px, noise=args.noise,
-                           lighting=args.lighting, clutter=not args.no_clutter,
-                           jpeg_quality=args.jpeg_quality or None, bit_depth=args.bit_depth)
+                           lighting=args.lighting, clutter=not args.no_clutter, distractors=args.distractors,
+                           occluders=tuple(occluders), jpeg_quality=args.jpeg_quality or None,
+                           bit_depth=args.bit_depth)
     render = render_at(layout, args.depth_mm, roll_deg=args.roll_deg, pitch_deg=args.pitch_deg,
                        yaw_deg=args.yaw_deg, offset_mm=args.offset_mm, camera=camera, options=options,
                        seed=args.seed)
     image_path, json_path = write_render(render, layout, args.out, force=args.force,
-                                         extra={"seed": args.seed, "marker_file": str(args.marker)})
+                                         extra={"seed": args.seed, "marker_file": str(args.marker),
+                                                "occluded_fraction": pattern_coverage(layout, occluders)})
     n_vis = int(render.visible.sum())
     if args.json:
         print_json({"image": str(image_path), "truth": str(json_path), "visible": n_vis,

@@ -31,7 +31,7 @@ def pattern_coverage(layout: Layout, occluders) -> float:
 
 def _check_fraction(fraction: float) -> None:
     if not 0.0 < fraction < 0.95:
-        raise UserError(f"occlusion fraction must be between 0 and 0.95 (got {fraction})")
+        raise UserError(f"--occlude-fraction (the occluded share of the pattern) must be between 0 and 0.95 (got {fraction})")
 
 
 def _solve_scale(make, layout: Layout, fraction: float, hi: float) -> list[Occluder]:
