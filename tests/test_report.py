@@ -114,3 +114,13 @@ def test_cli_report_json(session, tmp_path, capsys):
     assert line["overall"] == "FAIL" and line["files"]["pdf"] == str(out) and out.is_file()
     assert main(["report", str(session), "--out", str(out)]) == 2
     assert "--force" in capsys.readouterr().err
+
+
+def test_overrides_mapping_applies_after_file(session, tmp_path):
+    analysis, _ = write_session_report(session, tmp_path / "o.pdf",
+                                       overrides={"max_depth_error_mm": 1000, "required_depth_mm": "none"})
+    assert analysis.thresholds.max_depth_error_mm == 1000 and analysis.thresholds.required_depth_mm is None
+    assert not any(c.name.startswith("max detectable depth") for c in analysis.criteria)
+    with pytest.raises(UserError, match="unknown threshold"):
+        write_session_report(session, tmp_path / "p.pdf", overrides={"depth_err": 3})
+    assert not (tmp_path / "p.pdf").exists()

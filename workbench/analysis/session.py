@@ -143,14 +143,18 @@ def _check_complete(path: Path) -> None:
                                 f"fields); rerun with `workbench run {path.parent} --force`")
 
 
-def analyse_session(session_dir: str | Path, thresholds_path: str | Path | None = None) -> Analysis:
+def analyse_session(session_dir: str | Path, thresholds_path: str | Path | None = None,
+                    overrides: dict | None = None) -> Analysis:
     """Analyse a session folder that has been run. Thresholds: defaults, then
-    ``[acceptance]`` of session.toml, then ``thresholds_path`` (if given)."""
+    ``[acceptance]`` of session.toml, then ``thresholds_path`` (if given), then
+    ``overrides`` (a mapping of threshold names, e.g. from a form)."""
     session_dir = Path(session_dir)
     info = read_session_info(session_dir)
     thresholds = thresholds_from_mapping(info["thresholds"], str(session_dir / "session.toml"), strict=False)
     if thresholds_path is not None:
         thresholds = load_thresholds(thresholds_path, thresholds)
+    if overrides:
+        thresholds = thresholds_from_mapping(dict(overrides), "thresholds", thresholds)
     results_csv = session_dir / "results.csv"
     results = read_results_csv(results_csv)
     _check_complete(results_csv)

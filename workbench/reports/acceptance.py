@@ -329,9 +329,11 @@ def build_acceptance_report(a: Analysis, out_pdf: str | Path, force: bool = Fals
 
 def write_session_report(session_dir: str | Path, out_pdf: str | Path | None = None,
                          thresholds: str | Path | None = None, force: bool = False,
-                         progress: ProgressCallback | None = None) -> tuple[Analysis, ReportFiles]:
+                         progress: ProgressCallback | None = None,
+                         overrides: dict | None = None) -> tuple[Analysis, ReportFiles]:
     """Analyse a run session and write its acceptance report (default
-    ``SESSION/report/acceptance.pdf``)."""
-    analysis = analyse_session(session_dir, thresholds)
+    ``SESSION/report/acceptance.pdf``); ``thresholds`` is a TOML/JSON file,
+    ``overrides`` a mapping applied after it (see docs/reports.md)."""
+    analysis = analyse_session(session_dir, thresholds, overrides)
     out = Path(out_pdf) if out_pdf else default_report_path(session_dir)
     return analysis, build_acceptance_report(analysis, out, force, progress)
