@@ -30,7 +30,7 @@ from workbench.errors import UserError
 from workbench.fileio import check_overwrite, write_text_atomic
 from workbench.parallel import ProgressCallback
 
-DEFAULT_FRAMES_PER_CONFIG = 2
+DEFAULT_FRAMES_PER_CONFIG = 3
 DEMO_FILE = "demo.json"
 
 

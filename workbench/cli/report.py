@@ -36,7 +36,7 @@ def register(sub) -> None:
     s.add_argument("--sizes-mm", default="150,228,300", help="outer marker sizes, mm (default 150,228,300)")
     s.add_argument("--grids", default="2x2,3x3,4x4", help="CALTag grids ROWSxCOLS (default 2x2,3x3,4x4)")
     s.add_argument("--required-depth-mm", type=float, default=7000.0, help="working depth to meet (default 7000)")
-    s.add_argument("--frames", type=int, default=None, help="frames per sweep point (default 3; more = slower)")
+    s.add_argument("--frames", type=int, default=None, help="frames per sweep point (default 1, 3 with --full)")
     s.add_argument("--full", action="store_true", help="denser sweeps and more frames (tens of minutes)")
     s.add_argument("--no-references", action="store_true", help="skip the AprilTag and ChArUco references")
     s.add_argument("--out", default="reports/marker-size", help="output folder (default reports/marker-size)")
@@ -48,7 +48,7 @@ def register(sub) -> None:
                     description="Default marker PDF -> the paper's camera -> simulated paper-2021 session -> "
                     "run -> acceptance report, all into one folder; prints the paths and headline figures.",
                     example="workbench demo --frames-per-config 4 --out reports/demo --force", func=cmd_demo)
-    d.add_argument("--frames-per-config", type=int, default=None, help="frames per configuration (default 3)")
+    d.add_argument("--frames-per-config", type=int, default=None, help="frames per configuration (default 3; the full benchmark uses 5)")
     d.add_argument("--out", default="reports/demo", help="output folder (default reports/demo)")
     d.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     d.add_argument("--force", action="store_true", help="replace an earlier demo in the folder")
