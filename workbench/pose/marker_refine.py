@@ -48,7 +48,7 @@ from workbench.errors import UserError
 NOISE_INFLATION = 3.0
 _SQRT_2PI = np.sqrt(2 * np.pi)
 _TABLE_MARGIN_CELLS = 8
-_EDGE_RES = 8  # samples per dot of the edge-distance map
+_EDGE_RES = 16  # samples per dot of the edge-distance map
 _MIN_SAMPLES = 200
 _MAX_STEP_PX = 20.0   # a larger pose step means divergence
 _STALL_PX = 0.01      # no descent after steps smaller than this: converged
@@ -68,9 +68,9 @@ class RefineOptions:
     band_sigmas: float = 3.0       # samples within this many (stage) sigma of an edge
     margin_px: float = 3.0         # samples up to this far outside the printed extent
     huber: float = 2.0             # Huber threshold in robust (MAD) sigmas of the residual
-    max_samples: int = 15000       # per frame in the final stage; a fixed random subset beyond
+    max_samples: int = 10000       # per frame in the final stage; a fixed random subset beyond
     coarse_samples: int = 5000     # per frame in the coarse stages
-    tol_px: float = 2e-4           # converged when no marker corner moves more than this
+    tol_px: float = 1e-3           # converged when no marker corner moves more than this
 
 
 @dataclass
@@ -117,8 +117,20 @@ class _Cells:
         return self.edge_dist[iy, ix] * self.dot_mm
 
 
+_CELL_CACHE: dict = {}
+
+
 def _cell_table(layout: Layout) -> _Cells:
     """The checker pattern sampled at dot-cell centres; every edge lies on the dot grid."""
+    key = (layout.kind, layout.rows, layout.cols, layout.square_mm, layout.codes.tobytes())
+    if key not in _CELL_CACHE:
+        if len(_CELL_CACHE) > 8:
+            _CELL_CACHE.clear()
+        _CELL_CACHE[key] = _make_cell_table(layout)
+    return _CELL_CACHE[key]
+
+
+def _make_cell_table(layout: Layout) -> _Cells:
     dot = layout.dot_mm
     ex0, ey0, ex1, ey1 = layout.extent_mm()
     m = _TABLE_MARGIN_CELLS
@@ -327,25 +339,30 @@ def _model(frame: _Frame, cells: _Cells, camera: CameraModel, R, t, rvec, extra_
 def _select(frame: _Frame, cells, camera, R, t, rvec, extra_px, opts: RefineOptions) -> None:
     """Samples of a stage: candidates within ``band_sigmas`` of an edge of the model."""
     s_sel = max(np.hypot(frame.blur_px, extra_px), 0.7)
-    P, _, _, (Px, Py, kx, ky) = _model(frame, cells, camera, R, t, rvec, extra_px, None, need_jac=False)
-    grad_px = np.hypot(Px * kx, Py * ky)
+    limit = opts.max_samples if extra_px <= 0 else opts.coarse_samples
+    X, Xh, Hinv = _board_points(frame.rays, R, t)
+    kx, ky = _board_scale(Xh, Hinv, camera)
+    # Cheap pre-selection by the distance to the nearest edge (map resolution + pixel slack).
+    reach_px = opts.band_sigmas * s_sel + 1.5
+    pre = np.flatnonzero(cells.distance_to_edge_mm(X) < reach_px * np.maximum(kx, ky)
+                         + cells.dot_mm / _EDGE_RES)
+    rng = np.random.default_rng(0)
+    if len(pre) > 3 * limit:
+        pre = np.sort(rng.choice(pre, 3 * limit, replace=False))
+    P, _, _, (Px, Py, kx, ky) = _model(frame, cells, camera, R, t, rvec, extra_px, pre, need_jac=False)
     # A unit step blurred by s has gradient phi(d/s)/s; keep d < band_sigmas * s.
     thr = np.exp(-0.5 * opts.band_sigmas ** 2) / (_SQRT_2PI * s_sel)
-    band = np.flatnonzero(grad_px > thr)
-    # Later stages have narrower bands: keep only this band as their candidates.
-    frame.pix, frame.rays, frame.basis = frame.pix[band], frame.rays[band], frame.basis[band]
-    sel = np.arange(len(band))
-    limit = opts.max_samples if extra_px <= 0 else opts.coarse_samples
-    if len(sel) > limit:
-        sel = np.sort(np.random.default_rng(0).choice(sel, limit, replace=False))
-    frame.sel = sel
+    keep = np.flatnonzero(np.hypot(Px * kx, Py * ky) > thr)
+    if len(keep) > limit:
+        keep = np.sort(rng.choice(keep, limit, replace=False))
+    frame.sel = pre[keep]
     img = frame.image if extra_px <= 0 else cv2.GaussianBlur(frame.image, (0, 0), extra_px,
                                                              borderType=cv2.BORDER_REPLICATE)
-    p = frame.pix[sel].astype(int)
+    p = frame.pix[frame.sel].astype(int)
     frame.values = img[p[:, 1] - frame.origin[1], p[:, 0] - frame.origin[0]].astype(float)
     if frame.coef is None:
-        B = frame.basis[sel]
-        A = np.column_stack([B, B * P[band][sel][:, None]])
+        B = frame.basis[frame.sel]
+        A = np.column_stack([B, B * P[keep][:, None]])
         frame.coef = np.linalg.lstsq(A, frame.values, rcond=None)[0]
 
 
