@@ -64,6 +64,7 @@ def caltag_detection(repeat: int) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--trials", type=int, default=100, help="Monte Carlo trials of the honesty check")
     args = ap.parse_args()
     photos = sorted(str(p) for p in (ROOT.parent / "shared" / "reference" / "circles-ximea").glob("*.jpg"))
     if not photos:
@@ -117,7 +118,38 @@ def main() -> int:
     print(f"  cv2.calibrateCamera        {tc:.3f} s  RMS {rms_cv:.4f} px")
     print(f"  calibrate_views (all diag) {tw:.3f} s  (x{tw / tc:.2f} of cv2)")
     print(f"  recovered - truth: {errs}")
+    honesty(syn, K, dist, res, args.trials)
     return 0
+
+
+def honesty(views, K, dist, res, trials: int) -> None:
+    """Monte Carlo: the same poses with fresh 0.05 px noise, calibrated ``trials``
+    times. The spread of the estimates against the reported sigmas, and the
+    scatter of the projections (vs the true model, best-fit rotation removed)
+    against the reported projection-uncertainty map."""
+    from workbench.calibration.diagnostics import model_difference
+    from workbench.calibration.fit import Fit
+
+    rng = np.random.default_rng(1)
+    clean = [View(v.name, cv2.projectPoints(v.object_mm, r, t, K, dist)[0].reshape(-1, 2), v.object_mm)
+             for v, r, t in zip(res.views, res.fit.rvecs, res.fit.tvecs)]
+    truth = Fit(clean, 0.0, K, dist, res.fit.rvecs, res.fit.tvecs, np.zeros(0), np.zeros(0))
+    names = ["fx", "fy", "cx", "cy", "k1"]
+    est, sq_maps = [], []
+    for _ in range(trials):
+        noisy = [View(v.name, v.image_px + rng.normal(0, 0.05, v.image_px.shape), v.object_mm) for v in clean]
+        fit = fit_views(noisy, (640, 480), CalibrationOptions())
+        p = {"fx": fit.K[0, 0], "fy": fit.K[1, 1], "cx": fit.K[0, 2], "cy": fit.K[1, 2], "k1": fit.dist[0]}
+        est.append([p[n] for n in names])
+        sq_maps.append(model_difference(fit, truth, (640, 480))["map_px"] ** 2)
+    spread = np.std(est, axis=0, ddof=1)
+    ratios = ", ".join(f"{n} {s / res.std[n]:.2f}" for n, s in zip(names, spread))
+    empirical = np.sqrt(np.mean(sq_maps, axis=0))
+    predicted = res.uncertainty["map_px"]
+    print(f"honesty, {trials} noise trials: empirical spread / reported sigma: {ratios}")
+    print(f"  projection scatter vs truth: empirical mean {empirical.mean():.3f} px, max {empirical.max():.3f} px; "
+          f"reported map mean {predicted.mean():.3f} px, max {predicted.max():.3f} px "
+          f"(ratio of means {empirical.mean() / predicted.mean():.2f})")
 
 
 if __name__ == "__main__":
