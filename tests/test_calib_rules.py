@@ -73,3 +73,32 @@ def test_fewer_than_three_views_is_a_user_error():
     views = _views([[0.3, 0, 0], [0, 0.3, 0]], [[-105, -75, 700]] * 2)
     with pytest.raises(UserError, match="at least 3"):
         calibrate_views(views, (640, 480), missing=["a.png"])
+
+
+def test_reported_sigmas_match_the_monte_carlo_spread():
+    """Same poses, fresh noise: the estimates scatter as the reported sigmas say
+    (40 trials: the sample std is within ~25 % of the truth)."""
+    from workbench.calibration import fit_views
+    from workbench.calibration.diagnostics import model_difference
+
+    rng = np.random.default_rng(8)
+    rvecs, tvecs = [], []
+    for i in range(20):
+        rvec = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), rng.uniform(-0.4, 0.4)])
+        R, _ = cv2.Rodrigues(rvec)
+        corner = np.array([(-1, -1), (1, -1), (-1, 1), (1, 1), (0, 0)][i % 5])
+        rvecs.append(rvec)
+        tvecs.append([*(corner * [120, 90]), 700] - R @ [105, 75, 0])
+    clean = _views(rvecs, tvecs, noise_px=0.0)
+    reference = calibrate_views(_views(rvecs, tvecs, 0.1, seed=99), (640, 480))
+    truth = fit_views(clean, (640, 480), CalibrationOptions())
+    est, sq = [], []
+    for k in range(40):
+        fit = fit_views(_views(rvecs, tvecs, 0.1, seed=k), (640, 480), CalibrationOptions())
+        est.append([fit.K[0, 0], fit.K[1, 1], fit.K[0, 2], fit.K[1, 2]])
+        sq.append(model_difference(fit, truth, (640, 480))["map_px"] ** 2)
+    spread = np.std(est, axis=0, ddof=1)
+    reported = np.array([reference.std[n] for n in ("fx", "fy", "cx", "cy")])
+    np.testing.assert_allclose(spread / reported, 1.0, atol=0.35)
+    empirical = np.sqrt(np.mean(sq, axis=0)).mean()
+    assert empirical / reference.uncertainty["mean_px"] == pytest.approx(1.0, abs=0.35)
