@@ -15,6 +15,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
 import numpy as np  # noqa: E402
 from reportlab.lib import colors  # noqa: E402
 from reportlab.lib.pagesizes import A4  # noqa: E402
@@ -50,16 +51,21 @@ def _image_axes(ax, size, title):
 
 # ---- figures --------------------------------------------------------------------
 def fig_per_view(result):
-    names = [Path(v.name).name for v in result.views]
-    e = result.fit.per_view_rms_px
+    names = [Path(v.name).name for v in result.views] + [Path(n).name for n, _ in result.dropped]
+    e = np.concatenate([result.fit.per_view_rms_px, [d for _, d in result.dropped]])
+    colours = ["tab:blue"] * len(result.views) + ["tab:red"] * len(result.dropped)
     fig, ax = plt.subplots(figsize=(8, 2.8))
-    ax.bar(range(len(e)), e, color="tab:blue")
-    ax.axhline(result.fit.rms_px, color="k", lw=0.8, ls="--", label=f"overall {result.fit.rms_px:.3f} px")
+    ax.bar(range(len(e)), e, color=colours)
+    handles = [ax.axhline(result.fit.rms_px, color="k", lw=0.8, ls="--",
+                          label=f"overall {result.fit.rms_px:.3f} px")]
+    if result.dropped:
+        handles.append(Patch(color="tab:red", label="dropped (RMS when dropped)"))
+        ax.set_yscale("log")
     ax.set_xticks(range(len(e)))
     ax.set_xticklabels(names, rotation=90, fontsize=6)
     ax.set_ylabel("view RMS, px")
     ax.set_title("Reprojection RMS per view", fontsize=9)
-    ax.legend(fontsize=7)
+    ax.legend(handles=handles, fontsize=7)
     return fig
 
 
@@ -142,7 +148,7 @@ def fig_thumbnails(result, worst: list[int]):
     fig, axes = plt.subplots(1, len(worst), figsize=(3 * len(worst), 2.8), squeeze=False)
     for ax, i in zip(axes[0], worst):
         view, res = result.views[i], result.residuals_px[i]
-        img = cv2.imread(view.name, cv2.IMREAD_GRAYSCALE)
+        img = cv2.imread(view.name, cv2.IMREAD_GRAYSCALE) if Path(view.name).is_file() else None
         if img is not None:
             ax.imshow(img, cmap="gray", vmin=0, vmax=255)
         proj = view.image_px - res
