@@ -71,7 +71,8 @@ def detector_floor(session, points, df, seed0=0):
     """Per depth configuration at pitch 0: detected vs true saddle points of its first frame
     (re-rendered with the same seed) and the corner-only rotation error from each."""
     from workbench.pose.angles import pose_looking_at_centre
-    from workbench.simulate.scene import BENCHMARK_OPTIONS, render_scene
+    from workbench.simulate.presets import SESSION_OPTIONS
+    from workbench.simulate.scene import render_scene
 
     lay, cam = session.layout, session.camera
     d0 = df[df["config"].str.startswith("depth_") & (df["true_pitch_deg"] == 0)]
@@ -84,7 +85,7 @@ def detector_floor(session, points, df, seed0=0):
             continue
         R, t = pose_looking_at_centre(lay.centre_mm(), rec["true_depth_mm"])
         seed = seed0 + 1000 * list(dict.fromkeys(df["config"])).index(label)  # as simulate_session
-        r = render_scene(lay, cam, R, t, BENCHMARK_OPTIONS, seed)
+        r = render_scene(lay, cam, R, t, SESSION_OPTIONS, seed)
         rows, cols, board, img = points[f]
         truth = r.points_px[rows * (lay.cols + 1) + cols]
         p_det = estimate_pose(board, img, cam, centre_mm=lay.centre_mm())
@@ -96,7 +97,7 @@ def detector_floor(session, points, df, seed0=0):
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="/tmp/workbench-bench-pose", help="session folder (reused if present)")
+    ap.add_argument("--out", default="/tmp/workbench-bench-pose-ss16", help="session folder (reused if present)")
     ap.add_argument("--parts", default="depth,pitch")
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)

@@ -13,7 +13,8 @@ Presets:
   steps at 4000 mm) and ``range`` (2 -> 16 m in 1 m steps at pitch 0 and 45 deg).
 * ``smoke`` — three configurations at 2-4 m for fast tests.
 
-Noise defaults are the detector benchmark's (:data:`workbench.simulate.scene.BENCHMARK_OPTIONS`).
+Noise defaults are the detector benchmark's (:data:`workbench.simulate.scene.BENCHMARK_OPTIONS`:
+blur, sensor noise, JPEG, lighting, clutter) with finer anti-aliasing, :data:`SESSION_OPTIONS`.
 """
 
 from __future__ import annotations
@@ -29,6 +30,15 @@ from workbench.camera import CameraModel, load_camera, paper_camera
 from workbench.caltag.layout import Layout, create_layout, load_marker
 from workbench.errors import UserError
 from workbench.simulate.scene import BENCHMARK_OPTIONS, SceneOptions
+
+#: Sessions render 16 x 16 samples per pixel: with the renderer's default 4 x 4, the coverage of
+#: edges aligned with the pixel grid (a frontal board) is quantised to 1/4 px, which moves the
+#: detected saddle points by ~0.12 px in the same way in every frame (a deterministic 2-3.5 deg
+#: tilt error at 4-7.5 m that no real sensor, integrating over the pixel area, produces); with
+#: 16 x 16 it is ~0.03 px. Blur, noise, JPEG, lighting and clutter stay the benchmark's.
+SESSION_OPTIONS = BENCHMARK_OPTIONS.with_(supersample=16)
+#: The smoke preset trades some of that for speed.
+SMOKE_OPTIONS = BENCHMARK_OPTIONS.with_(supersample=8)
 
 PAPER_DEPTHS_MM = tuple(int(round(d)) for d in np.linspace(1963, 7558, 12))
 PAPER_PARTS = ("depth", "pitch", "range")
@@ -55,7 +65,7 @@ class SessionSpec:
     camera: CameraModel
     layout: Layout
     configs: list[ConfigSpec]
-    options: SceneOptions = BENCHMARK_OPTIONS
+    options: SceneOptions = SESSION_OPTIONS
     frames_per_config: int = 5
     notes: str = ""
 
@@ -96,7 +106,7 @@ def preset(name: str, parts=None) -> SessionSpec:
             raise UserError("--parts applies to the paper-2021 preset only")
         return SessionSpec("smoke", paper_camera(), paper_layout(),
                            [ConfigSpec("near_p00", 2000.0), ConfigSpec("mid_p30", 3000.0, 30.0),
-                            ConfigSpec("far_y10", 4000.0, 0.0, 0.0, 10.0)], frames_per_config=2,
+                            ConfigSpec("far_y10", 4000.0, 0.0, 0.0, 10.0)], SMOKE_OPTIONS, frames_per_config=2,
                            notes="small set-up for tests")
     raise UserError(f"--preset {name!r} is unknown; choose paper-2021 or smoke, or pass --spec FILE.toml")
 
@@ -134,7 +144,7 @@ def load_spec(path: str | Path) -> SessionSpec:
     if bad:
         raise UserError(f"{path}: [noise] has unknown key(s) {', '.join(bad)}; allowed: "
                         f"{', '.join(sorted(_OPTION_FIELDS))}")
-    options = BENCHMARK_OPTIONS.with_(**noise)
+    options = SESSION_OPTIONS.with_(**noise)
     configs = []
     for i, c in enumerate(data.get("config", [])):
         bad = [k for k in c if k not in _CONFIG_FIELDS]

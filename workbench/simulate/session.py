@@ -80,7 +80,7 @@ def simulate_session(spec: SessionSpec, out: str | Path, *, frames_per_config: i
     write_ground_truth(out / "ground_truth.csv", truth, force=True)
     opts = spec.options
     notes = (f"synthetic: {spec.name}; {fpc} frames per configuration; seed {seed}; noise blur_px "
-             f"{opts.blur_px}, noise {opts.noise}, jpeg {opts.jpeg_quality}, lighting {opts.lighting}, "
+             f"{opts.blur_px}, noise {opts.noise}, jpeg {opts.jpeg_quality}, lighting {opts.lighting}, supersample {opts.supersample}, "
              f"clutter {opts.clutter}. {spec.notes}").strip()
     cfg = new_session_config(out, name=out.name, images="frames/*.png", site="simulated",
                              machine="digital twin", operator="workbench simulate", notes=notes)
