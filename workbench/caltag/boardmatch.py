@@ -114,14 +114,15 @@ def _rot(q: int, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def match_board(lattice: Lattice, bits: CellBits, layout: Layout, *, max_error_rate: float = 0.3,
-                z_chance: float = 6.0) -> Placement | None:
+                z_chance: float = 6.0, joint: bool = True) -> Placement | None:
     """The best placement of ``lattice`` on ``layout`` if it is unambiguous, else None.
 
     Cells that fall outside the marker grid cost half their dots (chance);
     cells of the wrong colour cost all of them. Acceptance: errors <=
     ``max_error_rate`` of the dots, a runner-up margin of at least 8 % of the
     dots (and 3), and either two exact code reads or an error count
-    ``z_chance`` standard deviations below chance.
+    ``z_chance`` standard deviations below chance (``joint=False``: exact
+    code reads only, as the original CALTag).
     """
     side = layout.spec.side
     nbits = side * side
@@ -161,7 +162,7 @@ def match_board(lattice: Lattice, bits: CellBits, layout: Layout, *, max_error_r
     chance_limit = n_dots / 2 - z_chance * np.sqrt(n_dots) / 2
     margin_ok = runner - e0 >= max(3.0, 0.08 * n_dots)
     exact_count = int(best[4].sum())
-    if e0 > max_error_rate * n_dots or not margin_ok or not (exact_count >= 2 or e0 <= chance_limit):
+    if e0 > max_error_rate * n_dots or not margin_ok or not (exact_count >= 2 or (joint and e0 <= chance_limit)):
         return None
     q, ox, oy = best[1], best[2], best[3]
     px, py = _rot(q, lattice.points[:, 0], lattice.points[:, 1])

@@ -53,7 +53,9 @@ class DetectOptions:
     ``min_quality``: saddle test - weakest light/dark quadrant difference as a
     fraction of the board's contrast; ``max_error_rate``/``z_chance``: joint
     board-match acceptance (see :func:`workbench.caltag.boardmatch.match_board`);
-    ``grow``: predict and test the grid points not seen on a quad.
+    ``joint``: accept lattices by the joint dot match (False: only by two
+    exact code reads, as the original); ``grow``: predict and test the grid
+    points not seen on a quad.
     """
 
     scales: tuple[int, ...] = (4, 2, 1)
@@ -65,6 +67,7 @@ class DetectOptions:
     min_quality: float = 0.3
     max_error_rate: float = 0.3
     z_chance: float = 6.0
+    joint: bool = True
     grow: bool = True
 
     def __post_init__(self):
@@ -135,18 +138,23 @@ def _window_px(square_px, opts: DetectOptions) -> np.ndarray:
 
 def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placement]:
     found = []
-    for s in opts.scales:
+    # at full resolution dark squares alone usually seed the lattices; light
+    # ones are searched only when they did not (half the cost on most frames)
+    passes = [(s, True, True) for s in opts.scales if s > 1] + [(1, True, False), (1, False, True)]
+    for s, dark, light in passes:
+        if s == 1 and not dark and found:
+            break
         small = grey8 if s == 1 else cv2.resize(grey8, None, fx=1 / s, fy=1 / s, interpolation=cv2.INTER_AREA)
         if min(small.shape) < 16:
             continue
-        # at full resolution dark squares alone seed the lattices (half the cost)
-        quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, light=s > 1)
+        quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s,
+                           dark=dark, light=light)
         for lat in grow_lattices(quads):
             lat = _complete_lattice(grey, lat, layout, opts)
             if lat is None:
                 continue
             placed = match_board(lat, sample_cells(grey, lat, layout.spec.side), layout,
-                                 max_error_rate=opts.max_error_rate, z_chance=opts.z_chance)
+                                 max_error_rate=opts.max_error_rate, z_chance=opts.z_chance, joint=opts.joint)
             if placed is not None and len(placed.rows):
                 found.append(placed)
         covered = {(int(r), int(c)) for p in found for r, c in zip(p.rows, p.cols)}

@@ -93,19 +93,21 @@ def to_uint8(grey: np.ndarray) -> np.ndarray:
 
 
 def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 10, scale: float = 1.0,
-               min_side_px: float = 5.0, light: bool = True) -> Quads:
+               min_side_px: float = 5.0, dark: bool = True, light: bool = True) -> Quads:
     """Dark and light convex quadrilaterals of an 8-bit image.
 
     Binarisation is local: a pixel is dark below, light above its
     ``block_px`` box mean by ``offset`` grey levels (uneven light shifts the
-    mean, not the test); ``light=False`` looks for dark squares only. Each mask is eroded by one pixel so that squares
+    mean, not the test); ``dark``/``light`` select the polarities searched. Each mask is eroded by one pixel so that squares
     touching at a corner come apart. ``scale`` multiplies the corners (for
     images that were downsampled by ``1/scale``).
     """
     mean = cv2.blur(grey8, (block_px, block_px))
     kernel = np.ones((3, 3), np.uint8)
-    corners, dark = [], []
-    masks = [(True, lambda: cv2.compare(grey8, cv2.subtract(mean, offset), cv2.CMP_LT))]
+    corners, polarity = [], []
+    masks = []
+    if dark:
+        masks.append((True, lambda: cv2.compare(grey8, cv2.subtract(mean, offset), cv2.CMP_LT)))
     if light:
         masks.append((False, lambda: cv2.compare(grey8, cv2.add(mean, offset), cv2.CMP_GT)))
     for is_dark, make_mask in masks:
@@ -115,14 +117,14 @@ def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 10, scale
         mask = cv2.erode(cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel), kernel)
         q = _quads_of_mask(mask, min_side_px)
         corners.append(q)
-        dark.append(np.full(len(q), is_dark))
+        polarity.append(np.full(len(q), is_dark))
     c = np.concatenate(corners) if corners else np.zeros((0, 4, 2))
     # erosion moved every edge in by ~1 px: push the corners back out
     centre = c.mean(axis=1, keepdims=True)
     rad = c - centre
     norm = np.linalg.norm(rad, axis=2, keepdims=True)
     c = centre + rad * (1 + 1.4 / np.maximum(norm, 1e-6))
-    return Quads((c + 0.5) * scale - 0.5, np.concatenate(dark))
+    return Quads((c + 0.5) * scale - 0.5, np.concatenate(polarity) if polarity else np.zeros(0, bool))
 
 
 def _quads_of_mask(mask: np.ndarray, min_side_px: float) -> np.ndarray:
@@ -187,7 +189,7 @@ def _project(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
 _NEIGHBOUR_CORNERS = np.concatenate([_UNIT + d for d in _NEIGHBOURS])  # (32, 2)
 
 
-def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.25) -> list[Lattice]:
+def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.35) -> list[Lattice]:
     """Group quads into lattices by region growing.
 
     From a seed cell, the homography of each cell's four corners predicts
