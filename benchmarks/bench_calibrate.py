@@ -112,8 +112,8 @@ def main() -> int:
     tc, (rms_cv, K_cv, *_) = best_of(args.repeat, lambda: cv2.calibrateCamera(obj, img, (640, 480), None, None))
     tw, res = best_of(args.repeat, lambda: calibrate_views(syn, (640, 480), full))
     truth = {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]}
-    errs = ", ".join(f"{n} {res.camera.params()[n] - v:+.3f} px ({(res.camera.params()[n] - v) / res.std[n]:+.1f} sigma)"
-                     for n, v in truth.items())
+    diff = {n: res.camera.params()[n] - v for n, v in truth.items()}
+    errs = ", ".join(f"{n} {d:+.3f} px ({d / res.std[n]:+.1f} sigma)" for n, d in diff.items())
     print("synthetic, 25 views x 48 points (0.05 px noise):")
     print(f"  cv2.calibrateCamera        {tc:.3f} s  RMS {rms_cv:.4f} px")
     print(f"  calibrate_views (all diag) {tw:.3f} s  (x{tw / tc:.2f} of cv2)")

@@ -174,7 +174,8 @@ def _summary_table(result):
             ["initial guess", "camera file" if o.guess is not None else "Zhang (closed form)"],
             ["reprojection RMS", f"{s['rms_px']:.4f} px"],
             ["views used / dropped / no target", f"{s['views_used']} / {len(result.dropped)} / {len(result.missing)}"],
-            ["cross-validation (halves)", "n/a" if cv["max"] is None else f"max {cv['max']:.3f} px, RMS {cv['rms']:.3f} px"],
+            ["cross-validation (halves)",
+             "n/a" if cv["max"] is None else f"max {cv['max']:.3f} px, RMS {cv['rms']:.3f} px"],
             ["coverage", f"{s['coverage']:.0%} of {o.grid_cells[0]} x {o.grid_cells[1]} cells"],
             ["projection uncertainty (1σ)", f"max {result.uncertainty['max_px']:.3f} px, mean "
              f"{result.uncertainty['mean_px']:.3f} px; camera frame held fixed: max "
