@@ -79,7 +79,11 @@ def test_bad_input_exits_2_without_writing(photos, tmp_path, capsys):
     _fails(["calibrate", *photos[:4], "--target", SPEC, "--guess", str(bad), *base], capsys, "3 x 3")
     other = save_camera(_camera(1280, 960), tmp_path / "o.yaml")
     _fails(["calibrate", *photos[:4], "--target", SPEC, "--guess", str(other), *base], capsys, "same resolution")
-    _fails(["calibrate", str(tmp_path / "nope.png"), "--target", SPEC, *base], capsys, "cannot read")
+    _fails(["calibrate", *photos[:2], str(tmp_path / "nope.png"), "--target", SPEC, *base], capsys, "no such image")
+    junk = tmp_path / "junk.png"
+    junk.write_text("not an image")
+    _fails(["calibrate", *photos[:2], str(junk), "--target", SPEC, *base], capsys, "cannot read")
+    junk.unlink()
     assert not out.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml", "blank.png", "o.yaml", "small.png"]
 

@@ -153,6 +153,8 @@ def parse_target(spec: str) -> Target:
 # ---- images -----------------------------------------------------------------------
 def read_gray(path: str | Path) -> np.ndarray:
     """A grey-scale uint8 image from file; :class:`UserError` if unreadable."""
+    if not Path(path).is_file():
+        raise UserError(f"{path}: no such image file; check the path or the glob")
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise UserError(f"{path}: cannot read this image; give a PNG, JPEG, TIFF or BMP file")
