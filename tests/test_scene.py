@@ -238,3 +238,23 @@ def test_cli_occlusion_hides_points(tmp_path):
     assert truth["occluded_fraction"] == pytest.approx(0.3, abs=0.005)
     assert 0 < sum(not p["visible"] for p in truth["points"]) < 25
     assert main(base + ["--occlude", "bar", "--occlude-fraction", "1.5", "--out", str(tmp_path / "x.png")]) == 2
+
+
+def test_image_bar_and_tiny_board_disc_paint_their_area():
+    """Occluders paint exactly their area: an image-frame bar (rounded ends), and a
+    board disc smaller than a pixel that falls between pixel corners."""
+    plain = NOISELESS_OPTIONS.with_(bit_depth=16)
+    bar = Occluder.bar((100.0, 200.3), (1100.0, 200.3), 20.0, frame="image", colour=0.0)
+    img = render_background(options=plain.with_(occluders=(bar,))).image / 65535.0
+    covered_px2 = (plain.background - img).sum() / plain.background
+    assert covered_px2 == pytest.approx(1000 * 20 + np.pi * 10 ** 2, rel=0.002)
+    layout = create_layout(1, 1, 57.0)
+    centre_mm = (1.5 * layout.dot_mm, 1.5 * layout.dot_mm)  # white square (0, 0), mid dot cell
+    dot = Occluder.disc(centre_mm, 0.2, colour=0.0)  # radius 0.32 px at 2 m
+    options = plain.with_(supersample=16)
+    ref = render_at(layout, 2000.0, options=options).image / 65535.0
+    hit = render_at(layout, 2000.0, options=options.with_(occluders=(dot,)))
+    R, t, cam = hit.R, hit.t, hit.camera
+    area_px2 = np.pi * (0.2 * cam.fx / (R @ [*centre_mm, 0] + t)[2]) * (0.2 * cam.fy / (R @ [*centre_mm, 0] + t)[2])
+    darker = (ref - hit.image / 65535.0).sum()
+    assert darker == pytest.approx(options.paper_white * area_px2, rel=0.05)

@@ -405,12 +405,15 @@ def _paint_image_occluders(img: np.ndarray, cover: np.ndarray, occluders, n: int
         j1, i1 = min(w, int(np.ceil(x1)) + 1), min(h, int(np.ceil(y1)) + 1)
         if j1 <= j0 or i1 <= i0:
             continue
-        sx, sy = _sample_positions(j0, j1, n), _sample_positions(i0, i1, n)
-        inside = occ.contains(sx[None, :], sy[:, None])
-        alpha = inside.reshape(i1 - i0, n, j1 - j0, n).mean(axis=(1, 3)).astype(np.float32)
-        region = img[i0:i1, j0:j1]
-        region += alpha * (np.float32(occ.colour) - region)
-        np.maximum(cover[i0:i1, j0:j1], alpha, out=cover[i0:i1, j0:j1])
+        sx = _sample_positions(j0, j1, n)
+        band = max(1, _CHUNK_SAMPLES // ((j1 - j0) * n * n))
+        for b0 in range(i0, i1, band):
+            b1 = min(i1, b0 + band)
+            inside = occ.contains(sx[None, :], _sample_positions(b0, b1, n)[:, None])
+            alpha = inside.reshape(b1 - b0, n, j1 - j0, n).mean(axis=(1, 3)).astype(np.float32)
+            region = img[b0:b1, j0:j1]
+            region += alpha * (np.float32(occ.colour) - region)
+            np.maximum(cover[b0:b1, j0:j1], alpha, out=cover[b0:b1, j0:j1])
 
 
 _CHUNK_SAMPLES = 1 << 20  # samples per batch: bounds memory, keeps arrays in cache
@@ -501,15 +504,16 @@ def _may_hold_edge(layout, sheet, board_occ, bx, by, front) -> np.ndarray:
     safe_x = np.where(front, bx, 0.0)
     safe_y = np.where(front, by, 0.0)
     keys = _cell_keys(layout, safe_x, safe_y)
-    keys.append((safe_x >= sheet[0]).astype(int) + (safe_x >= sheet[2]))
-    keys.append((safe_y >= sheet[1]).astype(int) + (safe_y >= sheet[3]))
+    # Sides of the sheet's and occluders' boxes (the latter catch an occluder inside one pixel).
+    for x0, y0, x1, y1 in [sheet] + [o.bounds() for o in board_occ]:
+        keys.append((safe_x >= x0).astype(np.int8) + (safe_x >= x1))
+        keys.append((safe_y >= y0).astype(np.int8) + (safe_y >= y1))
     keys.append(front)
     mixed = np.zeros((bx.shape[0] - 1, bx.shape[1] - 1), dtype=bool)
     for k in keys:
         ref = k[:-1, :-1]
         mixed |= (ref != k[1:, :-1]) | (ref != k[:-1, 1:]) | (ref != k[1:, 1:])
-    for occ in board_occ:
-        x0, y0, x1, y1 = occ.bounds()
+    for x0, y0, x1, y1 in [o.bounds() for o in board_occ]:
         near = front & (bx >= x0) & (bx <= x1) & (by >= y0) & (by <= y1)
         mixed |= near[:-1, :-1] | near[1:, :-1] | near[:-1, 1:] | near[1:, 1:]
     return mixed
