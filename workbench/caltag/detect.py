@@ -284,8 +284,9 @@ def _grid_points(grey, layout: Layout, placements, opts: DetectOptions) -> Detec
     if opts.grow and len(pts.keys) >= 4:
         def allowed(cand, _known):
             return (cand[:, 0] >= 0) & (cand[:, 0] <= layout.cols) & (cand[:, 1] >= 0) & (cand[:, 1] <= layout.rows)
+        all_rows, all_cols = layout.grid_indices()
         pts = grid.grow(grey, pts, _refiner(grey, opts), _board_dark, allowed, contrast,
-                        min_quality=opts.min_quality)
+                        min_quality=opts.min_quality, everywhere=np.column_stack([all_cols, all_rows]))
     if len(pts.keys) < 4:
         return Detection()
     sq_px = float(np.median(grid.square_px(H, pts.keys)))

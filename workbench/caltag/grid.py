@@ -159,7 +159,8 @@ class GridPoints:
 
 
 def grow(grey, points: GridPoints, refine, dark: DarkFn, allowed: Callable[[np.ndarray, np.ndarray], np.ndarray],
-         contrast: float, *, min_quality: float, max_rounds: int = 30) -> GridPoints:
+         contrast: float, *, min_quality: float, max_rounds: int = 30,
+         everywhere: np.ndarray | None = None) -> GridPoints:
     """Add the grid points next to known ones that pass the saddle test, ring by ring.
 
     Predictions come from one homography of all known points while it fits
@@ -167,11 +168,15 @@ def grow(grey, points: GridPoints, refine, dark: DarkFn, allowed: Callable[[np.n
     homographies of each candidate's nearest known points.
     ``refine(px, square_px) -> (px, ok)`` refines predictions;
     ``allowed(candidates, keys)`` says which ``(N, 2)`` candidates may exist (board bounds).
+    ``everywhere``: all the grid points that may exist; when the rings stop
+    (an occluding bar), each one still missing is tried once from the
+    homography of all known points, and the rings restart from what passed.
     """
     found = {(int(x), int(y)): (p, q) for (x, y), p, q in zip(points.keys, points.px, points.quality)}
     tried: set = set()
     h, w = grey.shape
     steps = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
+    jumped = everywhere is None
     for _ in range(max_rounds):
         keys = np.array(list(found), int)
         pxs = np.array([found[k][0] for k in map(tuple, keys.tolist())])
@@ -179,6 +184,10 @@ def grow(grey, points: GridPoints, refine, dark: DarkFn, allowed: Callable[[np.n
         tried.update(ring)
         cand = np.array(sorted(ring), int).reshape(-1, 2)
         cand = cand[allowed(cand, keys)]
+        if not len(cand) and not jumped:
+            jumped = True
+            cand = np.array(sorted({tuple(k) for k in np.asarray(everywhere).tolist()} - found.keys()),
+                            int).reshape(-1, 2)
         if not len(cand):
             break
         H = dlt_homography(keys, pxs) if len(keys) >= 4 else None
@@ -201,7 +210,7 @@ def grow(grey, points: GridPoints, refine, dark: DarkFn, allowed: Callable[[np.n
         good = inside & ok & (q >= min_quality) & (moved <= 0.25 * sq)
         for i in np.flatnonzero(good):
             found[(int(cand[i, 0]), int(cand[i, 1]))] = (ref_px[i], q[i])
-        if not good.any():
+        if not good.any() and jumped:
             break
     keys = sorted(found)
     return GridPoints(np.array(keys, int).reshape(-1, 2), np.array([found[k][0] for k in keys]).reshape(-1, 2),
