@@ -56,7 +56,8 @@ def run_config(job) -> dict:
     R_true, t_true = pose_looking_at_centre(layout.centre_mm(), depth_mm, 0.0, 0.0, 0.0)
     options = BENCHMARK_OPTIONS.with_(supersample=supersample)
     rng = np.random.default_rng(seed)
-    out = {"depth_mm": depth_mm, "corner": [], "refined": [], "sigma_deg": [], "seconds": []}
+    out = {"depth_mm": depth_mm, "corner": [], "refined": [], "sigma_deg": [], "seconds": [],
+           "cpu_seconds": []}
     images, objs, imgs = [], [], []
     for k in range(frames):
         render = render_scene(layout, camera, R_true, t_true, options, seed=seed * 100 + k)
@@ -64,9 +65,10 @@ def run_config(job) -> dict:
         obj = layout.points_3d_mm()[vis]
         img = render.points_px[vis] + rng.normal(0.0, CORNER_NOISE_PX, (int(vis.sum()), 2))
         R0, t0 = _corner_pose(obj, img, camera)
-        tic = time.perf_counter()
+        tic, cpu = time.perf_counter(), time.process_time()
         R1, t1, info = refine_pose_to_image(render.image, layout, camera, R0, t0)
         out["seconds"].append(time.perf_counter() - tic)
+        out["cpu_seconds"].append(time.process_time() - cpu)
         out["corner"].append(_errors(R_true, t_true, R0, t0, centre))
         out["refined"].append(_errors(R_true, t_true, R1, t1, centre))
         out["sigma_deg"].append(info.sigma_rotation_deg())
@@ -98,7 +100,7 @@ def main() -> int:
     jobs = [(float(d), args.frames, args.supersample, args.seed + i) for i, d in enumerate(depths)]
     print(f"# whole-marker refinement, {args.configs} configs x {args.frames} frames, pitch 0, "
           f"renderer supersample {args.supersample}, corner noise {CORNER_NOISE_PX} px")
-    print("# rotation error deg (mean/max over frames) | depth error mm (mean/max) | joint | s/frame")
+    print("# rotation error deg (mean/max over frames) | depth error mm (mean/max) | joint | CPU s/frame")
     print(f"{'depth':>6} | {'corner':>11} {'+marker':>11} {'sigma':>5} | {'corner':>11} {'+marker':>11}"
           f" | {'c-joint':>7} {'joint':>6} {'jz_mm':>6} | {'s':>5}")
     rows = []
@@ -109,7 +111,7 @@ def main() -> int:
               f"{_stats(m, 0)[0]:5.2f}/{_stats(m, 0)[1]:5.2f} {np.mean(r['sigma_deg']):5.2f} | "
               f"{_stats(c, 1)[0]:5.2f}/{_stats(c, 1)[1]:5.2f} {_stats(m, 1)[0]:5.2f}/{_stats(m, 1)[1]:5.2f}"
               f" | {r['corner_joint'][0]:7.2f} {r['joint'][0]:6.2f} {abs(r['joint'][1]):6.2f}"
-              f" | {np.mean(r['seconds']):5.2f}", flush=True)
+              f" | {np.mean(r['cpu_seconds']):5.2f}", flush=True)
     corner = [p for r in rows for p in r["corner"]]
     refined = [p for r in rows for p in r["refined"]]
     joint = [r["joint"] for r in rows]
@@ -128,7 +130,9 @@ def main() -> int:
     print(f"refined rotation RMS error {rms_err:.2f} deg vs mean formal sigma "
           f"{np.mean([s for r in rows for s in r['sigma_deg']]) * np.sqrt(3):.2f} deg (3-axis)")
     secs = [s for r in rows for s in r["seconds"]]
-    print(f"refinement time per frame: mean {np.mean(secs):.2f} s, max {np.max(secs):.2f} s")
+    cpu = [s for r in rows for s in r["cpu_seconds"]]
+    print(f"refinement time per frame (1280 x 960): wall mean {np.mean(secs):.2f} s, max {np.max(secs):.2f} s;"
+          f" CPU mean {np.mean(cpu):.2f} s, max {np.max(cpu):.2f} s; load average {os.getloadavg()[0]:.1f}")
     return 0
 
 

@@ -11,10 +11,11 @@ pixel ``u`` is
   (through the camera's OpenCV distortion model) meets the board plane z = 0 under the
   pose ``X_cam = R X_board + t``; exact for any distortion.
 * ``P_sigma``: the layout's pattern (:func:`workbench.caltag.raster.pattern_intensity`,
-  0 = ink, 1 = paper) blurred by a Gaussian of ``sigma`` image px (optics + pixel area),
-  pulled back to the board with the local scale of the projection. Checker layouts are
-  unions of dot-sized squares, so the blurred pattern is a sum of products of ``erf``
-  (exact for straight edges; at corners only the board-axis variances are kept).
+  0 = ink, 1 = paper) blurred by the camera, a Gaussian of optical ``sigma`` image px
+  convolved with the 1 px pixel box, pulled back to the board with the local scale of the
+  projection. Checker layouts are unions of dot-sized squares, so per board axis the blurred
+  pattern is a sum of closed-form box-averaged Gaussian CDFs over neighbouring cells (exact
+  for straight edges; at corners only the board-axis variances are kept).
 * ``a, b``: black level and contrast, each affine across the marker (illumination).
 
 Unknowns: the pose (rvec [rad], t [mm], OpenCV's parametrisation), ``a, b`` per frame and
@@ -25,8 +26,8 @@ extra ``schedule_px`` (default 2, 0.8, 0 px) so the start may be a few px off.
 :func:`refine_poses_jointly` solves one pose common to several frames of a static
 configuration (photometry and blur per frame) through the Schur complement of the
 normal equations. The covariance of (rvec, t) is ``s^2 (J^T W J)^-1`` of the pose block,
-scaled by :data:`NOISE_INFLATION` for the spatial correlation of real image noise
-(JPEG blocks, demosaicing) that the per-pixel model does not know about.
+scaled by :data:`NOISE_INFLATION`: the error is dominated by model mismatch (PSF shape,
+JPEG, renderer sampling), not by the white pixel noise the formal value knows about.
 Rotated (kind 2) layouts are not supported yet: the pose is returned unchanged.
 """
 
@@ -43,8 +44,8 @@ from workbench.caltag.layout import Layout
 from workbench.caltag.raster import pattern_intensity
 from workbench.errors import UserError
 
-#: Factor on the formal standard deviations of the pose (see docs/refinement.md: measured
-#: on JPEG-90 renders, the spread of the errors over the formal sigma).
+#: Factor on the formal standard deviations of the pose: on the benchmark renders
+#: (bench_refine.py, supersample 16) the RMS rotation error is then about the predicted sigma.
 NOISE_INFLATION = 3.0
 _SQRT_2PI = np.sqrt(2 * np.pi)
 _TABLE_MARGIN_CELLS = 8
@@ -122,7 +123,8 @@ _CELL_CACHE: dict = {}
 
 def _cell_table(layout: Layout) -> _Cells:
     """The checker pattern sampled at dot-cell centres; every edge lies on the dot grid."""
-    key = (layout.kind, layout.rows, layout.cols, layout.square_mm, layout.codes.tobytes())
+    key = (layout.kind, layout.rows, layout.cols, layout.square_mm, layout.spec.bits,
+           layout.codes.tobytes())
     if key not in _CELL_CACHE:
         if len(_CELL_CACHE) > 8:
             _CELL_CACHE.clear()
@@ -168,10 +170,12 @@ def _blurred_pattern(cells: _Cells, X: np.ndarray, sx: np.ndarray, sy: np.ndarra
     ix = np.clip(jx[:, None] + k, 0, nx - 1)
     W = cells.table[iy[:, :, None], ix[:, None, :]]          # (N, nwin_y, nwin_x)
     Wx = np.einsum("nij,nj->ni", W, wx)
+    Wdx = np.einsum("nij,nj->ni", W, dwx)
+    Wsx = np.einsum("nij,nj->ni", W, swx)
     P = np.einsum("ni,ni->n", wy, Wx)
-    Px = np.einsum("ni,nij,nj->n", wy, W, dwx) / d
+    Px = np.einsum("ni,ni->n", wy, Wdx) / d
     Py = np.einsum("ni,ni->n", dwy, Wx) / d
-    Psx = np.einsum("ni,nij,nj->n", wy, W, swx) / d
+    Psx = np.einsum("ni,ni->n", wy, Wsx) / d
     Psy = np.einsum("ni,ni->n", swy, Wx) / d
     return P, Px, Py, Psx, Psy
 
