@@ -428,10 +428,8 @@ def _render_marker(img: np.ndarray, cover: np.ndarray, layout: Layout, camera: C
     Adaptive super-sampling, exact: the printed pattern is constant inside the
     cells of a few families of parallel lines (:func:`_cell_keys`). A pixel
     whose four corners fall in the same cell of every family (and the same
-    side of the sheet's edges) sees one colour, read at a corner; every other
-    pixel, and every pixel touching a board occluder's box, gets n x n samples.
-    Their rays are bilinear in the pixel's corner rays, which is the node-grid
-    interpolation itself (to ~1e-7 px where a node line crosses the pixel)."""
+    side of the sheet's and occluders' box edges) sees one colour, read at a
+    corner; every other pixel gets n x n samples."""
     sheet = _sheet_extent(layout, options)
     board_occ = [o for o in options.occluders if o.frame == "board"]
     box = _marker_box(camera, R, t, [sheet] + [o.bounds() for o in board_occ])
@@ -440,8 +438,6 @@ def _render_marker(img: np.ndarray, cover: np.ndarray, layout: Layout, camera: C
     j0, i0, j1, i1 = box
     n = int(options.supersample)
     scene = lambda xn, yn: _scene_at_rays(layout, R, t, options, sheet, board_occ, xn, yn)  # noqa: E731
-    h, w = i1 - i0, j1 - j0
-    offs = (np.arange(n) + 0.5) / n  # sample positions from the pixel's top-left corner
     if _ADAPTIVE and n > 1:
         cxn, cyn = grid_rays(camera, np.arange(j0, j1 + 1) - 0.5, np.arange(i0, i1 + 1) - 0.5)
         label, occ, bx, by, front = scene(cxn, cyn)
@@ -450,23 +446,11 @@ def _render_marker(img: np.ndarray, cover: np.ndarray, layout: Layout, camera: C
         value = np.where(ref == _BACKGROUND, 0.0, ref)
         known = (ref != _BACKGROUND).astype(float)
         occ_frac = occ[:-1, :-1].astype(float)
-        wx, wy = offs[None, None, :], offs[None, :, None]
-
-        def rays(py, px):
-            out = []
-            for c in (cxn, cyn):
-                top = c[py, px][:, None, None] * (1 - wx) + c[py, px + 1][:, None, None] * wx
-                bottom = c[py + 1, px][:, None, None] * (1 - wx) + c[py + 1, px + 1][:, None, None] * wx
-                out.append(top * (1 - wy) + bottom * wy)
-            return out
+        rays = lambda py, px: _rays_from_corners(cxn, cyn, py, px, n)  # noqa: E731
     else:
-        mixed = np.ones((h, w), dtype=bool)
-        value, known, occ_frac = np.zeros((h, w)), np.zeros((h, w)), np.zeros((h, w))
-
-        def rays(py, px):
-            sy = (py + i0 - 0.5)[:, None, None] + offs[None, :, None] + np.zeros((1, 1, n))
-            sx = (px + j0 - 0.5)[:, None, None] + offs[None, None, :] + np.zeros((1, n, 1))
-            return normalized_rays(camera, sx, sy)
+        mixed = np.ones((i1 - i0, j1 - j0), dtype=bool)
+        value, known, occ_frac = (np.zeros(mixed.shape) for _ in range(3))
+        rays = lambda py, px: _rays_of_samples(camera, py + i0, px + j0, n)  # noqa: E731
     iy, ix = np.nonzero(mixed)
     per = max(1, _CHUNK_SAMPLES // (n * n))
     for k0 in range(0, len(iy), per):
@@ -478,6 +462,28 @@ def _render_marker(img: np.ndarray, cover: np.ndarray, layout: Layout, camera: C
     img[i0:i1, j0:j1] = value + (1.0 - known) * img[i0:i1, j0:j1]
     if board_occ:
         cover[i0:i1, j0:j1] = np.maximum(cover[i0:i1, j0:j1], occ_frac)
+
+
+def _rays_from_corners(cxn, cyn, py, px, n: int):
+    """Rays ``(k, n, n)`` of the n x n samples of pixels ``(py, px)`` (indices into the
+    corner grids ``cxn``, ``cyn``): bilinear in the four corner rays, which is the
+    node grid's own interpolation because nodes lie on pixel corners."""
+    w = (np.arange(n) + 0.5) / n
+    wx, wy = w[None, None, :], w[None, :, None]
+    out = []
+    for c in (cxn, cyn):
+        top = c[py, px][:, None, None] * (1 - wx) + c[py, px + 1][:, None, None] * wx
+        bottom = c[py + 1, px][:, None, None] * (1 - wx) + c[py + 1, px + 1][:, None, None] * wx
+        out.append(top * (1 - wy) + bottom * wy)
+    return out
+
+
+def _rays_of_samples(camera: CameraModel, rows, cols, n: int):
+    """Rays ``(k, n, n)`` of the n x n samples of pixels ``(rows, cols)``, one by one."""
+    offs = (np.arange(n) + 0.5) / n - 0.5
+    sy = rows[:, None, None] + offs[None, :, None] + np.zeros((1, 1, n))
+    sx = cols[:, None, None] + offs[None, None, :] + np.zeros((1, n, 1))
+    return normalized_rays(camera, sx, sy)
 
 
 def _cell_keys(layout: Layout, bx: np.ndarray, by: np.ndarray) -> list[np.ndarray]:
