@@ -43,6 +43,14 @@ def log_text(app) -> str:
     return "\n".join(line.text for line in app.query_one("#log").lines)
 
 
+async def settle(app, pilot) -> None:
+    """Wait for the app's own workers (not Textual's internal ones, e.g. the tree loader)."""
+    ours = [w for w in app.workers if not w.name.startswith("_")]
+    if ours:  # an empty list would mean "all workers" to Textual
+        await app.workers.wait_for_complete(ours)
+    await pilot.pause()
+
+
 async def set_value(app, pilot, selector: str, value: str) -> None:
     app.query_one(selector).value = value
     await pilot.pause()
@@ -100,8 +108,7 @@ def test_generate_writes_pdf_and_layout_and_asks_before_overwriting(tmp_path):
         await set_value(app, pilot, "#square-mm", "30")
         await set_value(app, pilot, "#out", str(tmp_path / "m1"))
         await pilot.press("ctrl+g")
-        await app.workers.wait_for_complete()
-        await pilot.pause()
+        await settle(app, pilot)
         pdf, js = tmp_path / "m1.pdf", tmp_path / "m1.json"
         assert pdf.read_bytes().startswith(b"%PDF")
         layout = json.loads(js.read_text())
@@ -119,8 +126,7 @@ def test_generate_writes_pdf_and_layout_and_asks_before_overwriting(tmp_path):
         app.query_one("#markers-pane").action_generate()
         await pilot.pause()
         await pilot.press("y")
-        await app.workers.wait_for_complete()
-        await pilot.pause()
+        await settle(app, pilot)
         assert json.loads(js.read_text())["square_mm"] == 31.0
     run_app(tmp_path, script)
 

@@ -19,6 +19,26 @@ def parse_page(page: str):
     return core_function("workbench.printing.pages", "parse_page")(page)
 
 
+def marker_paths(prefix: Path) -> tuple[Path, Path]:
+    """``(PREFIX.pdf, PREFIX.json)`` as ``workbench marker create --out PREFIX`` writes them."""
+    return core_function("workbench.printing", "marker_paths")(prefix)
+
+
+def write_marker(layout, prefix: Path, page: str, force: bool, progress=None):
+    """PDF + layout JSON, both or neither: ``(pdf, json, page plan)``."""
+    return core_function("workbench.printing", "write_marker")(layout, prefix, page, force=force,
+                                                                progress=progress)
+
+
+def fit_marker(width_mm: float, margin_mm: float, camera_file: str | None, max_depth_m: float | None,
+               kind: str):
+    """``workbench marker fit``: a FitResult (candidates, recommended, reason)."""
+    from workbench.camera import load_camera
+    camera = load_camera(camera_file) if camera_file else None
+    return core_function("workbench.printing", "fit_candidates")(
+        width_mm, margin_mm, camera=camera, max_depth_m=max_depth_m, kind=kind)
+
+
 # ---- calibration ---------------------------------------------------------------------
 def parse_target(spec: str):
     return core_function("workbench.targets", "parse_target")(spec)

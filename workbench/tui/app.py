@@ -62,7 +62,16 @@ class WorkbenchApp(App):
         yield RichLog(id="log", wrap=True, markup=False, highlight=False, max_lines=500)
         yield Footer()
 
+    def on_tabbed_content_tab_activated(self, event: TabbedContent.TabActivated) -> None:
+        """Keyboard users land in the tab's pane, where its key bindings apply (and
+        where ``q`` still quits); Tab moves on into the form."""
+        self.call_after_refresh(self._focus_pane, event.pane.id)
+
+    def _focus_pane(self, tab_id: str) -> None:
+        self.query_one(f"#{tab_id}-pane").focus()
+
     def on_mount(self) -> None:
+        self._focus_pane("markers")
         self.log_action(f"workbench {__version__} in {self.start_dir}  (F1-F4 tabs, F5 log, q quit)")
 
     # ---- actions ---------------------------------------------------------------

@@ -15,18 +15,22 @@ from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.validation import Integer, Number
-from textual.widgets import Button, DataTable, Input, Label, Select
+from textual.widgets import Button, DataTable, Input, Label, ProgressBar, Select
 
 from workbench.caltag.codes import SUPPORTED_BITS
-from workbench.caltag.layout import LAYOUT_KINDS, create_layout, save_layout
+from workbench.caltag.layout import LAYOUT_KINDS, create_layout
 from workbench.errors import UserError
-from workbench.tui.widgets import Field, MarkerPreview, NotAvailable, core_function, text_value
+from workbench.tui import adapters
+from workbench.tui.widgets import Field, MarkerPreview, NotAvailable, text_value
 
 # (id, label, default, validator): the form of `workbench marker create` and `marker fit`.
 FIT_FIELDS = (
     ("manipulator-width-mm", "Manipulator mm", "300", Number(minimum=1)),
     ("margin-mm", "Margin mm", "20", Number(minimum=0)),
 )
+FIT_COLUMNS = (("rows", "rows"), ("cols", "cols"), ("square_mm", "square mm"), ("dot_mm", "dot mm"),
+               ("pattern_width_mm", "width mm"), ("n_points", "points"), ("px_per_dot", "px/dot"),
+               ("max_decode_depth_m", "max m"))
 GRID_FIELDS = (
     ("rows", "Rows", "4", Integer(minimum=1)),
     ("cols", "Cols", "4", Integer(minimum=1)),
@@ -78,7 +82,12 @@ class MarkersPane(VerticalScroll):
     def compose(self) -> ComposeResult:
         with Horizontal(classes="columns"):
             with Vertical(classes="form"):
-                for fid, label, default, validator in FIT_FIELDS + GRID_FIELDS:
+                for fid, label, default, validator in FIT_FIELDS:
+                    yield Field(label, Input(default, id=fid, validators=[validator]))
+                yield Field("Fit camera", Input("", id="fit-camera", placeholder="optional CAM.yaml"))
+                yield Field("Max depth m", Input("", id="fit-depth", placeholder="with a camera",
+                                                 validators=[Number(minimum=0.1)], valid_empty=True))
+                for fid, label, default, validator in GRID_FIELDS:
                     yield Field(label, Input(default, id=fid, validators=[validator]))
                 yield Field("Layout", Select([(k, k) for k in LAYOUT_KINDS], value="checker",
                                              allow_blank=False, id="kind"))
@@ -89,12 +98,13 @@ class MarkersPane(VerticalScroll):
                     yield Field(label, Input(default, id=fid, validators=[validator]))
                 yield Field("Output prefix", Input(str(self.start_dir / "markers" / "marker"), id="out"))
                 yield Label("", id="marker-status")
+                yield ProgressBar(id="marker-progress", show_eta=False)
                 with Horizontal(classes="buttons"):
                     yield Button("Fit ^F", compact=True, id="fit")
                     yield Button("Generate ^G", compact=True, id="generate", variant="primary")
             with Vertical(classes="side"):
                 yield MarkerPreview(id="preview")
-                yield Label("Fit candidates (Enter on a row fills the form)", classes="caption")
+                yield Label("Fit candidates (Enter on a row fills the form)", id="fit-reason", classes="caption")
                 yield DataTable(id="fit-table", cursor_type="row", zebra_stripes=True)
 
     def on_mount(self) -> None:
@@ -119,7 +129,8 @@ class MarkersPane(VerticalScroll):
         status = self.query_one("#marker-status", Label)
         try:
             self.marker_layout = self.layout_from_form()
-        except UserError as exc:
+            self.page_mm = adapters.parse_page(self.value("page"))
+        except (UserError, NotAvailable) as exc:
             self.marker_layout = None
             self.status_message = str(exc)
             status.update(self.status_message)
@@ -128,83 +139,81 @@ class MarkersPane(VerticalScroll):
             return
         lay = self.marker_layout
         self.status_message = (f"{lay.rows}x{lay.cols} {lay.kind}, {lay.width_mm:.1f} x {lay.height_mm:.1f} mm, "
-                      f"dot {lay.dot_mm:.2f} mm, IDs {int(lay.ids.min())}-{int(lay.ids.max())}")
+                      f"dot {lay.dot_mm:.2f} mm, IDs {int(lay.ids.min())}-{int(lay.ids.max())}, "
+                               f"page {self.page_mm[0]:g} x {self.page_mm[1]:g} mm")
         status.update(self.status_message)
         status.set_class(False, "error")
         self.query_one("#generate", Button).disabled = False
         self.query_one("#preview", MarkerPreview).show_layout(lay)
 
-    @on(Input.Changed)
-    @on(Select.Changed)
+    @on(Input.Changed, "#rows, #cols, #square-mm, #crc-bits, #min-hamming, #offset, #page")
+    @on(Select.Changed, "#kind, #bits")
     def _form_changed(self, event) -> None:
-        if getattr(event, "input", None) is not None and event.input.id in ("out", "page"):
-            return
-        if getattr(event, "input", None) is not None and event.input.id in ("manipulator-width-mm", "margin-mm"):
-            return
         self.refresh_layout()
 
     # ---- fit -------------------------------------------------------------------
     @on(Button.Pressed, "#fit")
     def action_fit(self) -> None:
         try:
-            fit = core_function("workbench.printing", "fit_candidates")
             width = _number(self.value("manipulator-width-mm"), "manipulator-width-mm")
             margin = _number(self.value("margin-mm"), "margin-mm")
-            result = fit(width, margin_mm=margin)
+            depth = _number(self.value("fit-depth"), "max-depth-m") if self.value("fit-depth") else None
+            result = adapters.fit_marker(width, margin, self.value("fit-camera") or None, depth,
+                                         self.query_one("#kind", Select).value)
         except (UserError, NotAvailable) as exc:
             self.app.show_error(exc, "marker fit")
             return
         self.show_candidates(result)
-        self.app.log_action(f"marker fit: {len(self.candidates)} candidates for a {width:g} mm "
-                            f"manipulator with {margin:g} mm margin")
+        self.app.log_action(f"marker fit: {len(self.candidates)} candidates for a {width:g} mm manipulator "
+                            f"with {margin:g} mm margin; recommended {result.recommended.rows}x"
+                            f"{result.recommended.cols} of {result.recommended.square_mm:g} mm: {result.reason}")
 
     def show_candidates(self, result) -> None:
-        items = getattr(result, "candidates", result)
-        self.candidates = [candidate_dict(c) for c in items]
+        self.candidates = [candidate_dict(c) for c in result.candidates]
         table = self.query_one("#fit-table", DataTable)
         table.clear(columns=True)
-        if not self.candidates:
-            return
-        keys = list(self.candidates[0])
-        table.add_columns(*keys)
+        table.add_columns("", *(label for _, label in FIT_COLUMNS))
+        best = candidate_dict(result.recommended)
         for cand in self.candidates:
-            table.add_row(*(_cell(cand.get(k)) for k in keys))
+            table.add_row("*" if cand == best else "", *(_cell(cand.get(k)) for k, _ in FIT_COLUMNS))
+        self.query_one("#fit-reason", Label).update(f"* recommended: {result.reason} (Enter fills the form)")
 
     @on(DataTable.RowSelected, "#fit-table")
     def _use_candidate(self, event: DataTable.RowSelected) -> None:
         cand = self.candidates[event.cursor_row]
         for key, fid in (("rows", "rows"), ("cols", "cols"), ("square_mm", "square-mm")):
-            if key in cand:
-                self.query_one(f"#{fid}", Input).value = _cell(cand[key])
-        self.app.log_action(f"marker fit: using {cand.get('rows')}x{cand.get('cols')} "
-                            f"of {cand.get('square_mm')} mm squares")
+            self.query_one(f"#{fid}", Input).value = _cell(cand[key])
+        self.app.log_action(f"marker fit: using {cand['rows']}x{cand['cols']} of {cand['square_mm']:g} mm squares")
 
     # ---- generate --------------------------------------------------------------
-    def output_paths(self) -> tuple[Path, Path]:
+    def prefix(self) -> Path:
         prefix = Path(self.value("out")).expanduser()
-        if not prefix.is_absolute():
-            prefix = self.start_dir / prefix
-        return prefix.with_name(prefix.name + ".pdf"), prefix.with_name(prefix.name + ".json")
+        return prefix if prefix.is_absolute() else self.start_dir / prefix
 
     @on(Button.Pressed, "#generate")
     def action_generate(self) -> None:
         self.refresh_layout()
-        if self.marker_layout is None:
-            self.app.show_error(UserError(self.status_message),
-                                "marker create")
-            return
-        pdf, js = self.output_paths()
-        layout, page = self.marker_layout, self.value("page")
-        self.app.confirm_overwrite([pdf, js], lambda force: self._generate(layout, page, pdf, js, force))
-
-    @work(thread=True, exclusive=True, group="marker")
-    def _generate(self, layout, page: str, pdf: Path, js: Path, force: bool) -> None:
         try:
-            write_pdf = core_function("workbench.printing", "write_marker_pdf")
-            pdf_out = write_pdf(layout, pdf, page=page, force=force)
-            js_out = save_layout(layout, js, force=force)
+            if self.marker_layout is None:
+                raise UserError(self.status_message)
+            paths = adapters.marker_paths(self.prefix())
         except (UserError, NotAvailable) as exc:
             self.app.show_error(exc, "marker create")
             return
-        self.app.log_action(f"marker create: wrote {pdf_out or pdf} and {js_out}")
+        layout, page, prefix = self.marker_layout, self.value("page"), self.prefix()
+        self.app.confirm_overwrite(paths, lambda force: self._generate(layout, page, prefix, force))
+
+    def _progress(self, done: int, total: int) -> None:
+        self.app.call_from_thread(self.query_one("#marker-progress", ProgressBar).update,
+                                  total=total, progress=done)
+
+    @work(thread=True, exclusive=True, group="marker")
+    def _generate(self, layout, page: str, prefix: Path, force: bool) -> None:
+        try:
+            pdf, js, plan = adapters.write_marker(layout, prefix, page, force=force, progress=self._progress)
+        except (UserError, NotAvailable) as exc:
+            self.app.show_error(exc, "marker create")
+            return
+        self.app.log_action(f"marker create: wrote {pdf} ({plan.n_pages} page{'s' * (plan.n_pages > 1)}) "
+                            f"and {js}")
         self.app.call_from_thread(self.app.notify, f"wrote {pdf} and {js}", title="marker create")
