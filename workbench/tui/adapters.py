@@ -45,20 +45,49 @@ def parse_target(spec: str):
 
 
 def calibrate(images: list[str], spec: str, options: dict, progress=None, cancel=None):
-    """Detection + Zhang calibration + diagnostics, as ``workbench calibrate``."""
-    raise NotAvailable("workbench.calibration.calibrate_images is not available yet")
+    """Detection (both cores) + Zhang + diagnostics, as ``workbench calibrate``;
+    ``options``: the CalibrationOptions flags, ``guess`` a camera file or None."""
+    from workbench.camera import load_camera
+    calib = core_function("workbench.calibration", "calibrate_images")
+    opts = core_function("workbench.calibration", "CalibrationOptions")
+    guess = options.get("guess")
+    chosen = {k: v for k, v in options.items() if k != "guess"}
+    return calib(images, spec, opts(**chosen, guess=load_camera(guess) if guess else None),
+                 progress=progress, cancel=cancel)
 
 
 def calibration_view(result) -> dict:
-    raise NotAvailable("workbench.calibration is not available yet")
+    """What the Calibration tab shows of a ``CalibrationResult``."""
+    s = result.summary()
+    cv = s["cross_validation_px"]
+    cam = result.camera
+    lines = [f"RMS {s['rms_px']:.4f} px from {s['views_used']} views ({cam.width}x{cam.height} px); "
+             f"coverage {s['coverage']:.0%}; projection uncertainty max {result.uncertainty['max_px']:.3f} px",
+             "cross-validation: " + (f"max {cv['max']:.3f} px, RMS {cv['rms']:.3f} px" if cv["max"] is not None
+                                     else "too few views to split")]
+    if result.dropped:
+        lines.append("dropped: " + ", ".join(f"{Path(n).name} ({e:.3f} px)" for n, e in result.dropped))
+    if result.missing:
+        lines.append("target not found: " + ", ".join(Path(n).name for n in result.missing))
+    params = [(name, value, result.std.get(name)) for name, value in cam.params().items()]
+    dropped = {n: e for n, e in result.dropped}
+    views = [(Path(v.name).name, float(e), len(v.image_px), "used")
+             for v, e in zip(result.views, result.fit.per_view_rms_px)]
+    views += [(Path(n).name, e, "", "dropped") for n, e in dropped.items()]
+    views += [(Path(n).name, "", "", "no target") for n in result.missing]
+    advice = "\n".join(f"- {line}" for line in result.recommendations) or "- no figure is poor"
+    return {"summary": "\n".join(lines), "params": params, "views": views,
+            "advice": "Recommendations:\n" + advice,
+            "log": f"RMS {s['rms_px']:.4f} px from {s['views_used']} views, {len(result.dropped)} dropped"}
 
 
 def save_calibration(result, path: Path, force: bool) -> Path:
-    raise NotAvailable("workbench.calibration is not available yet")
+    from workbench.camera import save_camera
+    return save_camera(result.camera, path, force=force)
 
 
 def write_calibration_report(result, path: Path, force: bool) -> Path:
-    raise NotAvailable("workbench.reports.calibration is not available yet")
+    return core_function("workbench.reports.calibration", "build_calibration_report")(result, path, force=force)
 
 
 # ---- sessions ------------------------------------------------------------------------

@@ -34,13 +34,15 @@ def image_files(folder: Path, pattern: str) -> list[str]:
 class CalibrationPane(VerticalScroll):
     """Calibrate a camera from a folder of target images."""
 
-    BINDINGS = [Binding("ctrl+r", "run", "Run"), Binding("ctrl+s", "save", "Save camera"),
+    BINDINGS = [Binding("ctrl+r", "run", "Run"), Binding("ctrl+x", "cancel", "Cancel"),
+                Binding("ctrl+s", "save", "Save camera"),
                 Binding("ctrl+w", "report", "Write report")]
 
     def __init__(self, start_dir: Path, **kwargs):
         super().__init__(**kwargs)
         self.start_dir = start_dir
         self.result = None
+        self.cancel_event = threading.Event()
 
     def compose(self) -> ComposeResult:
         with Horizontal(classes="columns"):
@@ -55,6 +57,7 @@ class CalibrationPane(VerticalScroll):
                 yield Label("", id="calib-status")
                 with Horizontal(classes="buttons"):
                     yield Button("Run ^R", compact=True, id="calib-run", variant="primary")
+                    yield Button("Cancel ^X", compact=True, id="calib-cancel", disabled=True)
             yield DirectoryTree(str(self.start_dir), id="calib-tree", classes="side tree")
         yield ProgressBar(id="calib-progress", show_eta=False)
         yield Static("", id="calib-summary")
@@ -113,32 +116,37 @@ class CalibrationPane(VerticalScroll):
         except UserError as exc:
             self.app.show_error(exc, "calibrate")
             return
-        self.query_one("#calib-run", Button).disabled = True
+        self._busy(True)
+        self.cancel_event = threading.Event()
         self.app.log_action(f"calibrate: {len(images)} images from {self.value('calib-folder')}, target {spec}")
-        self._run(images, spec, self.options())
+        self._run(images, spec, self.options(), self.cancel_event)
+
+    @on(Button.Pressed, "#calib-cancel")
+    def action_cancel(self) -> None:
+        self.cancel_event.set()
 
     def _progress(self, done: int, total: int) -> None:
         self.app.call_from_thread(self.query_one("#calib-progress", ProgressBar).update,
                                   total=total, progress=done)
 
     @work(thread=True, exclusive=True, group="calibrate")
-    def _run(self, images: list[str], spec: str, options: dict) -> None:
+    def _run(self, images: list[str], spec: str, options: dict, cancel: threading.Event) -> None:
         try:
-            result = adapters.calibrate(images, spec, options, progress=self._progress,
-                                        cancel=threading.Event())
+            result = adapters.calibrate(images, spec, options, progress=self._progress, cancel=cancel)
         except (UserError, NotAvailable) as exc:
             self.app.show_error(exc, "calibrate")
-            self.app.call_from_thread(self._enable_run)
+            self.app.call_from_thread(self._busy, False)
             return
         self.app.call_from_thread(self.show_result, result)
 
-    def _enable_run(self) -> None:
-        self.query_one("#calib-run", Button).disabled = False
+    def _busy(self, busy: bool) -> None:
+        self.query_one("#calib-run", Button).disabled = busy
+        self.query_one("#calib-cancel", Button).disabled = not busy
 
     def show_result(self, result) -> None:
         """Present a calibration result (see :func:`adapters.calibration_view`)."""
         self.result = result
-        self._enable_run()
+        self._busy(False)
         view = adapters.calibration_view(result)
         self.query_one("#calib-summary", Static).update(view["summary"])
         self.query_one("#calib-params", SortableTable).fill(["param", "value", "± σ"], view["params"])
