@@ -491,17 +491,21 @@ def _cell_keys(layout: Layout, bx: np.ndarray, by: np.ndarray) -> list[np.ndarra
     the pattern is constant on each intersection of cells (all are convex).
 
     Checker: square edges and code dots lie on the dot grid (half-dot grid
-    when the code is offset by half a dot, e.g. 9-bit codes). Rotated: the
-    half-dot grid along x, y and both diagonals (octagon edges and cut tips,
-    code dots, bow-tie legs) plus the bow-ties' hypotenuses."""
+    when the code is offset by half a dot, e.g. 9-bit codes). Rotated (in dot
+    units): cell edges, bow-tie legs and the bow-ties' nearest-point switch on
+    multiples of 4; the octagons' cut tips at 8k +- 0.5; octagon edges and code
+    dots on the dot (or half-dot) grid of both diagonals; the bow-ties'
+    hypotenuses at x + y = 8k +- leg."""
     lo = (UNITS_PER_SQUARE - layout.spec.side) / 2
+    k = 1.0 if lo == int(lo) else 2.0
     ux, uy = bx / layout.dot_mm, by / layout.dot_mm
     if layout.kind == "checker":
-        k = 1.0 if lo == int(lo) else 2.0
         return [np.floor(k * ux), np.floor(k * uy)]
-    d = ux + uy
-    return [np.floor(2 * ux), np.floor(2 * uy), np.floor(2 * d), np.floor(2 * (uy - ux)),
-            np.floor((d - BOWTIE_LEG_UNITS) / UNITS_PER_SQUARE), np.floor((d + BOWTIE_LEG_UNITS) / UNITS_PER_SQUARE)]
+    d, e = ux + uy, uy - ux
+    eighth = lambda v: np.floor(v / UNITS_PER_SQUARE)  # noqa: E731
+    return [np.floor(ux / 4), np.floor(uy / 4), eighth(ux - 0.5), eighth(ux + 0.5), eighth(uy - 0.5),
+            eighth(uy + 0.5), np.floor(k * d), np.floor(k * e), eighth(d - BOWTIE_LEG_UNITS),
+            eighth(d + BOWTIE_LEG_UNITS)]
 
 
 def _may_hold_edge(layout, sheet, board_occ, bx, by, front) -> np.ndarray:
