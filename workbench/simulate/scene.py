@@ -647,6 +647,22 @@ def render_at(layout: Layout, depth_mm: float, *, roll_deg: float = 0.0, pitch_d
     return render_scene(layout, camera, R, t, options, seed)
 
 
+def clutter_image(rng: np.random.Generator, width: int, height: int, distractors: bool = False) -> np.ndarray:
+    """The clutter background ``(height, width)`` float32 in [0, 1] (as in :func:`render_scene`)."""
+    return _clutter(rng, width, height, distractors)
+
+
+def lighting_field(rng: np.random.Generator, width: int, height: int, amplitude: float) -> np.ndarray:
+    """The multiplicative lighting field ``(height, width)``, within ``1 +- amplitude``."""
+    return _lighting_field(rng, width, height, amplitude)
+
+
+def apply_sensor(radiance: np.ndarray, rng: np.random.Generator, options: SceneOptions) -> np.ndarray:
+    """Blur, noise, quantisation and JPEG of ``options`` applied to a float32 radiance
+    image in [0, 1]; returns uint8 (or uint16). For renderers of other targets."""
+    return _sensor(np.asarray(radiance, dtype=np.float32), rng, options)
+
+
 # ---- truth files -----------------------------------------------------------------
 def camera_summary(camera: CameraModel) -> dict:
     """The camera's size, intrinsics (px) and distortion, for truth files."""
