@@ -675,7 +675,7 @@ def truth_dict(render: Render, layout: Layout) -> dict:
     grid centre), camera summary, options and every saddle point (row, col, x, y px,
     visible). Pixel positions are OpenCV's; angles follow workbench.pose.angles."""
     from workbench.pose.angles import CONVENTION, euler_from_rotation
-    roll, pitch, yaw = euler_from_rotation(render.R)
+    roll, pitch, yaw = (a + 0.0 for a in euler_from_rotation(render.R))  # no "-0.0"
     centre = np.array([*layout.centre_mm(), 0.0])
     opts = render.options
     coord = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731  (null behind the camera)
@@ -700,6 +700,20 @@ def truth_dict(render: Render, layout: Layout) -> dict:
     }
 
 
+def _truth_json(truth: dict) -> str:
+    """JSON with one line per top-level key and per point (readable, diff-friendly)."""
+    import json
+    dump = lambda v: json.dumps(v, allow_nan=False)  # noqa: E731
+    lines = []
+    for key, value in truth.items():
+        if key == "points":
+            body = ",\n".join("  " + dump(p) for p in value)
+            lines.append(f' {dump(key)}: [\n{body}\n ]')
+        else:
+            lines.append(f" {dump(key)}: {dump(value)}")
+    return "{\n" + ",\n".join(lines) + "\n}\n"
+
+
 def write_render(render: Render, layout: Layout, image_path, force: bool = False, extra: dict | None = None):
     """Write the image (format from the suffix; PNG keeps it lossless) and its
     truth as ``<image>.json`` beside it, both atomically; returns both paths."""
@@ -717,5 +731,5 @@ def write_render(render: Render, layout: Layout, image_path, force: bool = False
         if not cv2.imwrite(str(tmp), render.image):
             raise UserError(f"{image_path}: OpenCV cannot write this image type; use .png or .tif")
     truth = {"image": image_path.name, **truth_dict(render, layout), **(extra or {})}
-    write_text_atomic(json_path, json.dumps(truth, indent=1, allow_nan=False) + "\n", force)
+    write_text_atomic(json_path, _truth_json(truth), force)
     return image_path, json_path
