@@ -8,7 +8,9 @@ Model (every step in this order; see docs/simulation.md):
    the board plane ``X_cam = R X_board + t`` and the printed pattern is read
    there with :func:`workbench.caltag.raster.pattern_intensity`. Sample
    ``k`` of pixel ``j`` sits at ``j - 0.5 + (k + 0.5) / n`` (OpenCV pixels:
-   (0, 0) is the centre of the top-left pixel).
+   (0, 0) is the centre of the top-left pixel). Pixels that provably hold no
+   edge are read once (exact adaptive super-sampling, see
+   :func:`_render_marker`).
 2. Radiance. Ink and paper map to ``paper_black`` / ``paper_white``; outside
    the printed sheet the background (plain grey or clutter) shows; occluders
    paint their ``colour`` on top; a smooth multiplicative lighting field
