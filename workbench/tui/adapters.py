@@ -101,38 +101,126 @@ def live_cells(row: dict) -> list:
             row.get("yaw_deg"), row.get("rms_px")]
 
 
+VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".mjpg", ".m4v")
+
+
 def list_sessions(folder: Path) -> list[dict]:
-    raise NotAvailable("workbench.sessions listing is not available yet")
+    """The session folders (with ``session.toml``) directly inside ``folder``:
+    name, frame count, frames in ``results.csv`` and a status (or the load error)."""
+    from workbench.sessions.config import SESSION_FILE
+    from workbench.sessions.results import read_results_csv
+    from workbench.sessions.session import load_session
+    from workbench.errors import UserError
+    if not folder.is_dir():
+        raise UserError(f"{folder}: no such folder; enter the folder that holds your sessions")
+    rows = []
+    for sub in sorted(p for p in folder.iterdir() if (p / SESSION_FILE).is_file()):
+        row = {"path": str(sub), "name": sub.name, "frames": "", "done": "", "status": ""}
+        try:
+            session = load_session(sub, check_size=False)
+            row["name"], row["frames"] = session.config.name or sub.name, len(session.frames)
+            if (sub / "results.csv").is_file():
+                row["done"] = len(read_results_csv(sub / "results.csv"))
+                row["status"] = "done" if row["done"] >= row["frames"] else "partial: run resumes"
+            else:
+                row["status"] = "not run"
+        except UserError as exc:
+            row["status"] = str(exc)
+        rows.append(row)
+    return rows
 
 
-def create_session(folder: Path, camera: str, marker: str, frames: str, truth: str | None):
-    raise NotAvailable("workbench session new is not available yet")
+def create_session(folder: Path, camera: str, marker: str, frames: str, truth: str | None) -> Path:
+    """``workbench session new``; ``frames`` is an image glob or a video file (relative to the
+    folder); a ground-truth CSV is copied in as ``ground_truth.csv`` (checked when the session runs)."""
+    from workbench.errors import UserError
+    from workbench.fileio import write_bytes_atomic
+    from workbench.sessions.session import new_session
+    if not camera or not marker:
+        raise UserError("a new session needs --camera CAM.yaml and --marker LAYOUT")
+    video = frames if Path(frames).suffix.lower() in VIDEO_SUFFIXES else ""
+    truth_bytes = None
+    if truth:
+        try:
+            truth_bytes = Path(truth).read_bytes()
+        except OSError:
+            raise UserError(f"{truth}: cannot read the ground-truth file; give a CSV (see docs/sessions.md)")
+    path = new_session(folder, camera, marker, images="" if video else frames, video=video)
+    if truth_bytes is not None:
+        write_bytes_atomic(folder / "ground_truth.csv", truth_bytes, force=False)
+    return path
 
 
 def simulation_presets() -> list[str]:
-    raise NotAvailable("workbench.simulate.session presets are not available yet")
+    """Names accepted by ``workbench simulate session --preset``."""
+    core_function("workbench.simulate.presets", "preset")
+    from workbench.simulate import presets
+    return list(getattr(presets, "PRESET_NAMES", ("smoke", "paper-2021")))
 
 
 def simulate_session(preset: str, out: Path, frames_per_config: int, seed: int, force: bool, progress=None):
-    raise NotAvailable("workbench.simulate.session is not available yet")
+    spec = core_function("workbench.simulate.presets", "preset")(preset)
+    return core_function("workbench.simulate.session", "simulate_session")(
+        spec, out, frames_per_config=frames_per_config, seed=seed, force=force, progress=progress)
 
 
 def run_session(folder: Path, force: bool, progress, cancel, on_row):
-    raise NotAvailable("workbench.sessions.run_session is not available yet")
+    """``workbench run SESSION``: resumable, cancellable; returns the RunResult."""
+    return core_function("workbench.sessions.run", "run_session")(
+        folder, force=force, progress=progress, cancel=cancel, on_row=on_row)
 
 
 def run_message(folder: Path, outcome, cancelled: bool) -> str:
-    return f"{folder}: {'cancelled' if cancelled else 'done'}"
+    s = outcome.summary
+    head = (f"cancelled: {outcome.n_done}/{outcome.n_frames} frames kept in {outcome.results_path}; "
+            "Run again to resume" if outcome.cancelled else
+            f"{outcome.results_path}: {outcome.n_done}/{outcome.n_frames} frames ({outcome.n_new} new)")
+    tail = f", {s.get('n_ok', '?')} with a pose"
+    e = s.get("errors", {}).get("depth_mm", {})
+    if e.get("n"):
+        tail += f"; depth error mean {e['mean']:.2f} mm, max {e['max']:.2f} mm"
+    return head + tail
 
 
 # ---- reports -------------------------------------------------------------------------
 def default_report_path(session: Path) -> Path:
-    return session / "report.pdf"
+    """Where ``workbench report SESSION`` writes by default."""
+    return core_function("workbench.reports.acceptance", "default_report_path")(session)
+
+
+def report_outputs(pdf: Path) -> list[Path]:
+    """Every file a report writes (PDF, summary.json, configurations.csv, figures)."""
+    files = core_function("workbench.reports.acceptance", "output_paths")(pdf)
+    return [files.pdf, files.summary_json, files.configurations_csv, *files.figures.values()]
 
 
 def build_report(session: Path, out: Path, thresholds_file, thresholds: dict, force: bool, progress=None):
-    raise NotAvailable("workbench.reports.acceptance is not available yet")
+    """``workbench report SESSION --out PDF [--thresholds FILE]`` plus the form's thresholds
+    (applied after the file): ``(Analysis, ReportFiles)``."""
+    return core_function("workbench.reports.acceptance", "write_session_report")(
+        session, out, thresholds_file, force=force, progress=progress, overrides=thresholds or None)
+
+
+def _fmt(value, digits=2) -> str:
+    return "-" if value is None or value != value else f"{value:.{digits}f}"
 
 
 def report_view(outcome) -> dict:
-    raise NotAvailable("workbench.reports.acceptance is not available yet")
+    """What the Reports tab shows: headline figures and the acceptance table."""
+    analysis, files = outcome
+    s = analysis.summary()
+    err = s["errors_in_range"]
+    lines = [f"{s['overall']}  -  {s['detected']}/{s['frames']} frames with a pose "
+             f"({s['detection_rate']:.0%}), {s['configurations']} configurations"]
+    for m in s["max_detectable_depth"]:
+        depth = "none" if m["depth_mm"] != m["depth_mm"] else f"{m['depth_mm'] / 1000:.2f} m"
+        lines.append(f"max detectable depth at pitch {m['pitch_group_deg']:g}°: {depth}"
+                     + (" (beyond the deepest tested)" if m["beyond_tested"] else f" - {m['reason']}"))
+    p, d = err["pitch_deg"], err["depth_mm"]
+    lines.append(f"in range: pitch error mean {_fmt(p['mean'])}° max {_fmt(p['max'])}°; "
+                 f"depth error mean {_fmt(d['mean'])} mm max {_fmt(d['max'])} mm")
+    rows = [(c.name, _fmt(c.measured, 3), f"{c.comparison} {c.threshold:g} {c.unit}", _fmt(c.margin, 3),
+             "PASS" if c.passed else "FAIL") for c in analysis.criteria]
+    also = [str(files.summary_json), str(files.configurations_csv)]
+    return {"headline": "\n".join(lines), "columns": ["criterion", "measured", "threshold", "margin", "result"],
+            "rows": rows, "pdf": str(files.pdf), "overall": s["overall"], "also": also}

@@ -42,7 +42,7 @@ class ReportsPane(VerticalScroll):
         with Horizontal(classes="columns"):
             with Vertical(classes="form"):
                 yield Field("Session", Input("", id="report-session", placeholder="sessions/yard-1"))
-                yield Field("Report PDF", Input("", id="report-out", placeholder="default: SESSION/report.pdf"))
+                yield Field("Report PDF", Input("", id="report-out", placeholder="default: SESSION/report/acceptance.pdf"))
                 yield Field("Threshold file", Input("", id="report-thresholds", placeholder="optional .toml/.json"))
             with Vertical(classes="form"):
                 for key, label, placeholder in THRESHOLD_FIELDS:
@@ -91,7 +91,7 @@ class ReportsPane(VerticalScroll):
         except (UserError, NotAvailable) as exc:
             self.app.show_error(exc, "report")
             return
-        self.app.confirm_overwrite([out], lambda force: self._build(session, out, thresholds_file,
+        self.app.confirm_overwrite(adapters.report_outputs(out), lambda force: self._build(session, out, thresholds_file,
                                                                      thresholds, force))
 
     def _progress(self, done: int, total: int) -> None:
