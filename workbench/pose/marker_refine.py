@@ -55,14 +55,17 @@ _MAX_STEP_PX = 20.0   # a larger pose step means divergence
 _STALL_PX = 0.01      # no descent after steps smaller than this: converged
 _POOR_FIT = 0.15      # rms residual above this fraction of the contrast: not a fit
 _MAX_WINDOW = 64
+_START_SLACK_PX = 10.0  # candidates reach this much further than the bands at the start pose
 
 
 @dataclass(frozen=True)
 class RefineOptions:
     """Settings of :func:`refine_pose_to_image` (px are image pixels)."""
 
-    schedule_px: tuple[float, ...] = (2.0, 0.8, 0.0)  # extra blur of image and model per stage
-    iterations: tuple[int, ...] = (3, 3, 10)           # max Gauss-Newton iterations per stage
+    # Extra blur of image and model per stage, and max Gauss-Newton iterations per stage; the
+    # last stage re-selects the samples at the converged pose, so they do not depend on the start.
+    schedule_px: tuple[float, ...] = (2.0, 0.8, 0.0, 0.0)
+    iterations: tuple[int, ...] = (3, 3, 8, 4)
     blur_px: float = 0.6           # start value of the optical blur sigma (pixel area is modelled)
     fix_blur: bool = False         # keep blur_px instead of estimating it
     photometric: str = "affine"    # "affine" (a, b vary linearly across the marker) or "constant"
@@ -278,13 +281,19 @@ def _extent_corners(layout: Layout, grow_mm: float = 0.0) -> np.ndarray:
     return np.array([[x0 - g, y0 - g, 0], [x1 + g, y0 - g, 0], [x1 + g, y1 + g, 0], [x0 - g, y1 + g, 0]])
 
 
+def _inside_extent(layout: Layout, X: np.ndarray, grow_mm) -> np.ndarray:
+    ex0, ey0, ex1, ey1 = layout.extent_mm()
+    return ((X[:, 0] > ex0 - grow_mm) & (X[:, 0] < ex1 + grow_mm)
+            & (X[:, 1] > ey0 - grow_mm) & (X[:, 1] < ey1 + grow_mm))
+
+
 def _setup_frame(image, layout: Layout, cells: _Cells, camera: CameraModel, R, t,
                  opts: RefineOptions) -> _Frame | None:
     grey = _as_grey(image, camera)
     centre = np.array([*layout.centre_mm(), 0.0])
     depth = float((R @ centre + t)[2])
     mm_per_px = depth / camera.fx
-    corners = camera.project(_extent_corners(layout, opts.margin_px * mm_per_px), R, t)
+    corners = camera.project(_extent_corners(layout, (opts.margin_px + _START_SLACK_PX) * mm_per_px), R, t)
     pad = int(np.ceil(4 * max(opts.schedule_px + (0.0,)) + 2))
     lo = np.floor(corners.min(axis=0)).astype(int) - pad
     hi = np.ceil(corners.max(axis=0)).astype(int) + pad
@@ -298,11 +307,9 @@ def _setup_frame(image, layout: Layout, cells: _Cells, camera: CameraModel, R, t
     # Undistortion is smooth: project the ROI through the homography of the start pose to
     # keep only pixels near an edge before the (slower) exact undistortion.
     X = _board_points_px(pix, camera, R, t)
-    ex0, ey0, ex1, ey1 = layout.extent_mm()
-    g = opts.margin_px * mm_per_px
-    band_px = opts.band_sigmas * np.hypot(opts.blur_px, max(opts.schedule_px)) + 2.0
-    keep = (X[:, 0] > ex0 - g) & (X[:, 0] < ex1 + g) & (X[:, 1] > ey0 - g) & (X[:, 1] < ey1 + g)
-    keep &= cells.distance_to_edge_mm(X) < band_px * mm_per_px
+    g = (opts.margin_px + _START_SLACK_PX) * mm_per_px
+    band_px = opts.band_sigmas * np.hypot(opts.blur_px, max(opts.schedule_px)) + _START_SLACK_PX
+    keep = _inside_extent(layout, X, g) & (cells.distance_to_edge_mm(X) < band_px * mm_per_px)
     pix = pix[keep]
     rays = np.column_stack([camera.normalize(pix), np.ones(len(pix))])
     if opts.photometric == "affine":
@@ -340,7 +347,15 @@ def _model(frame: _Frame, cells: _Cells, camera: CameraModel, R, t, rvec, extra_
     return P, J_pose, J_blur, (Px, Py, kx, ky)
 
 
-def _select(frame: _Frame, cells, camera, R, t, rvec, extra_px, opts: RefineOptions) -> None:
+def _subset(pix: np.ndarray, idx: np.ndarray, n: int) -> np.ndarray:
+    """``n`` of the candidates ``idx`` by a fixed pseudo-random priority of their pixel, so that
+    nearly the same band gives nearly the same subset whatever the start pose."""
+    x, y = pix[idx, 0], pix[idx, 1]
+    prio = np.modf(np.sin(x * 12.9898 + y * 78.233) * 43758.5453)[0] % 1.0
+    return np.sort(idx[np.argpartition(prio, n)[:n]])
+
+
+def _select(frame: _Frame, layout, cells, camera, R, t, rvec, extra_px, opts: RefineOptions) -> None:
     """Samples of a stage: candidates within ``band_sigmas`` of an edge of the model."""
     s_sel = max(np.hypot(frame.blur_px, extra_px), 0.7)
     limit = opts.max_samples if extra_px <= 0 else opts.coarse_samples
@@ -348,17 +363,17 @@ def _select(frame: _Frame, cells, camera, R, t, rvec, extra_px, opts: RefineOpti
     kx, ky = _board_scale(Xh, Hinv, camera)
     # Cheap pre-selection by the distance to the nearest edge (map resolution + pixel slack).
     reach_px = opts.band_sigmas * s_sel + 1.5
-    pre = np.flatnonzero(cells.distance_to_edge_mm(X) < reach_px * np.maximum(kx, ky)
-                         + cells.dot_mm / _EDGE_RES)
-    rng = np.random.default_rng(0)
+    pre = np.flatnonzero((cells.distance_to_edge_mm(X) < reach_px * np.maximum(kx, ky)
+                          + cells.dot_mm / _EDGE_RES)
+                         & _inside_extent(layout, X, opts.margin_px * np.maximum(kx, ky)))
     if len(pre) > 3 * limit:
-        pre = np.sort(rng.choice(pre, 3 * limit, replace=False))
+        pre = _subset(frame.pix, pre, 3 * limit)
     P, _, _, (Px, Py, kx, ky) = _model(frame, cells, camera, R, t, rvec, extra_px, pre, need_jac=False)
     # A unit step blurred by s has gradient phi(d/s)/s; keep d < band_sigmas * s.
     thr = np.exp(-0.5 * opts.band_sigmas ** 2) / (_SQRT_2PI * s_sel)
     keep = np.flatnonzero(np.hypot(Px * kx, Py * ky) > thr)
     if len(keep) > limit:
-        keep = np.sort(rng.choice(keep, limit, replace=False))
+        keep = np.flatnonzero(np.isin(pre, _subset(frame.pix, pre[keep], limit)))
     frame.sel = pre[keep]
     img = frame.image if extra_px <= 0 else cv2.GaussianBlur(frame.image, (0, 0), extra_px,
                                                              borderType=cv2.BORDER_REPLICATE)
@@ -404,10 +419,10 @@ def _solve(frames, layout, cells, camera, R, t, opts: RefineOptions):
     centre3 = np.array([*layout.centre_mm(), 0.0])
     total_it, converged, move = 0, False, np.inf
     for stage, (extra, n_it) in enumerate(zip(opts.schedule_px, opts.iterations)):
-        fit_blur = stage == len(opts.schedule_px) - 1 and not opts.fix_blur
+        fit_blur = extra <= 0 and not opts.fix_blur
         Rm = cv2.Rodrigues(rvec)[0]
         for f in frames:
-            _select(f, cells, camera, Rm, t, rvec, extra, opts)
+            _select(f, layout, cells, camera, Rm, t, rvec, extra, opts)
         if min(len(f.sel) for f in frames) < _MIN_SAMPLES:
             return None, f"fewer than {_MIN_SAMPLES} edge samples: marker too small or out of view"
         scales = [None] * len(frames)
