@@ -8,7 +8,7 @@ board-frame mm (x = col * square_mm, y = row * square_mm).
 Pipeline (:func:`detect`):
 
 1. grey float image once; 8-bit contrast-stretched copy for binarisation;
-2. at several scales (full, 1/2, 1/4 resolution) a local-mean binarisation in
+2. at several scales (1/2 and full resolution) a local-mean binarisation in
    both polarities gives convex quads (:mod:`workbench.caltag.quads`);
 3. quads sharing corners grow into lattices; their corners are refined to
    sub-pixel saddles (:mod:`workbench.caltag.saddle`);
@@ -58,7 +58,7 @@ class DetectOptions:
     points not seen on a quad.
     """
 
-    scales: tuple[int, ...] = (4, 2, 1)
+    scales: tuple[int, ...] = (2, 1)
     block_px: int = 31
     offset: int = 10
     refiner: str = "quadratic"
@@ -124,7 +124,7 @@ def detect(image: np.ndarray, layout: Layout, options: DetectOptions | None = No
         raise UserError(f"the detector reads checker layouts only (this layout is {layout.kind!r}); "
                         "make one with `workbench marker create --layout checker`")
     grey = to_grey(image)
-    grey8 = to_uint8(grey)
+    grey8 = to_uint8(grey, np.asarray(image))
     placements = _placements(grey, grey8, layout, opts)
     if not placements:
         return Detection()
@@ -140,7 +140,7 @@ def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placem
     found = []
     # at full resolution dark squares alone usually seed the lattices; light
     # ones are searched only when they did not (half the cost on most frames)
-    passes = [(s, True, True) for s in opts.scales if s > 1] + [(1, True, False), (1, False, True)]
+    passes = [p for s in opts.scales for p in ([(s, True, True)] if s > 1 else [(1, True, False), (1, False, True)])]
     for s, dark, light in passes:
         if s == 1 and not dark and found:
             break
@@ -277,10 +277,10 @@ def _grid_points(grey, layout: Layout, placements, opts: DetectOptions) -> Detec
     H, _ = grid.fit_homography(keys, px, 3.0)
     if H is None:
         return Detection()
-    ref = refine_points(grey, px, grid.square_px(H, keys), opts)
-    quality, contrast = grid.quadrant_quality(grey, keys, ref.points_px, [H] * len(keys), _board_dark)
-    keep = ref.ok & (quality >= opts.min_quality)
-    pts = grid.GridPoints(keys[keep], ref.points_px[keep], quality[keep])
+    # placement points are refined saddles already (see _complete_lattice)
+    quality, contrast = grid.quadrant_quality(grey, keys, px, [H] * len(keys), _board_dark)
+    keep = quality >= opts.min_quality
+    pts = grid.GridPoints(keys[keep], px[keep], quality[keep])
     if opts.grow and len(pts.keys) >= 4:
         def allowed(cand, _known):
             return (cand[:, 0] >= 0) & (cand[:, 0] <= layout.cols) & (cand[:, 1] >= 0) & (cand[:, 1] <= layout.rows)
