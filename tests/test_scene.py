@@ -258,3 +258,22 @@ def test_image_bar_and_tiny_board_disc_paint_their_area():
     area_px2 = np.pi * (0.2 * cam.fx / (R @ [*centre_mm, 0] + t)[2]) * (0.2 * cam.fy / (R @ [*centre_mm, 0] + t)[2])
     darker = (ref - hit.image / 65535.0).sum()
     assert darker == pytest.approx(options.paper_white * area_px2, rel=0.05)
+
+
+def test_texture_renderer_matches_the_pattern_renderer():
+    """A CALTag layout rasterised on its dot grid and rendered as a texture gives
+    the same image as the pattern itself (same noise, clutter and lighting)."""
+    from workbench.caltag.raster import rasterize
+    from workbench.simulate.scene import render_texture
+    layout = create_layout(3, 3, 40.0)
+    texture = rasterize(layout, px_per_mm=2 / layout.dot_mm)  # 2 texels per dot, centre-sampled
+    R, t = pose_looking_at_centre(layout.centre_mm(), 1500.0, 10.0, 35.0, -15.0)
+    options = BENCHMARK_OPTIONS.with_(bit_depth=16)
+    a = render_scene(layout, paper_camera(), R, t, options, seed=9)
+    b = render_texture(texture, layout.extent_mm(), paper_camera(), R, t, options, seed=9,
+                       points_mm=layout.points_mm(), margin_mm=layout.square_mm / 2)
+    assert np.abs(a.image.astype(int) - b.image.astype(int)).max() <= 1
+    np.testing.assert_allclose(b.points_px, a.points_px)
+    assert (b.visible == a.visible).all()
+    with pytest.raises(UserError):
+        render_texture(np.zeros((4, 4, 3)), (0, 0, 10, 10), R=R, t=t)

@@ -10,7 +10,7 @@ Model (every step in this order; see docs/simulation.md):
    ``k`` of pixel ``j`` sits at ``j - 0.5 + (k + 0.5) / n`` (OpenCV pixels:
    (0, 0) is the centre of the top-left pixel). Pixels that provably hold no
    edge are read once (exact adaptive super-sampling, see
-   :func:`_render_marker`).
+   :func:`_render_sheet`).
 2. Radiance. Ink and paper map to ``paper_black`` / ``paper_white``; outside
    the printed sheet the background (plain grey or clutter) shows; occluders
    paint their ``colour`` on top; a smooth multiplicative lighting field
@@ -273,10 +273,54 @@ def rays_to_board(R: np.ndarray, t: np.ndarray, xn: np.ndarray, yn: np.ndarray):
 
 
 # ---- scene parts -----------------------------------------------------------------
-def _sheet_extent(layout: Layout, options: SceneOptions) -> tuple[float, float, float, float]:
+@dataclass(frozen=True)
+class PrintedSheet:
+    """What is printed on the board plane: the sheet's box ``(x0, y0, x1, y1)`` mm,
+    its grey ``intensity(x_mm, y_mm)`` (0 ink .. 1 paper) and ``cell_keys(x_mm, y_mm)``:
+    integer cell indices of line families on whose cells the print is constant
+    (for exact adaptive super-sampling)."""
+
+    box_mm: tuple
+    intensity: object
+    cell_keys: object
+
+
+def caltag_sheet(layout: Layout, options: SceneOptions) -> PrintedSheet:
+    """The CALTag pattern with its layout's grey levels, on paper of ``sheet_margin_mm``."""
     margin = layout.square_mm / 2 if options.sheet_margin_mm is None else float(options.sheet_margin_mm)
     x0, y0, x1, y1 = layout.extent_mm()
-    return (x0 - margin, y0 - margin, x1 + margin, y1 + margin)
+    lo, hi = layout.black_level, layout.white_level
+    return PrintedSheet((x0 - margin, y0 - margin, x1 + margin, y1 + margin),
+                        lambda x, y: lo + (hi - lo) * pattern_intensity(layout, x, y),
+                        lambda x, y: _cell_keys(layout, x, y))
+
+
+def texture_sheet(texture, extent_mm, margin_mm: float = 0.0) -> PrintedSheet:
+    """A raster image printed over ``extent_mm = (x0, y0, x1, y1)`` (board mm) with
+    ``margin_mm`` of paper around it. ``texture`` is 2-D grey (uint8 or 0..1 float),
+    row 0 at the top (y = y1), column 0 at the left (x = x0); every texel is a
+    uniform square of ink (nearest lookup: exact for board images such as
+    ``cv2.aruco.CharucoBoard.generateImage``)."""
+    tex = np.asarray(texture)
+    if tex.ndim != 2 or min(tex.shape) < 1:
+        raise UserError("texture: a 2-D grey image is needed (convert colour images to grey first)")
+    tex = tex.astype(float) / 255.0 if tex.dtype == np.uint8 else tex.astype(float)
+    x0, y0, x1, y1 = (float(v) for v in extent_mm)
+    if not (x1 > x0 and y1 > y0):
+        raise UserError(f"texture extent must have x1 > x0 and y1 > y0 (got {extent_mm})")
+    rows, cols = tex.shape
+    sx, sy = cols / (x1 - x0), rows / (y1 - y0)
+
+    def intensity(x, y):
+        j = np.floor((x - x0) * sx).astype(np.intp)
+        i = np.floor((y1 - y) * sy).astype(np.intp)
+        inside = (j >= 0) & (j < cols) & (i >= 0) & (i < rows)
+        return np.where(inside, tex[np.clip(i, 0, rows - 1), np.clip(j, 0, cols - 1)], 1.0)
+
+    def keys(x, y):
+        return [np.floor((x - x0) * sx), np.floor((y1 - y) * sy)]
+    m = float(margin_mm)
+    return PrintedSheet((x0 - m, y0 - m, x1 + m, y1 + m), intensity, keys)
 
 
 def _marker_box(camera: CameraModel, R, t, regions) -> tuple[int, int, int, int] | None:
@@ -423,8 +467,8 @@ _BACKGROUND = -1.0  # label of samples that show the background
 _ADAPTIVE = True  # super-sample only pixels that may hold an edge (tests compare with False)
 
 
-def _render_marker(img: np.ndarray, cover: np.ndarray, layout: Layout, camera: CameraModel, R, t,
-                   options: SceneOptions) -> None:
+def _render_sheet(img: np.ndarray, cover: np.ndarray, printed: PrintedSheet, camera: CameraModel, R, t,
+                  options: SceneOptions) -> None:
     """Composite the printed sheet (and board-frame occluders) into ``img`` in place.
 
     Adaptive super-sampling, exact: the printed pattern is constant inside the
@@ -432,18 +476,18 @@ def _render_marker(img: np.ndarray, cover: np.ndarray, layout: Layout, camera: C
     whose four corners fall in the same cell of every family (and the same
     side of the sheet's and occluders' box edges) sees one colour, read at a
     corner; every other pixel gets n x n samples."""
-    sheet = _sheet_extent(layout, options)
+    sheet = printed.box_mm
     board_occ = [o for o in options.occluders if o.frame == "board"]
     box = _marker_box(camera, R, t, [sheet] + [o.bounds() for o in board_occ])
     if box is None:
         return
     j0, i0, j1, i1 = box
     n = int(options.supersample)
-    scene = lambda xn, yn: _scene_at_rays(layout, R, t, options, sheet, board_occ, xn, yn)  # noqa: E731
+    scene = lambda xn, yn: _scene_at_rays(printed, R, t, options, board_occ, xn, yn)  # noqa: E731
     if _ADAPTIVE and n > 1:
         cxn, cyn = grid_rays(camera, np.arange(j0, j1 + 1) - 0.5, np.arange(i0, i1 + 1) - 0.5)
         label, occ, bx, by, front = scene(cxn, cyn)
-        mixed = _may_hold_edge(layout, sheet, board_occ, bx, by, front)
+        mixed = _may_hold_edge(printed, board_occ, bx, by, front)
         ref = label[:-1, :-1]
         value = np.where(ref == _BACKGROUND, 0.0, ref)
         known = (ref != _BACKGROUND).astype(float)
@@ -510,14 +554,14 @@ def _cell_keys(layout: Layout, bx: np.ndarray, by: np.ndarray) -> list[np.ndarra
             eighth(d + BOWTIE_LEG_UNITS)]
 
 
-def _may_hold_edge(layout, sheet, board_occ, bx, by, front) -> np.ndarray:
+def _may_hold_edge(printed: PrintedSheet, board_occ, bx, by, front) -> np.ndarray:
     """``(h, w)`` mask of pixels (between the ``(h+1, w+1)`` corner samples)
     that may hold an edge of the pattern, the sheet or an occluder."""
     safe_x = np.where(front, bx, 0.0)
     safe_y = np.where(front, by, 0.0)
-    keys = _cell_keys(layout, safe_x, safe_y)
+    keys = printed.cell_keys(safe_x, safe_y)
     # Sides of the sheet's and occluders' boxes (the latter catch an occluder inside one pixel).
-    for x0, y0, x1, y1 in [sheet] + [o.bounds() for o in board_occ]:
+    for x0, y0, x1, y1 in [printed.box_mm] + [o.bounds() for o in board_occ]:
         keys.append((safe_x >= x0).astype(np.int8) + (safe_x >= x1))
         keys.append((safe_y >= y0).astype(np.int8) + (safe_y >= y1))
     keys.append(front)
@@ -531,19 +575,17 @@ def _may_hold_edge(layout, sheet, board_occ, bx, by, front) -> np.ndarray:
     return mixed
 
 
-def _scene_at_rays(layout, R, t, options, sheet, board_occ, xn, yn):
+def _scene_at_rays(printed: PrintedSheet, R, t, options, board_occ, xn, yn):
     """``(label, occluded, bx, by, front)`` along normalised rays: the radiance
     of the sheet or occluder seen there, or ``_BACKGROUND``; whether a board occluder
     covers it; where the ray meets the board (mm) and whether in front of the camera."""
     bx, by, front = rays_to_board(R, t, xn, yn)
+    sheet = printed.box_mm
     on_sheet = front & (bx >= sheet[0]) & (bx < sheet[2]) & (by >= sheet[1]) & (by < sheet[3])
     facing = float(R[:, 2] @ t) < 0  # camera on the printed side of the plane
-    if facing:
-        lo, hi = layout.black_level, layout.white_level
-        printed = lo + (hi - lo) * pattern_intensity(layout, np.where(on_sheet, bx, 0.0), np.where(on_sheet, by, 0.0))
-    else:
-        printed = 1.0  # the blank back of the sheet
-    level = options.paper_black + (options.paper_white - options.paper_black) * printed
+    grey = printed.intensity(np.where(on_sheet, bx, 0.0), np.where(on_sheet, by, 0.0)) if facing \
+        else 1.0  # the blank back of the sheet
+    level = options.paper_black + (options.paper_white - options.paper_black) * grey
     label = np.where(on_sheet, level, _BACKGROUND)
     occluded = np.zeros(on_sheet.shape, dtype=bool)
     for occ in board_occ:
@@ -553,12 +595,11 @@ def _scene_at_rays(layout, R, t, options, sheet, board_occ, xn, yn):
     return label, occluded, bx, by, front
 
 
-def _true_points(layout: Layout, camera: CameraModel, R, t, cover: np.ndarray, options: SceneOptions):
-    """``(points_px, visible, occluded)`` of every saddle point.
+def _true_points(pts3: np.ndarray, camera: CameraModel, R, t, cover: np.ndarray, options: SceneOptions):
+    """``(points_px, visible, occluded)`` of board points ``(N, 3)`` mm.
 
     A point whose projection does not undistort back to its own ray (beyond the
     lens model's fold, far off-axis) has no image position: NaN, not visible."""
-    pts3 = layout.points_3d_mm()
     cam = pts3 @ R.T + t
     z = cam[:, 2]
     px = camera.project(pts3, R, t)
@@ -600,14 +641,11 @@ def _sensor(img: np.ndarray, rng: np.random.Generator, options: SceneOptions) ->
 
 
 # ---- public ----------------------------------------------------------------------
-def render_scene(layout: Layout | None, camera: CameraModel | None = None, R=None, t=None,
-                 options: SceneOptions = SceneOptions(), seed: int = 0) -> Render:
-    """Render ``layout`` under pose ``X_cam = R X_board + t`` (mm) seen by ``camera``
-    (default: :func:`workbench.camera.paper_camera`). Deterministic for a ``seed``.
-    ``layout=None`` renders the scene without a marker (see :func:`render_background`)."""
+def _render(printed: PrintedSheet | None, points_3d: np.ndarray, camera, R, t, options: SceneOptions, seed: int):
+    """The whole pipeline for one printed sheet (or none) and its truth points."""
     camera = camera or paper_camera()
     if R is None or t is None:
-        raise UserError("render_scene needs a pose R, t (see workbench.pose.angles.pose_looking_at_centre)")
+        raise UserError("rendering needs a pose R, t (see workbench.pose.angles.pose_looking_at_centre)")
     R = np.asarray(R, dtype=float).reshape(3, 3)
     t = np.asarray(t, dtype=float).ravel()
     rng = np.random.default_rng(seed)
@@ -617,20 +655,46 @@ def render_scene(layout: Layout | None, camera: CameraModel | None = None, R=Non
     else:
         img = np.full((h, w), options.background, dtype=np.float32)
     cover = np.zeros((h, w), dtype=np.float32)
-    if layout is not None:
-        _render_marker(img, cover, layout, camera, R, t, options)
+    if printed is not None:
+        _render_sheet(img, cover, printed, camera, R, t, options)
     _paint_image_occluders(img, cover, [o for o in options.occluders if o.frame == "image"],
                            int(options.supersample))
     if options.lighting > 0:
         img *= _lighting_field(rng, w, h, options.lighting)
-    if layout is None:
-        points_px, visible, occluded = np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0, bool)
-        rows = cols = np.zeros(0, int)
-    else:
-        points_px, visible, occluded = _true_points(layout, camera, R, t, cover, options)
-        rows, cols = layout.grid_indices()
+    points_px, visible, occluded = _true_points(points_3d, camera, R, t, cover, options)
     image = _sensor(img, rng, options)
-    return Render(image, points_px, rows, cols, visible, R, t, camera, options, occluded)
+    return image, points_px, visible, occluded, camera, R, t
+
+
+def render_scene(layout: Layout | None, camera: CameraModel | None = None, R=None, t=None,
+                 options: SceneOptions = SceneOptions(), seed: int = 0) -> Render:
+    """Render ``layout`` under pose ``X_cam = R X_board + t`` (mm) seen by ``camera``
+    (default: :func:`workbench.camera.paper_camera`). Deterministic for a ``seed``.
+    ``layout=None`` renders the scene without a marker (see :func:`render_background`)."""
+    if layout is None:
+        printed, pts3, rows, cols = None, np.zeros((0, 3)), np.zeros(0, int), np.zeros(0, int)
+    else:
+        printed, pts3 = caltag_sheet(layout, options), layout.points_3d_mm()
+        rows, cols = layout.grid_indices()
+    image, px, visible, occluded, camera, R, t = _render(printed, pts3, camera, R, t, options, seed)
+    return Render(image, px, rows, cols, visible, R, t, camera, options, occluded)
+
+
+def render_texture(texture, extent_mm, camera: CameraModel | None = None, R=None, t=None,
+                   options: SceneOptions = SceneOptions(), seed: int = 0, points_mm=None,
+                   margin_mm: float | None = None) -> Render:
+    """Render any printed raster (another target: ChArUco, AprilTag, a chessboard)
+    through the same pipeline; see :func:`texture_sheet` for ``texture`` and
+    ``extent_mm``. ``points_mm`` (N, 2) board points give ``points_px`` /
+    ``visible`` (``rows`` = their index, ``cols`` = 0). ``margin_mm``: paper
+    around the texture (default ``options.sheet_margin_mm`` or 0)."""
+    margin = margin_mm if margin_mm is not None else (options.sheet_margin_mm or 0.0)
+    pts = np.zeros((0, 2)) if points_mm is None else np.asarray(points_mm, float).reshape(-1, 2)
+    pts3 = np.column_stack([pts, np.zeros(len(pts))])
+    image, px, visible, occluded, camera, R, t = _render(texture_sheet(texture, extent_mm, margin), pts3,
+                                                         camera, R, t, options, seed)
+    return Render(image, px, np.arange(len(pts)), np.zeros(len(pts), int), visible, R, t, camera, options,
+                  occluded)
 
 
 def render_background(camera: CameraModel | None = None, options: SceneOptions = SceneOptions(),
