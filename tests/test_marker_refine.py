@@ -5,6 +5,8 @@ is quantised to 1/4 px, a systematic error that dominates the refinement at rang
 docs/refinement.md).
 """
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 import pytest
@@ -23,6 +25,7 @@ CENTRE = np.array([*LAYOUT.centre_mm(), 0.0])
 OPTIONS = BENCHMARK_OPTIONS.with_(supersample=8)
 
 
+@lru_cache(maxsize=8)
 def _render(depth_mm, seed=0, pitch_deg=0.0):
     R, t = pose_looking_at_centre(LAYOUT.centre_mm(), depth_mm, 0.0, pitch_deg, 0.0)
     return render_scene(LAYOUT, CAMERA, R, t, OPTIONS, seed)
@@ -87,6 +90,15 @@ def test_refinement_from_a_perturbed_pose_beats_corner_only(depth_mm, bound_deg)
     assert abs(_depth_err(R1, t1, render)) < 2.0
     assert 0.45 < info.blur_px[0] < 0.7         # optical sigma 0.6 px (pixel area modelled apart)
     assert info.covariance.shape == (6, 6) and np.all(np.linalg.eigvalsh(info.covariance) > 0)
+
+
+def test_result_does_not_depend_on_the_start():
+    render = _render(3000, seed=3000)
+    poses = [refine_pose_to_image(render.image, LAYOUT, CAMERA, *_perturbed(render.R, render.t, a, f, ax))[:2]
+             for a, f, ax in ((2.0, 0.01, (1, 0.4, 0.1)), (6.0, -0.02, (0.2, 1, 0)), (0.0, 0.0, (1, 0, 0)))]
+    for R, t in poses[1:]:
+        assert rotation_angle_deg(R, poses[0][0]) < 0.01
+        assert np.abs(t - poses[0][1]).max() < 0.05
 
 
 def test_joint_refinement_of_three_frames():
