@@ -277,3 +277,18 @@ def test_texture_renderer_matches_the_pattern_renderer():
     assert (b.visible == a.visible).all()
     with pytest.raises(UserError):
         render_texture(np.zeros((4, 4, 3)), (0, 0, 10, 10), R=R, t=t)
+
+
+def test_cli_with_a_mat_pattern_and_a_camera_file(tmp_path, caltag_ref):
+    from workbench.camera import save_camera
+    cam_path = tmp_path / "cam.yaml"
+    save_camera(small_camera(), cam_path)
+    out = tmp_path / "mat.png"
+    assert main(["simulate", "frame", "--marker", str(caltag_ref / "rotated-6x4.mat"), "--square-mm", "30",
+                 "--camera", str(cam_path), "--depth-mm", "900", "--pitch-deg", "20", "--no-clutter",
+                 "--bit-depth", "16", "--jpeg-quality", "0", "--out", str(out)]) == 0
+    img = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    assert img.shape == (300, 400) and img.dtype == np.uint16
+    truth = json.loads(out.with_suffix(".json").read_text())
+    assert truth["camera"]["fx"] == 900.0 and truth["marker"]["kind"] == "rotated"
+    assert len(truth["points"]) == 35 and all(p["visible"] for p in truth["points"])

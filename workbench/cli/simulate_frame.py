@@ -19,6 +19,7 @@ def register(sub) -> None:
         func=run)
     p.add_argument("--marker", required=True, metavar="LAYOUT", help="layout .json or original .mat pattern")
     p.add_argument("--square-mm", type=float, help="square size for a .mat pattern (mm)")
+    p.add_argument("--scale-unit", choices=("in", "cm"), help="read a .mat pattern's square size from its scale field")
     p.add_argument("--depth-mm", type=float, required=True, help="camera-frame z of the grid centre (mm)")
     p.add_argument("--pitch-deg", type=float, default=0.0, help="tilt about the board's x axis (deg)")
     p.add_argument("--yaw-deg", type=float, default=0.0, help="turn about the board's y axis (deg)")
@@ -50,7 +51,7 @@ def run(args) -> int:
     from workbench.simulate.occlusion import pattern_coverage, random_bar, random_blobs
     from workbench.simulate.scene import SceneOptions, render_at, write_render
 
-    layout = load_marker(args.marker, square_mm=args.square_mm)
+    layout = load_marker(args.marker, square_mm=args.square_mm, scale_unit=args.scale_unit)
     camera = load_camera(args.camera) if args.camera else paper_camera()
     occluders = []
     if args.occlude:
