@@ -21,7 +21,8 @@ pixel ``u`` is
 Unknowns: the pose (rvec [rad], t [mm], OpenCV's parametrisation), ``a, b`` per frame and
 ``sigma`` per frame. Samples are the pixels within a few sigma of an edge of the projected
 pattern. Convergence is coarse to fine: the image and the model are both blurred by an
-extra ``schedule_px`` (default 2, 0.8, 0 px) so the start may be a few px off.
+extra ``schedule_px`` (default 2, 0.8, 0, 0 px; the last stage re-selects the samples at
+the converged pose) so the start may be a few px off and does not change the result.
 
 :func:`refine_poses_jointly` solves one pose common to several frames of a static
 configuration (photometry and blur per frame) through the Schur complement of the
