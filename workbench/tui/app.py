@@ -9,6 +9,7 @@ the log panel with the files it wrote.
 from __future__ import annotations
 
 import threading
+import traceback
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -104,8 +105,10 @@ class WorkbenchApp(App):
             text = str(exc)
         elif isinstance(exc, NotAvailable):
             text = f"not available yet: {exc}"
-        else:
-            text = f"{type(exc).__name__}: {exc}"
+        else:  # a bug: keep the app alive, but show the traceback in the log
+            text = f"{type(exc).__name__}: {exc} (a bug; traceback in the log)"
+            trace = "".join(traceback.format_exception(exc))
+            self._on_ui_thread(self.query_one("#log", RichLog).write, trace)
         self._on_ui_thread(self._notify_error, text, title)
 
     def _notify_error(self, text: str, title: str) -> None:

@@ -133,7 +133,7 @@ class CalibrationPane(VerticalScroll):
     def _run(self, images: list[str], spec: str, options: dict, cancel: threading.Event) -> None:
         try:
             result = adapters.calibrate(images, spec, options, progress=self._progress, cancel=cancel)
-        except (UserError, NotAvailable) as exc:
+        except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "calibrate")
             self.app.call_from_thread(self._busy, False)
             return
@@ -187,7 +187,7 @@ class CalibrationPane(VerticalScroll):
     def _report(self, path: Path, force: bool) -> None:
         try:
             out = adapters.write_calibration_report(self.result, path, force)
-        except (UserError, NotAvailable) as exc:
+        except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "calibrate")
             return
         self.app.log_action(f"calibrate: wrote report {out}")

@@ -211,7 +211,7 @@ class MarkersPane(VerticalScroll):
     def _generate(self, layout, page: str, prefix: Path, force: bool) -> None:
         try:
             pdf, js, plan = adapters.write_marker(layout, prefix, page, force=force, progress=self._progress)
-        except (UserError, NotAvailable) as exc:
+        except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "marker create")
             return
         self.app.log_action(f"marker create: wrote {pdf} ({plan.n_pages} page{'s' * (plan.n_pages > 1)}) "

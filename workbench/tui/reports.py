@@ -104,7 +104,7 @@ class ReportsPane(VerticalScroll):
         try:
             outcome = adapters.build_report(session, out, thresholds_file, thresholds, force=force,
                                             progress=self._progress)
-        except (UserError, NotAvailable) as exc:
+        except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "report")
             self.app.call_from_thread(self._busy, False)
             return

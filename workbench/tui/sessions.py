@@ -152,7 +152,7 @@ class SessionsPane(VerticalScroll):
         try:
             adapters.simulate_session(preset, out, frames_per_config=frames, seed=seed, force=force,
                                       progress=self._progress)
-        except (UserError, NotAvailable) as exc:
+        except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "simulate session")
             self.app.call_from_thread(self._busy, False, "")
             return
@@ -214,7 +214,7 @@ class SessionsPane(VerticalScroll):
         try:
             outcome = adapters.run_session(folder, force=force, progress=self._progress, cancel=cancel,
                                            on_row=self._row)
-        except (UserError, NotAvailable) as exc:
+        except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "run")
             self.app.call_from_thread(self._busy, False, "")
             return
