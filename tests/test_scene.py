@@ -151,6 +151,8 @@ def test_bad_options_are_user_errors():
     with pytest.raises(UserError):
         SceneOptions(jpeg_quality=0)
     with pytest.raises(UserError):
+        SceneOptions(paper_black=0.9, paper_white=0.8)
+    with pytest.raises(UserError):
         Occluder.bar((0, 0), (1, 1), 0.0)
 
 

@@ -159,6 +159,11 @@ class SceneOptions:
             raise UserError("--blur-px, --noise and lighting must be >= 0")
         if self.jpeg_quality is not None and not 1 <= int(self.jpeg_quality) <= 100:
             raise UserError(f"--jpeg-quality must be 1..100 or none (got {self.jpeg_quality})")
+        if not 0.0 <= self.paper_black < self.paper_white <= 1.0 or not 0.0 <= self.background <= 1.0:
+            raise UserError(f"grey levels must satisfy 0 <= paper_black < paper_white <= 1 and background in "
+                            f"0..1 (got {self.paper_black}, {self.paper_white}, {self.background})")
+        if (self.sheet_margin_mm is not None and self.sheet_margin_mm < 0) or self.edge_margin_px < 0:
+            raise UserError("sheet_margin_mm and edge_margin_px must be >= 0")
         if self.bit_depth not in (8, 16):
             raise UserError(f"bit depth must be 8 or 16 (got {self.bit_depth})")
         if not all(isinstance(o, Occluder) for o in self.occluders):
