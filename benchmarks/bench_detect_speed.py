@@ -1,6 +1,6 @@
 """Detector speed: median ms per 1280 x 960 frame against OpenCV's ChArUco detector.
 
-Both run in this process on the same background (the renderer's clutter, blur,
+Both run in this process, alternating frame by frame, on the same background (the renderer's clutter, blur,
 noise and JPEG): our CALTag 4 x 4 marker (228 mm) rendered at each depth, and a
 ChArUco board with the same 5 x 5 squares and the same pixel size pasted into
 the same background. Prints ms per frame and the ratio (target <= 1.0).
@@ -42,14 +42,19 @@ def charuco_frame(background: np.ndarray, side_px: int, seed: int) -> np.ndarray
     return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
 
 
-def time_ms(func, images, repeats: int) -> list[float]:
-    times = []
+def time_pairs(ours, theirs, images_ours, images_theirs, repeats: int) -> tuple[list[float], list[float]]:
+    """Alternate the two detectors frame by frame so both see the same machine load."""
+    t_ours, t_theirs = [], []
     for _ in range(repeats):
-        for img in images:
+        for a, b in zip(images_ours, images_theirs):
             t0 = time.perf_counter()
-            func(img)
-            times.append(1000 * (time.perf_counter() - t0))
-    return times
+            ours(a)
+            t1 = time.perf_counter()
+            theirs(b)
+            t2 = time.perf_counter()
+            t_ours.append(1000 * (t1 - t0))
+            t_theirs.append(1000 * (t2 - t1))
+    return t_ours, t_theirs
 
 
 def main() -> None:
@@ -75,8 +80,7 @@ def main() -> None:
             theirs.append(charuco_frame(bg, side, seed))
         n_ours = np.mean([len(detect(i, layout)) for i in ours])
         n_theirs = np.mean([0 if (c := charuco.detectBoard(i)[0]) is None else len(c) for i in theirs])
-        t_ours = time_ms(lambda i: detect(i, layout), ours, args.repeats)
-        t_theirs = time_ms(lambda i: charuco.detectBoard(i), theirs, args.repeats)
+        t_ours, t_theirs = time_pairs(lambda i: detect(i, layout), charuco.detectBoard, ours, theirs, args.repeats)
         all_ours += t_ours
         all_theirs += t_theirs
         mo, mt = statistics.median(t_ours), statistics.median(t_theirs)

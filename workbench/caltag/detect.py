@@ -181,9 +181,10 @@ def _complete_lattice(grey, lat: Lattice, layout: Layout, opts: DetectOptions) -
         return None
     dark = _lattice_dark(lat)
     quality, contrast = grid.quadrant_quality(grey, keys, px, [H] * len(keys), dark)
-    if contrast <= 0:
+    good = quality >= opts.min_quality
+    if contrast <= 0 or good.sum() < 4:  # not a checker: clutter that happened to form quads
         return None
-    pts = grid.GridPoints(keys, px, quality)
+    pts = grid.GridPoints(keys[good], px[good], quality[good])
     if opts.grow:
         big, small = max(layout.rows, layout.cols), min(layout.rows, layout.cols)
 
