@@ -714,6 +714,8 @@ def render_at(layout: Layout, depth_mm: float, *, roll_deg: float = 0.0, pitch_d
               options: SceneOptions = SceneOptions(), seed: int = 0) -> Render:
     """:func:`render_scene` with the board centre at ``depth_mm`` on the optical
     axis (plus ``offset_mm``) and the given Euler angles (workbench.pose.angles)."""
+    if not depth_mm > 0:
+        raise UserError(f"--depth-mm must be a positive distance in front of the camera (got {depth_mm})")
     R, t = pose_looking_at_centre(layout.centre_mm(), depth_mm, roll_deg, pitch_deg, yaw_deg, offset_mm)
     return render_scene(layout, camera, R, t, options, seed)
 
