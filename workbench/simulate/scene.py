@@ -154,7 +154,7 @@ class SceneOptions:
     def __post_init__(self):
         object.__setattr__(self, "occluders", tuple(self.occluders))
         if int(self.supersample) != self.supersample or self.supersample < 1:
-            raise UserError(f"supersample must be a whole number >= 1 (got {self.supersample})")
+            raise UserError(f"--supersample must be a whole number >= 1 (got {self.supersample})")
         if not (self.blur_px >= 0 and self.noise >= 0 and self.lighting >= 0):
             raise UserError("--blur-px, --noise and lighting must be >= 0")
         if self.jpeg_quality is not None and not 1 <= int(self.jpeg_quality) <= 100:
