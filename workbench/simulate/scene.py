@@ -338,12 +338,17 @@ def _marker_box(camera: CameraModel, R, t, regions) -> tuple[int, int, int, int]
         hit |= front & (bx >= x0) & (bx <= x1) & (by >= y0) & (by <= y1)
     g = _NODE_STEP_PX
     if not hit.any():
-        # A sheet smaller than a node cell: take its projected corners.
-        pts = [(x, y) for x0, y0, x1, y1 in regions for x in (x0, x1) for y in (y0, y1)]
-        cam_pts = (R @ np.column_stack([pts, np.zeros(len(pts))]).T).T + t
+        # A sheet smaller than a node cell: take its projected corners, if their rays
+        # are among the image's (projectPoints folds far off-axis points back in).
+        pts = np.array([(x, y, 0.0) for x0, y0, x1, y1 in regions for x in (x0, x1) for y in (y0, y1)])
+        cam_pts = pts @ R.T + t
         if np.any(cam_pts[:, 2] <= 0):
             return None
-        px = camera.project(np.column_stack([pts, np.zeros(len(pts))]), R, t)
+        flat = nodes.reshape(-1, 2)
+        ray = cam_pts[:, :2] / cam_pts[:, 2:]
+        if np.any(ray < flat.min(axis=0)) or np.any(ray > flat.max(axis=0)):
+            return None
+        px = camera.project(pts, R, t)
         xs, ys = px[:, 0], px[:, 1]
     else:
         iy, ix = np.nonzero(hit)
