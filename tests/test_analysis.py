@@ -131,3 +131,14 @@ def test_session_thresholds_and_bad_sessions(tmp_path):
         analyse_session(s2)
     with pytest.raises(UserError, match="session.toml"):
         analyse_session(tmp_path)
+
+
+def test_groups_by_depth_and_pitch():
+    df = frame_errors(synthetic_results(frames_per_config=3, seed=8))
+    by_pitch = config_table(df, by="pitch")
+    assert list(by_pitch.config) == ["p0", "p45"] and list(by_pitch.frames) == [36, 36]
+    ok45 = df[(df.true_pitch_deg == 45) & (df.ok == 1)]
+    assert by_pitch.iloc[1].err_depth_mm_max == pytest.approx(ok45.err_depth_mm.max())
+    by_depth = config_table(df, by="depth")
+    assert len(by_depth) == 12 and (by_depth.frames == 6).all()
+    assert len(analyse_frames(synthetic_results(seed=8)).summary()["by_depth"]) == 12

@@ -30,8 +30,27 @@ def _stats(values: pd.Series, prefix: str) -> dict:
             f"{prefix}_std": v.std(ddof=1) if len(v) > 1 else 0.0}
 
 
-def config_table(frames: pd.DataFrame, pitch_step_deg: float = 1.0) -> pd.DataFrame:
-    """One row per configuration, sorted by pitch group then true depth.
+def group_keys(frames: pd.DataFrame, by: str | None = None, pitch_step_deg: float = 1.0) -> pd.Series:
+    """The group of each frame: its configuration (``by=None``), its true depth
+    rounded to the mm (``"depth"``, e.g. ``d4000``), its pitch group
+    (``"pitch"``, e.g. ``p45``) or the value of any other column."""
+    if by is None or by == "config":
+        return config_labels(frames)
+    if by == "depth":
+        d = frames["true_depth_mm"].astype(float)
+        return pd.Series([f"d{v:.0f}" if np.isfinite(v) else "d?" for v in d], index=frames.index)
+    if by == "pitch":
+        p = frames["true_pitch_deg"].astype(float)
+        return pd.Series([f"p{_group(v, pitch_step_deg):g}" if np.isfinite(v) else "p?" for v in p],
+                         index=frames.index)
+    if by not in frames.columns:
+        raise KeyError(f"no column {by!r} to group by")
+    return frames[by].astype(str)
+
+
+def config_table(frames: pd.DataFrame, pitch_step_deg: float = 1.0, by: str | None = None) -> pd.DataFrame:
+    """One row per configuration (or per group, see :func:`group_keys`),
+    sorted by pitch group then true depth.
 
     ``frames`` is the output of :func:`workbench.analysis.frame_errors`.
     Columns: ``config``, ``depth_mm`` and ``pitch_deg`` (median truth over the
@@ -41,7 +60,7 @@ def config_table(frames: pd.DataFrame, pitch_step_deg: float = 1.0) -> pd.DataFr
     detected frames, ``sigma_<q>_<unit>_mean`` (mean predicted 1-sigma) and
     ``within_3sigma_<q>`` (share of detected frames with error <= 3 sigma).
     """
-    labels = config_labels(frames)
+    labels = group_keys(frames, by, pitch_step_deg)
     rows = []
     for label, g in frames.groupby(labels, sort=False):
         ok = g[g["ok"].astype(int) == 1]

@@ -100,10 +100,23 @@ class Analysis:
             "frames": int(len(self.frames)), "detected": int(len(ok)),
             "detection_rate": float(len(ok) / len(self.frames)), "configurations": int(len(self.configs)),
             "errors_all_detected": _error_stats(ok), "errors_in_range": _error_stats(rng),
+            "by_depth": _group_rows(self.frames, "depth"), "by_pitch": _group_rows(self.frames, "pitch"),
             "max_detectable_depth": [m.to_dict() for m in self.max_depths],
             "max_depth_rule": self.thresholds.rule().describe(),
             "thresholds": self.thresholds.to_dict(), "criteria": [c.to_dict() for c in self.criteria],
         }
+
+
+GROUP_FIELDS = ("config", "depth_mm", "pitch_deg", "frames", "detected", "detection_rate",
+                "err_pitch_deg_mean", "err_pitch_deg_median", "err_pitch_deg_max", "err_pitch_deg_std",
+                "err_depth_mm_mean", "err_depth_mm_median", "err_depth_mm_max", "err_depth_mm_std")
+
+
+def _group_rows(frames: pd.DataFrame, by: str) -> list[dict]:
+    """Per depth group or per pitch group: counts and pitch/depth error statistics."""
+    table = config_table(frames, by=by)[list(GROUP_FIELDS)].rename(columns={"config": "group"})
+    return [{k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
+            for row in table.to_dict(orient="records")]
 
 
 def _error_stats(frames: pd.DataFrame) -> dict:
