@@ -50,13 +50,13 @@ def _errors(R_true, t_true, R, t, centre):
 
 def run_config(job) -> dict:
     """All frames of one depth configuration: errors of each method and timings."""
-    depth_mm, frames, supersample, seed = job
+    depth_mm, pitch_deg, frames, supersample, seed = job
     layout, camera = create_layout(4, 4, 45.6), paper_camera()
     centre = np.array([*layout.centre_mm(), 0.0])
-    R_true, t_true = pose_looking_at_centre(layout.centre_mm(), depth_mm, 0.0, 0.0, 0.0)
+    R_true, t_true = pose_looking_at_centre(layout.centre_mm(), depth_mm, 0.0, pitch_deg, 0.0)
     options = BENCHMARK_OPTIONS.with_(supersample=supersample)
     rng = np.random.default_rng(seed)
-    out = {"depth_mm": depth_mm, "corner": [], "refined": [], "sigma_deg": [], "seconds": [],
+    out = {"depth_mm": depth_mm, "pitch_deg": pitch_deg, "corner": [], "refined": [], "sigma_deg": [], "seconds": [],
            "cpu_seconds": []}
     images, objs, imgs = [], [], []
     for k in range(frames):
@@ -95,19 +95,25 @@ def main() -> int:
                     help="renderer samples per pixel side")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--pitch-sweep", action="store_true",
+                    help="pitch 0-60 deg in 10 deg steps at 4000 mm instead of the depth configurations")
     args = ap.parse_args()
-    depths = np.linspace(1963.0, 7558.0, args.configs)
-    jobs = [(float(d), args.frames, args.supersample, args.seed + i) for i, d in enumerate(depths)]
-    print(f"# whole-marker refinement, {args.configs} configs x {args.frames} frames, pitch 0, "
+    if args.pitch_sweep:
+        configs = [(4000.0, float(p)) for p in range(0, 61, 10)]
+    else:
+        configs = [(float(d), 0.0) for d in np.linspace(1963.0, 7558.0, args.configs)]
+    jobs = [(d, p, args.frames, args.supersample, args.seed + i) for i, (d, p) in enumerate(configs)]
+    print(f"# whole-marker refinement, {len(jobs)} configs x {args.frames} frames, "
+          f"{'pitch sweep at 4000 mm' if args.pitch_sweep else 'pitch 0'}, "
           f"renderer supersample {args.supersample}, corner noise {CORNER_NOISE_PX} px")
     print("# rotation error deg (mean/max over frames) | depth error mm (mean/max) | joint | CPU s/frame")
-    print(f"{'depth':>6} | {'corner':>11} {'+marker':>11} {'sigma':>5} | {'corner':>11} {'+marker':>11}"
+    print(f"{'depth':>6} {'pitch':>5} | {'corner':>11} {'+marker':>11} {'sigma':>5} | {'corner':>11} {'+marker':>11}"
           f" | {'c-joint':>7} {'joint':>6} {'jz_mm':>6} | {'s':>5}")
     rows = []
     for r in imap_ordered(run_config, jobs, workers=args.workers):
         rows.append(r)
         c, m = r["corner"], r["refined"]
-        print(f"{r['depth_mm']:6.0f} | {_stats(c, 0)[0]:5.2f}/{_stats(c, 0)[1]:5.2f} "
+        print(f"{r['depth_mm']:6.0f} {r['pitch_deg']:5.0f} | {_stats(c, 0)[0]:5.2f}/{_stats(c, 0)[1]:5.2f} "
               f"{_stats(m, 0)[0]:5.2f}/{_stats(m, 0)[1]:5.2f} {np.mean(r['sigma_deg']):5.2f} | "
               f"{_stats(c, 1)[0]:5.2f}/{_stats(c, 1)[1]:5.2f} {_stats(m, 1)[0]:5.2f}/{_stats(m, 1)[1]:5.2f}"
               f" | {r['corner_joint'][0]:7.2f} {r['joint'][0]:6.2f} {abs(r['joint'][1]):6.2f}"
