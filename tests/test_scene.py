@@ -294,3 +294,15 @@ def test_cli_with_a_mat_pattern_and_a_camera_file(tmp_path, caltag_ref):
     truth = json.loads(out.with_suffix(".json").read_text())
     assert truth["camera"]["fx"] == 900.0 and truth["marker"]["kind"] == "rotated"
     assert len(truth["points"]) == 35 and all(p["visible"] for p in truth["points"])
+
+
+def test_lighting_field_and_jpeg_are_applied():
+    from workbench.simulate.scene import lighting_field
+    field = lighting_field(np.random.default_rng(5), 1280, 960, 0.15)
+    assert field.min() >= 0.85 - 1e-6 and field.max() <= 1.15 + 1e-6
+    assert field.max() - field.min() > 0.1
+    layout = create_layout(4, 4, 57.0)
+    raw = render_at(layout, 3000.0, options=BENCHMARK_OPTIONS.with_(jpeg_quality=None), seed=2).image
+    jpg = render_at(layout, 3000.0, options=BENCHMARK_OPTIONS, seed=2).image
+    rms = np.sqrt(np.mean((raw.astype(float) - jpg) ** 2))
+    assert 0.3 < rms < 4.0  # JPEG 90 changes the noisy image by a few grey levels
