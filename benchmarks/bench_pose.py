@@ -119,15 +119,17 @@ def main() -> int:
     summary = {c["config"]: c for c in res.summary["configs"]}
     print(f"# bench_pose {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC; {len(df)} frames, "
           f"{res.summary['n_refined']} whole-marker refined; render {t1 - t0:.0f} s, run {t2 - t1:.0f} s")
-    cols = ["config", "ok", "rot cv", "rot lm", "rot wb", "joint lm", "fused wb", "depth cv", "depth wb", "sig_p wb"]
+    cols = ["config", "ok", "rot cv", "rot lm", "rot wb", "joint lm", "joint wb", "fused wb", "depth cv",
+            "depth wb", "sig_p wb"]
     print("rotation error per frame mean/max (deg); joint estimates per configuration (deg); "
           "depth error per frame mean/max (mm); mean sigma of pitch (deg)")
     print(f"{cols[0]:20s} {cols[1]:>3s} " + " ".join(f"{c:>11s}" for c in cols[2:]))
     for label, g in df.groupby("config", sort=False):
-        j, fz = summary[label]["joint"], summary[label]["fused"]
+        j, fz, jm = summary[label]["joint"], summary[label]["fused"], summary[label].get("joint_marker") or {}
         mm = lambda c: f"{g[c].mean():5.2f}/{g[c].max():5.2f}"  # noqa: E731
         print(f"{label:20s} {int(g['ok'].sum()):3d} {mm('cv_rot')} {mm('lm_rot')} {mm('err_rot_deg')} "
-              f"{j.get('err_rot_deg', np.nan):11.2f} {fz.get('err_rot_deg', np.nan):11.2f} "
+              f"{j.get('err_rot_deg', np.nan):11.2f} {jm.get('err_rot_deg', np.nan):11.2f} "
+              f"{fz.get('err_rot_deg', np.nan):11.2f} "
               f"{mm('cv_depth')} {mm('err_depth_mm')} {g['sigma_pitch_deg'].mean():11.3f}")
     print()
     d0 = df[df["config"].str.startswith("depth_") & (df["true_pitch_deg"] == 0)]
@@ -135,17 +137,22 @@ def main() -> int:
     if len(d0):
         joints = [summary[c]["joint"].get("err_rot_deg", np.nan) for c in d0["config"].unique()]
         fused = [summary[c]["fused"].get("err_rot_deg", np.nan) for c in d0["config"].unique()]
+        jwb = [(summary[c].get("joint_marker") or {}).get("err_rot_deg", np.nan) for c in d0["config"].unique()]
+        jwb_depth = [(summary[c].get("joint_marker") or {}).get("err_depth_mm", np.nan) for c in d0["config"].unique()]
         for name, col in (("cv", "cv_rot"), ("lm", "lm_rot"), ("wb", "err_rot_deg")):
             print(f"depth configs pitch 0, {name}: rotation per frame mean {d0[col].mean():.2f} max {d0[col].max():.2f} deg")
-        print(f"depth configs pitch 0: joint corner max {np.nanmax(joints):.2f} deg, fused wb max {np.nanmax(fused):.2f} deg")
+        print(f"depth configs pitch 0: joint corner max {np.nanmax(joints):.2f} deg, fused wb max "
+              f"{np.nanmax(fused):.2f} deg, joint whole-marker max {np.nanmax(jwb) if np.isfinite(jwb).any() else np.nan:.2f} deg "
+              f"(mean {np.nanmean(jwb) if np.isfinite(jwb).any() else np.nan:.2f}; depth max "
+              f"{np.nanmax(jwb_depth) if np.isfinite(jwb_depth).any() else np.nan:.2f} mm)")
         print(f"depth configs pitch 0: depth error cv mean {d0['cv_depth'].mean():.2f} max {d0['cv_depth'].max():.2f}; "
               f"wb mean {d0['err_depth_mm'].mean():.2f} max {d0['err_depth_mm'].max():.2f} mm")
         print(f"ratio wb/cv rotation mean {d0['err_rot_deg'].mean() / d0['cv_rot'].mean():.2f}, "
               f"depth mean {d0['err_depth_mm'].mean() / d0['cv_depth'].mean():.2f}")
         checks += [("rotation per frame mean <= 1.0 deg", d0["err_rot_deg"].mean(), 1.0),
                    ("rotation per frame max <= 3.0 deg", d0["err_rot_deg"].max(), 3.0),
-                   ("joint per config max <= 1.5 deg (best of joint/fused)",
-                    min(np.nanmax(joints), np.nanmax(fused)), 1.5),
+                   ("joint per config max <= 1.5 deg (joint whole-marker, else fused)",
+                    np.nanmax(jwb) if np.isfinite(jwb).any() else np.nanmax(fused), 1.5),
                    ("depth per frame mean <= 3 mm", d0["err_depth_mm"].mean(), 3.0),
                    ("depth per frame max <= 10 mm", d0["err_depth_mm"].max(), 10.0)]
     ps = df[df["config"].str.startswith("pitch_") & (df["true_pitch_deg"] >= 20)]

@@ -317,3 +317,17 @@ def test_whole_marker_refinement_hook(smoke):
     assert abs(whole.pose.depth_mm - 3000) < 2 and abs(whole.pose.pitch_deg - 30) < 0.5
     for k in ("pitch_deg", "depth_mm"):  # refined sigmas never claim more than the corners support
         assert whole.pose.sigma[k] >= corner.pose.sigma[k] * 0.999
+
+
+def test_joint_whole_marker_pose_of_a_configuration(smoke):
+    from workbench.pose.image import joint_marker_refiner, joint_pose_from_images, pose_from_image
+
+    if joint_marker_refiner("auto") is None:
+        pytest.skip("workbench.pose.marker_refine provides no refine_poses_jointly yet")
+    s = load_session(smoke)
+    images = [s.frames.read(i) for i in (2, 3)]  # mid_p30: 3000 mm, pitch 30
+    dets = [pose_from_image(im, s.layout, s.camera, refine="off") for im in images]
+    views = [(s.layout.point_mm(d.rows, d.cols), d.image_px) for d in dets]
+    pose, refined = joint_pose_from_images(images, views, s.layout, s.camera, refine="on")
+    assert refined and pose.ok and pose.n_points == 50
+    assert abs(pose.pitch_deg - 30) < 0.3 and abs(pose.depth_mm - 3000) < 2

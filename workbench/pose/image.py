@@ -136,3 +136,37 @@ def pose_from_image_file(path, layout: Layout, camera: CameraModel, **kwargs) ->
         raise UserError(f"{path}: image is {w} x {h} px but the camera is {camera.width} x {camera.height}; "
                         "pass the camera file calibrated for it")
     return pose_from_image(image, layout, camera, **kwargs)
+
+
+def joint_marker_refiner(mode: str = "auto"):
+    """``refine_poses_jointly(images, layout, camera, R, t)`` of the whole-marker module, or None."""
+    if whole_marker_refiner(mode) is None:
+        return None
+    from workbench.pose import marker_refine
+    return getattr(marker_refine, "refine_poses_jointly", None)
+
+
+def joint_pose_from_images(images, views, layout: Layout, camera: CameraModel, *, robust: bool = False,
+                           refine: str = "auto", R_ref=None) -> tuple[PoseEstimate, bool]:
+    """One pose of a static configuration from its frames: the corner joint estimate
+    (Eq. 3 summed over ``views`` = [(board_mm, image_px)]) refined against the whole marker in
+    all ``images`` together when available. Returns ``(pose, refined)``; sigmas as
+    :func:`honest_sigma`.
+    """
+    from workbench.pose.estimate import estimate_joint_pose
+
+    centre = layout.centre_mm()
+    pose = estimate_joint_pose(views, camera, robust=robust, R_ref=R_ref, centre_mm=centre)
+    fn = joint_marker_refiner(refine)
+    if not pose.ok or fn is None or not len(images):
+        return pose, False
+    R2, t2, info = fn(list(images), layout, camera, pose.R, pose.t_mm)
+    ok, cov6 = refine_outcome(info)
+    if not (ok and np.all(np.isfinite(R2)) and np.all(np.isfinite(t2))):
+        return pose, False
+    board = np.vstack([b for b, _ in views])
+    img = np.vstack([i for _, i in views])
+    better = pose_from_rt(R2, t2, board, img, camera, R_ref=R_ref, centre_mm=centre, cov6=cov6)
+    better.ambiguous, better.alt_rms_px = pose.ambiguous, pose.alt_rms_px
+    better.sigma = honest_sigma(pose.sigma, better.sigma if cov6 is not None else None)
+    return better, True

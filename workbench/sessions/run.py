@@ -260,7 +260,7 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
     from workbench.sessions.summary import summarize, write_summary
 
     df = results_frame(list(rows.values()))
-    summary = summarize(df, session, points, R_ref, complete=len(rows) == n)
+    summary = summarize(df, session, points, R_ref, complete=len(rows) == n, workers=workers)
     summary_path = write_summary(summary, folder / SUMMARY_FILE)
     return RunResult(results_path, summary_path, n, len(rows), n_new, cancelled, summary)
 

@@ -4,13 +4,15 @@ Figures (docs/sessions.md): frame counts; per-frame error mean/max of the geodes
 error, pitch (Eq. 4) and depth (Eq. 5); the share of frames with |error| <= 3 sigma and the
 ratio RMS error / mean sigma for pitch and depth (the honesty of the uncertainty); per
 configuration the joint estimate of one pose from all its frames (Eq. 3 summed over
-images) and its errors; the acceptance thresholds with the maximum errors against them.
+images) and its errors, the inverse-variance fusion of the per-frame poses, and — when the
+whole-marker refiner is available — the joint whole-marker pose of all its frames; the acceptance thresholds with the maximum errors against them.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -61,16 +63,9 @@ def error_stats(df: pd.DataFrame) -> dict:
             "depth_mm": _stats(ok["err_depth_mm"])}
 
 
-def joint_estimate(frames, points: dict, session, R_ref, truth: dict) -> dict:
-    """Joint pose of one configuration from the points of its frames, with errors."""
-    views = [(points[f][2], points[f][3]) for f in frames if f in points]
-    if not views:
-        return {"ok": False, "n_frames": 0}
-    p = estimate_joint_pose(views, session.camera, robust=session.config.robust, R_ref=R_ref,
-                            centre_mm=session.layout.centre_mm())
-    if not p.ok:
-        return {"ok": False, "n_frames": len(views), "error": p.error}
-    out = {"ok": True, "n_frames": len(views), "n_points": p.n_points, "rms_px": _f(p.rms_px),
+def pose_errors(p, truth: dict, R_ref) -> dict:
+    """Pose summary with Eq. 4/5 errors against ``truth`` (config's true_* values)."""
+    out = {"ok": True, "n_points": p.n_points, "rms_px": _f(p.rms_px),
            "roll_deg": p.roll_deg, "pitch_deg": p.pitch_deg, "yaw_deg": p.yaw_deg, "depth_mm": p.depth_mm,
            "x_mm": float(p.centre_cam_mm[0]), "y_mm": float(p.centre_cam_mm[1]),
            "sigma": {k: _f(v) for k, v in p.sigma.items()}, "ambiguous": bool(p.ambiguous)}
@@ -80,6 +75,68 @@ def joint_estimate(frames, points: dict, session, R_ref, truth: dict) -> dict:
     if all(math.isfinite(t.get(f"true_{k}_deg", math.nan)) for k in ("roll", "pitch", "yaw")):
         R_true = rotation_from_euler(t["true_roll_deg"], t["true_pitch_deg"], t["true_yaw_deg"], R_ref)
         out["err_rot_deg"] = rotation_angle_deg(R_true, p.R)
+    return out
+
+
+def joint_estimate(frames, points: dict, session, R_ref, truth: dict) -> dict:
+    """Corner joint pose of one configuration from the points of its frames, with errors."""
+    views = [(points[f][2], points[f][3]) for f in frames if f in points]
+    if not views:
+        return {"ok": False, "n_frames": 0}
+    p = estimate_joint_pose(views, session.camera, robust=session.config.robust, R_ref=R_ref,
+                            centre_mm=session.layout.centre_mm())
+    if not p.ok:
+        return {"ok": False, "n_frames": len(views), "error": p.error}
+    return {"n_frames": len(views), **pose_errors(p, truth, R_ref)}
+
+
+@dataclass
+class _JointJob:
+    frames: list
+    paths: list
+    images: list
+    views: list
+    layout: object
+    camera: object
+    robust: bool
+    refine: str
+    R_ref: np.ndarray
+
+
+def _joint_marker(job: _JointJob):
+    from workbench.pose.image import joint_pose_from_images
+    from workbench.sessions.frames import read_image
+
+    images = job.images or [read_image(Path(p)) for p in job.paths]
+    return joint_pose_from_images(images, job.views, job.layout, job.camera, robust=job.robust,
+                                  refine=job.refine, R_ref=job.R_ref)
+
+
+def joint_marker_estimates(df: pd.DataFrame, session, points: dict, R_ref, workers=None) -> dict:
+    """Per configuration label: the joint whole-marker pose of all its frames with a pose
+    (``{}`` when no joint refiner is available). Runs on every core, one job per configuration."""
+    from workbench.parallel import imap_ordered
+    from workbench.pose.image import joint_marker_refiner
+
+    if joint_marker_refiner(session.config.refine) is None:
+        return {}
+    jobs, labels = [], []
+    for label, g in df[(df["config"] != "") & (df["ok"] == 1)].groupby("config", sort=False):
+        frames = [int(f) for f in g["frame"] if int(f) in points]
+        if not frames:
+            continue
+        src = session.frames
+        paths = [str(src.paths[f]) for f in frames] if src.kind == "images" else []
+        images = [] if paths else [im for _, im in src.iter_frames(frames)]
+        views = [(points[f][2], points[f][3]) for f in frames]
+        jobs.append(_JointJob(frames, paths, images, views, session.layout, session.camera,
+                              session.config.robust, session.config.refine, np.asarray(R_ref)))
+        labels.append(label)
+    out = {}
+    for label, job, (pose, refined) in zip(labels, jobs, imap_ordered(_joint_marker, jobs, workers=workers)):
+        truth = session.truth[job.frames[0]]
+        out[label] = ({"n_frames": len(job.frames), "refined": refined, **pose_errors(pose, truth, R_ref)}
+                      if pose.ok else {"ok": False, "n_frames": len(job.frames), "error": pose.error})
     return out
 
 
@@ -115,9 +172,11 @@ def fused_estimate(g: pd.DataFrame, R_ref, truth: dict) -> dict:
     return out
 
 
-def summarize(df: pd.DataFrame, session, points: dict, R_ref, complete: bool = True) -> dict:
+def summarize(df: pd.DataFrame, session, points: dict, R_ref, complete: bool = True,
+              workers: int | None = None) -> dict:
     """The summary dict of a run (see module docstring)."""
     ok = df[df["ok"] == 1]
+    marker_joint = joint_marker_estimates(df, session, points, R_ref, workers)
     configs = []
     for label, g in df[df["config"] != ""].groupby("config", sort=False):
         frames = g["frame"].tolist()
@@ -131,6 +190,7 @@ def summarize(df: pd.DataFrame, session, points: dict, R_ref, complete: bool = T
                         "depth_mm": honesty(gok["true_depth_mm"] - gok["depth_mm"], gok["sigma_depth_mm"])},
             "joint": joint_estimate(frames, points, session, R_ref, truth),
             "fused": fused_estimate(g, R_ref, truth),
+            "joint_marker": marker_joint.get(label),
         })
     acc = dict(session.config.acceptance)
     errs = error_stats(df)
