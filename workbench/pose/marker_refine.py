@@ -412,77 +412,91 @@ def _frame_normal(frame: _Frame, cells, camera, R, t, rvec, extra_px, fit_blur, 
 
 
 # ---- the solver --------------------------------------------------------------------------
+class _Diverged(Exception):
+    pass
+
+
 def _solve(frames, layout, cells, camera, R, t, opts: RefineOptions):
     """Robust Gauss-Newton over one pose shared by ``frames``; returns ((R, t, info), message)."""
     rvec = cv2.Rodrigues(np.asarray(R, float))[0].ravel()
     t = np.asarray(t, float).ravel().copy()
-    corners3 = _extent_corners(layout)
-    centre3 = np.array([*layout.centre_mm(), 0.0])
-    total_it, converged, move = 0, False, np.inf
-    for stage, (extra, n_it) in enumerate(zip(opts.schedule_px, opts.iterations)):
-        fit_blur = extra <= 0 and not opts.fix_blur
+    total_it, converged = 0, False
+    for extra, n_it in zip(opts.schedule_px, opts.iterations):
         Rm = cv2.Rodrigues(rvec)[0]
         for f in frames:
             _select(f, layout, cells, camera, Rm, t, rvec, extra, opts)
         if min(len(f.sel) for f in frames) < _MIN_SAMPLES:
             return None, f"fewer than {_MIN_SAMPLES} edge samples: marker too small or out of view"
-        scales = [None] * len(frames)
-        blocks, cost = None, np.inf
-        converged = False
-        for _ in range(n_it):
+        try:
+            rvec, t, converged, n = _stage(frames, layout, cells, camera, rvec, t, extra, n_it, opts)
+        except _Diverged:
+            return None, "refinement diverged: start pose too far from the marker in the image"
+        total_it += n
+    return (cv2.Rodrigues(rvec)[0], t, _summary(frames, cells, camera, rvec, t, converged, total_it, opts)), ""
+
+
+def _stage(frames, layout, cells, camera, rvec, t, extra, n_it, opts: RefineOptions):
+    """Gauss-Newton iterations of one blur stage; returns (rvec, t, converged, iterations)."""
+    fit_blur = extra <= 0 and not opts.fix_blur
+    corners3 = _extent_corners(layout)
+    centre3 = np.array([*layout.centre_mm(), 0.0])
+
+    def normals(rv, tt, scales):
+        Rm = cv2.Rodrigues(rv)[0]
+        blocks = [_frame_normal(f, cells, camera, Rm, tt, rv, extra, fit_blur, opts.huber, s)
+                  for f, s in zip(frames, scales)]
+        return blocks, sum(b["cost"] for b in blocks)
+
+    def restore(state):
+        for f, (c0, b0) in zip(frames, state[2]):
+            f.coef, f.blur_px = c0, b0
+
+    scales, cost, prev, move = [None] * len(frames), np.inf, None, np.inf
+    for it in range(n_it):
+        state = (rvec, t, [(f.coef, f.blur_px) for f in frames])
+        blocks, new_cost = normals(rvec, t, scales)
+        scales = [b["scale"] for b in blocks]   # fixed within a stage so that costs compare
+        if new_cost > cost:
+            # The last step overshot: go back half way once, else stop at the previous point.
+            rvec, t = (rvec + prev[0]) / 2, (t + prev[1]) / 2
+            for f, (c0, b0) in zip(frames, prev[2]):
+                f.coef, f.blur_px = (f.coef + c0) / 2, float(np.sqrt(f.blur_px * b0))
+            blocks, new_cost = normals(rvec, t, scales)
+            if new_cost > cost:
+                restore(prev)
+                return prev[0], prev[1], move < _STALL_PX, it   # no descent left after tiny steps
             state = (rvec, t, [(f.coef, f.blur_px) for f in frames])
-            Rm = cv2.Rodrigues(rvec)[0]
-            new = [_frame_normal(f, cells, camera, Rm, t, rvec, extra, fit_blur, opts.huber, s)
-                   for f, s in zip(frames, scales)]
-            scales = [b["scale"] for b in new]   # fixed within a stage so costs compare
-            new_cost = sum(b["cost"] for b in new)
-            if new_cost > cost and blocks is not None:
-                # The last step overshot: go back half way once, else stop at the previous point.
-                rvec, t = (rvec + prev[0]) / 2, (t + prev[1]) / 2
-                for f, (c0, b0) in zip(frames, prev[2]):
-                    f.coef, f.blur_px = (f.coef + c0) / 2, float(np.sqrt(f.blur_px * b0))
-                Rm = cv2.Rodrigues(rvec)[0]
-                new = [_frame_normal(f, cells, camera, Rm, t, rvec, extra, fit_blur, opts.huber, s)
-                       for f, s in zip(frames, scales)]
-                new_cost = sum(b["cost"] for b in new)
-                if new_cost > cost:
-                    rvec, t = prev[0], prev[1]
-                    for f, (c0, b0) in zip(frames, prev[2]):
-                        f.coef, f.blur_px = c0, b0
-                    converged = move < _STALL_PX   # no descent left: a minimum if steps were tiny
-                    break
-                state = (rvec, t, [(f.coef, f.blur_px) for f in frames])
-            blocks, cost = new, new_cost
-            dp, dn, _ = _schur_step(blocks)
-            total_it += 1
-            prev = state
-            rv1, t1 = rvec + dp[:3], t + dp[3:]
-            move = np.abs(camera.project(corners3, cv2.Rodrigues(rv1)[0], t1)
-                          - camera.project(corners3, Rm, t)).max()
-            if not (np.isfinite(move) and move < _MAX_STEP_PX and (cv2.Rodrigues(rv1)[0] @ centre3 + t1)[2] > 0):
-                return None, "refinement diverged: start pose too far from the marker in the image"
-            rvec, t = rv1, t1
-            for f, d in zip(frames, dn):
-                f.coef, f.blur_px = _nuisance_update(f, d, fit_blur)
-            if move < opts.tol_px:
-                converged = True
-                break
+        cost, prev = new_cost, state
+        dp, dn, _ = _schur_step(blocks)
+        rv1, t1 = rvec + dp[:3], t + dp[3:]
+        R0, R1 = cv2.Rodrigues(rvec)[0], cv2.Rodrigues(rv1)[0]
+        move = np.abs(camera.project(corners3, R1, t1) - camera.project(corners3, R0, t)).max()
+        if not (np.isfinite(move) and move < _MAX_STEP_PX and (R1 @ centre3 + t1)[2] > 0):
+            raise _Diverged()
+        rvec, t = rv1, t1
+        for f, d in zip(frames, dn):
+            f.coef, f.blur_px = _nuisance_update(f, d, fit_blur)
+        if move < opts.tol_px:
+            return rvec, t, True, it + 1
+    return rvec, t, False, n_it
+
+
+def _summary(frames, cells, camera, rvec, t, converged, iterations, opts: RefineOptions) -> RefineInfo:
+    """Covariance, residual and flags at the final pose."""
     Rm = cv2.Rodrigues(rvec)[0]
     blocks = [_frame_normal(f, cells, camera, Rm, t, rvec, 0.0, not opts.fix_blur, opts.huber)
               for f in frames]
     _, _, S_inv = _schur_step(blocks)
     dof = max(sum(b["wsum"] for b in blocks) - 6 - sum(len(b["gn"]) for b in blocks), 1.0)
     s2 = sum(b["ssr"] for b in blocks) / dof
-    cov = s2 * S_inv * NOISE_INFLATION ** 2
     n = sum(b["n"] for b in blocks)
     rms = float(np.sqrt(sum(b["rms"] ** 2 * b["n"] for b in blocks) / n))
     contrast = [b["b"] for b in blocks]
     message = "converged" if converged else "iteration limit"
     if rms > _POOR_FIT * abs(float(np.mean(contrast))):
         converged, message = False, "poor fit: residual large against the marker contrast (start pose off?)"
-    info = RefineInfo(bool(converged), total_it, rms, int(n), [float(f.blur_px) for f in frames],
-                      contrast, cov, message)
-    return (Rm, t, info), ""
+    return RefineInfo(bool(converged), iterations, rms, int(n), [float(f.blur_px) for f in frames],
+                      contrast, s2 * S_inv * NOISE_INFLATION ** 2, message)
 
 
 def _schur_step(blocks):
@@ -536,6 +550,8 @@ def refine_poses_jointly(images, layout: Layout, camera: CameraModel, R, t, *,
     Returns ``(R, t, info)`` as :func:`refine_pose_to_image`; ``info.blur_px`` per frame.
     """
     opts = options or RefineOptions()
+    if opts.photometric not in ("affine", "constant"):
+        raise UserError(f'RefineOptions: photometric must be "affine" or "constant" (got {opts.photometric!r})')
     if len(opts.schedule_px) != len(opts.iterations):
         raise UserError("RefineOptions: schedule_px and iterations need one entry per stage")
     if layout.kind != "checker":
