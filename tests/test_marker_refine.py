@@ -17,7 +17,7 @@ from workbench.errors import UserError
 from workbench.pose import marker_refine as mr
 from workbench.pose.angles import pose_looking_at_centre, rotation_angle_deg
 from workbench.pose.marker_refine import RefineOptions, refine_pose_to_image, refine_poses_jointly
-from workbench.simulate.scene import BENCHMARK_OPTIONS, render_scene
+from workbench.simulate.scene import BENCHMARK_OPTIONS, Occluder, render_scene
 
 LAYOUT = create_layout(4, 4, 45.6)
 CAMERA = paper_camera()
@@ -113,6 +113,15 @@ def test_joint_refinement_of_three_frames():
     # Three frames: the formal rotation sigma shrinks by about sqrt(3).
     ratio = np.mean([i.sigma_rotation_deg() for _, _, i in singles]) / info.sigma_rotation_deg()
     assert 1.4 < ratio < 2.1
+
+
+def test_occluding_bar_is_rejected_by_the_robust_loss():
+    R, t = pose_looking_at_centre(LAYOUT.centre_mm(), 3000, 0.0, 0.0, 0.0)
+    bar = Occluder.bar((-30, 100), (250, 60), 25, colour=0.9)   # across a third of the board
+    render = render_scene(LAYOUT, CAMERA, R, t, OPTIONS.with_(occluders=(bar,)), 7)
+    R1, t1, info = refine_pose_to_image(render.image, LAYOUT, CAMERA, *_perturbed(R, t))
+    assert info.converged
+    assert rotation_angle_deg(R, R1) < 0.5 and abs(_depth_err(R1, t1, render)) < 1.0
 
 
 def test_unusable_input():

@@ -54,7 +54,7 @@ _EDGE_RES = 16  # samples per dot of the edge-distance map
 _MIN_SAMPLES = 200
 _MAX_STEP_PX = 20.0   # a larger pose step means divergence
 _STALL_PX = 0.01      # no descent after steps smaller than this: converged
-_POOR_FIT = 0.15      # rms residual above this fraction of the contrast: not a fit
+_POOR_FIT = 0.15      # robust residual sigma above this fraction of the contrast: not a fit
 _MAX_WINDOW = 64
 _START_SLACK_PX = 10.0  # candidates reach this much further than the bands at the start pose
 
@@ -493,7 +493,8 @@ def _summary(frames, cells, camera, rvec, t, converged, iterations, opts: Refine
     rms = float(np.sqrt(sum(b["rms"] ** 2 * b["n"] for b in blocks) / n))
     contrast = [b["b"] for b in blocks]
     message = "converged" if converged else "iteration limit"
-    if rms > _POOR_FIT * abs(float(np.mean(contrast))):
+    robust = max(b["scale"] for b in blocks)   # MAD-based: occluded pixels do not count
+    if robust > _POOR_FIT * abs(float(np.mean(contrast))):
         converged, message = False, "poor fit: residual large against the marker contrast (start pose off?)"
     return RefineInfo(bool(converged), iterations, rms, int(n), [float(f.blur_px) for f in frames],
                       contrast, s2 * S_inv * NOISE_INFLATION ** 2, message)
