@@ -306,3 +306,18 @@ def test_lighting_field_and_jpeg_are_applied():
     jpg = render_at(layout, 3000.0, options=BENCHMARK_OPTIONS, seed=2).image
     rms = np.sqrt(np.mean((raw.astype(float) - jpg) ** 2))
     assert 0.3 < rms < 4.0  # JPEG 90 changes the noisy image by a few grey levels
+
+
+@pytest.mark.parametrize("kind", ["checker", "rotated"])
+def test_quadtree_refinement_equals_flat_supersampling(kind, monkeypatch):
+    """At 16 x 16 samples, refining edge pixels by quadtree gives the image of
+    sampling them all (16-bit, noiseless, with a board occluder)."""
+    import workbench.simulate.scene as scene
+    layout = create_layout(3, 3, 40.0, kind=kind)
+    R, t = pose_looking_at_centre(layout.centre_mm(), 700.0, 30.0, 40.0, -10.0)
+    options = NOISELESS_OPTIONS.with_(supersample=16, bit_depth=16,
+                                      occluders=(Occluder.disc((30.0, 50.0), 9.0, colour=0.6),))
+    quad = render_scene(layout, small_camera(), R, t, options).image.astype(int)
+    monkeypatch.setattr(scene, "_QUADTREE", False)
+    flat = render_scene(layout, small_camera(), R, t, options).image.astype(int)
+    assert np.abs(quad - flat).max() <= 1

@@ -475,6 +475,7 @@ def _paint_image_occluders(img: np.ndarray, cover: np.ndarray, occluders, n: int
 _CHUNK_SAMPLES = 1 << 20  # samples per batch: bounds memory, keeps arrays in cache
 _BACKGROUND = -1.0  # label of samples that show the background
 _ADAPTIVE = True  # super-sample only pixels that may hold an edge (tests compare with False)
+_QUADTREE = True  # refine mixed pixels by quadtree (n = 16, 32, ..) rather than n x n at once
 
 
 def _render_sheet(img: np.ndarray, cover: np.ndarray, printed: PrintedSheet, camera: CameraModel, R, t,
@@ -509,8 +510,14 @@ def _render_sheet(img: np.ndarray, cover: np.ndarray, printed: PrintedSheet, cam
         rays = lambda py, px: _rays_of_samples(camera, py + i0, px + j0, n)  # noqa: E731
     iy, ix = np.nonzero(mixed)
     per = max(1, _CHUNK_SAMPLES // (n * n))
+    quadtree = _QUADTREE and _ADAPTIVE and n >= 16 and n & (n - 1) == 0  # pays off from n = 16
     for k0 in range(0, len(iy), per):
         py, px = iy[k0:k0 + per], ix[k0:k0 + per]
+        if quadtree:
+            edge = lambda bx, by, front: _cells_mixed(printed, board_occ, bx, by, front)  # noqa: E731
+            parts = _refine_pixels(scene, edge, R, t, cxn, cyn, py, px, n)
+            value[py, px], known[py, px], occ_frac[py, px] = parts
+            continue
         label, occ = scene(*rays(py, px))[:2]
         value[py, px] = np.where(label == _BACKGROUND, 0.0, label).mean(axis=(1, 2))
         known[py, px] = (label != _BACKGROUND).mean(axis=(1, 2))
@@ -542,6 +549,52 @@ def _rays_of_samples(camera: CameraModel, rows, cols, n: int):
     return normalized_rays(camera, sx, sy)
 
 
+def _rays_at(cxn, cyn, py, px, u, v):
+    """Rays at fractions ``(u, v)`` (0..1, right and down) of pixels ``(py, px)``:
+    bilinear in the pixel's corner rays (the node grid's own interpolation)."""
+    out = []
+    for c in (cxn, cyn):
+        top = c[py, px] + u * (c[py, px + 1] - c[py, px])
+        bottom = c[py + 1, px] + u * (c[py + 1, px + 1] - c[py + 1, px])
+        out.append(top + v * (bottom - top))
+    return out
+
+
+def _refine_pixels(scene, edge, R, t, cxn, cyn, py, px, n: int):
+    """Area-weighted ``(value, known, occluded)`` of pixels ``(py, px)``, equal to n x n
+    super-sampling (n a power of 2) but by quadtree: each cell is split in four;
+    a child whose corners ``edge`` proves uniform is read once at its centre,
+    the others split on, down to the n x n samples themselves."""
+    k = len(py)
+    sums = [np.zeros(k) for _ in range(3)]
+    cell, u0, v0 = np.arange(k), np.zeros(k), np.zeros(k)
+    size = 1.0
+
+    def read(cells, u, v, area):
+        label, occ = scene(*_rays_at(cxn, cyn, py[cells], px[cells], u, v))[:2]
+        seen = label != _BACKGROUND
+        for acc, w in zip(sums, (np.where(seen, label, 0.0), seen, occ)):
+            acc += np.bincount(cells, weights=w * area, minlength=k)
+
+    while True:
+        size /= 2
+        cell = np.repeat(cell, 4)
+        u0 = np.repeat(u0, 4) + np.tile([0.0, size, 0.0, size], len(u0))
+        v0 = np.repeat(v0, 4) + np.tile([0.0, 0.0, size, size], len(v0))
+        if size * n <= 1.0 + 1e-9:
+            read(cell, u0 + size / 2, v0 + size / 2, size * size)
+            return sums
+        cu = np.stack([u0, u0 + size, u0, u0 + size])
+        cv = np.stack([v0, v0, v0 + size, v0 + size])
+        xn, yn = _rays_at(cxn, cyn, py[cell][None, :], px[cell][None, :], cu, cv)
+        mixed = edge(*rays_to_board(R, t, xn, yn))
+        flat = ~mixed
+        read(cell[flat], u0[flat] + size / 2, v0[flat] + size / 2, size * size)
+        cell, u0, v0 = cell[mixed], u0[mixed], v0[mixed]
+        if not len(cell):
+            return sums
+
+
 def _cell_keys(layout: Layout, bx: np.ndarray, by: np.ndarray) -> list[np.ndarray]:
     """Integer cell indices, one array per family of parallel lines, such that
     the pattern is constant on each intersection of cells (all are convex).
@@ -564,9 +617,10 @@ def _cell_keys(layout: Layout, bx: np.ndarray, by: np.ndarray) -> list[np.ndarra
             eighth(d + BOWTIE_LEG_UNITS)]
 
 
-def _may_hold_edge(printed: PrintedSheet, board_occ, bx, by, front) -> np.ndarray:
-    """``(h, w)`` mask of pixels (between the ``(h+1, w+1)`` corner samples)
-    that may hold an edge of the pattern, the sheet or an occluder."""
+def _edge_keys(printed: PrintedSheet, board_occ, bx, by, front):
+    """``(keys, near)``: integer arrays equal at two points of a convex region
+    only if no edge of the print, the sheet or an occluder's box can lie between
+    them; and where a point is inside an occluder's box (never provably uniform)."""
     safe_x = np.where(front, bx, 0.0)
     safe_y = np.where(front, by, 0.0)
     keys = printed.cell_keys(safe_x, safe_y)
@@ -575,13 +629,29 @@ def _may_hold_edge(printed: PrintedSheet, board_occ, bx, by, front) -> np.ndarra
         keys.append((safe_x >= x0).astype(np.int8) + (safe_x >= x1))
         keys.append((safe_y >= y0).astype(np.int8) + (safe_y >= y1))
     keys.append(front)
-    mixed = np.zeros((bx.shape[0] - 1, bx.shape[1] - 1), dtype=bool)
+    near = np.zeros(front.shape, dtype=bool)
+    for x0, y0, x1, y1 in [o.bounds() for o in board_occ]:
+        near |= front & (bx >= x0) & (bx <= x1) & (by >= y0) & (by <= y1)
+    return keys, near
+
+
+def _may_hold_edge(printed: PrintedSheet, board_occ, bx, by, front) -> np.ndarray:
+    """``(h, w)`` mask of pixels (between the ``(h+1, w+1)`` corner samples)
+    that may hold an edge of the pattern, the sheet or an occluder."""
+    keys, near = _edge_keys(printed, board_occ, bx, by, front)
+    mixed = near[:-1, :-1] | near[1:, :-1] | near[:-1, 1:] | near[1:, 1:]
     for k in keys:
         ref = k[:-1, :-1]
         mixed |= (ref != k[1:, :-1]) | (ref != k[:-1, 1:]) | (ref != k[1:, 1:])
-    for x0, y0, x1, y1 in [o.bounds() for o in board_occ]:
-        near = front & (bx >= x0) & (bx <= x1) & (by >= y0) & (by <= y1)
-        mixed |= near[:-1, :-1] | near[1:, :-1] | near[:-1, 1:] | near[1:, 1:]
+    return mixed
+
+
+def _cells_mixed(printed: PrintedSheet, board_occ, bx, by, front) -> np.ndarray:
+    """``(M,)`` mask of cells, given by their ``(4, M)`` corners, that may hold an edge."""
+    keys, near = _edge_keys(printed, board_occ, bx, by, front)
+    mixed = near.any(axis=0)
+    for k in keys:
+        mixed |= (k[1:] != k[0]).any(axis=0)
     return mixed
 
 
