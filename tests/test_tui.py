@@ -107,7 +107,7 @@ def test_generate_writes_pdf_and_layout_and_asks_before_overwriting(tmp_path):
         await set_value(app, pilot, "#cols", "4")
         await set_value(app, pilot, "#square-mm", "30")
         await set_value(app, pilot, "#out", str(tmp_path / "m1"))
-        await pilot.press("ctrl+g")
+        await pilot.press("ctrl+g")  # an app key, dispatched to the active tab
         await settle(app, pilot)
         pdf, js = tmp_path / "m1.pdf", tmp_path / "m1.json"
         assert pdf.read_bytes().startswith(b"%PDF")

@@ -15,7 +15,7 @@ from typing import Callable, Iterable
 
 from textual.app import App, ComposeResult
 from textual.binding import Binding
-from textual.widgets import Footer, Header, RichLog, TabbedContent, TabPane
+from textual.widgets import Footer, Header, RichLog, TabbedContent, TabPane, Tabs
 
 from workbench import __version__
 from workbench.errors import UserError
@@ -34,14 +34,24 @@ class WorkbenchApp(App):
 
     CSS_PATH = "workbench.tcss"
     TITLE = "workbench"
-    SUB_TITLE = f"CALTag markers · calibration · sessions · reports  v{__version__}"
+    SUB_TITLE = f"v{__version__} · F1-F4 tabs · Tab next field · q quit"
     BINDINGS = [
+        # The tab's own actions first (the footer is cut at 80 columns); each shows
+        # only on the tab that has it (see check_action).
+        Binding("ctrl+g", "pane('generate')", "Generate"),
+        Binding("ctrl+f", "pane('fit')", "Fit"),
+        Binding("ctrl+r", "pane('run')", "Run"),
+        Binding("ctrl+t", "pane('cancel')", "Cancel"),
+        Binding("ctrl+s", "pane('save')", "Save camera"),
+        Binding("ctrl+o", "pane('report')", "Write report"),
+        Binding("ctrl+l", "pane('refresh')", "List"),
+        Binding("ctrl+b", "pane('build')", "Build report"),
         Binding("q", "quit", "Quit"),
-        Binding("f1", "tab('markers')", "Markers"),
-        Binding("f2", "tab('calibration')", "Calib"),
-        Binding("f3", "tab('sessions')", "Sessions"),
-        Binding("f4", "tab('reports')", "Reports"),
         Binding("f5", "toggle_log", "Log"),
+        Binding("f1", "tab('markers')", "Markers", show=False),
+        Binding("f2", "tab('calibration')", "Calibration", show=False),
+        Binding("f3", "tab('sessions')", "Sessions", show=False),
+        Binding("f4", "tab('reports')", "Reports", show=False),
         Binding("ctrl+q", "quit", "Quit", show=False, priority=True),
     ]
 
@@ -63,21 +73,36 @@ class WorkbenchApp(App):
         yield RichLog(id="log", wrap=True, markup=False, highlight=False, max_lines=500)
         yield Footer()
 
-    def on_tabbed_content_tab_activated(self, event: TabbedContent.TabActivated) -> None:
-        """Keyboard users land in the tab's pane, where its key bindings apply (and
-        where ``q`` still quits); Tab moves on into the form."""
-        self.call_after_refresh(self._focus_pane, event.pane.id)
+    def active_pane(self):
+        return self.query_one(f"#{self.query_one(TabbedContent).active}-pane")
 
-    def _focus_pane(self, tab_id: str) -> None:
-        self.query_one(f"#{tab_id}-pane").focus()
+    def on_tabbed_content_tab_activated(self, event: TabbedContent.TabActivated) -> None:
+        """Focus goes to the tab bar (``q`` quits, Tab moves into the form) and the
+        footer shows the new tab's keys."""
+        self.query_one(Tabs).focus()
+        self.refresh_bindings()
 
     def on_mount(self) -> None:
-        self._focus_pane("markers")
+        self.query_one(Tabs).focus()
         self.log_action(f"workbench {__version__} in {self.start_dir}  (F1-F4 tabs, F5 log, q quit)")
 
     # ---- actions ---------------------------------------------------------------
     def action_tab(self, tab_id: str) -> None:
         self.query_one(TabbedContent).active = tab_id
+
+    def action_pane(self, name: str) -> None:
+        """A key of the active tab (Ctrl+R on Calibration runs the calibration, ...)."""
+        action = getattr(self.active_pane(), f"action_{name}", None)
+        if action is not None and self.screen is self.screen_stack[0]:  # not under a dialog
+            action()
+
+    def check_action(self, action: str, parameters: tuple) -> bool | None:
+        if action == "pane":
+            try:
+                return hasattr(self.active_pane(), f"action_{parameters[0]}")
+            except Exception:  # noqa: BLE001 - before the tabs are mounted
+                return False
+        return True
 
     def action_toggle_log(self) -> None:
         log = self.query_one("#log", RichLog)

@@ -13,7 +13,6 @@ from pathlib import Path
 
 from textual import on, work
 from textual.app import ComposeResult
-from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.widgets import Button, Checkbox, DirectoryTree, Input, Label, ProgressBar, Static
 
@@ -34,9 +33,6 @@ def image_files(folder: Path, pattern: str) -> list[str]:
 class CalibrationPane(VerticalScroll):
     """Calibrate a camera from a folder of target images."""
 
-    BINDINGS = [Binding("ctrl+r", "run", "Run"), Binding("ctrl+x", "cancel", "Cancel"),
-                Binding("ctrl+s", "save", "Save camera"),
-                Binding("ctrl+w", "report", "Write report")]
 
     def __init__(self, start_dir: Path, **kwargs):
         super().__init__(**kwargs)
@@ -57,7 +53,7 @@ class CalibrationPane(VerticalScroll):
                 yield Label("", id="calib-status")
                 with Horizontal(classes="buttons"):
                     yield Button("Run ^R", compact=True, id="calib-run", variant="primary")
-                    yield Button("Cancel ^X", compact=True, id="calib-cancel", disabled=True)
+                    yield Button("Cancel ^T", compact=True, id="calib-cancel", disabled=True)
             yield DirectoryTree(str(self.start_dir), id="calib-tree", classes="side tree")
         yield ProgressBar(id="calib-progress", show_eta=False)
         yield Static("", id="calib-summary")
@@ -69,7 +65,7 @@ class CalibrationPane(VerticalScroll):
         yield Field("Report PDF", Input(str(self.start_dir / "calib.pdf"), id="calib-report"))
         with Horizontal(classes="buttons"):
             yield Button("Save camera ^S", compact=True, id="calib-save", disabled=True)
-            yield Button("Write report ^W", compact=True, id="calib-write-report", disabled=True)
+            yield Button("Write report ^O", compact=True, id="calib-write-report", disabled=True)
 
     # ---- input -----------------------------------------------------------------
     def value(self, fid: str) -> str:

@@ -12,7 +12,6 @@ from pathlib import Path
 
 from textual import on, work
 from textual.app import ComposeResult
-from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.validation import Integer, Number
 from textual.widgets import Button, DataTable, Input, Label, ProgressBar, Select
@@ -70,7 +69,6 @@ def _cell(value) -> str:
 class MarkersPane(VerticalScroll):
     """Design a marker: form on the left, preview and fit table on the right."""
 
-    BINDINGS = [Binding("ctrl+g", "generate", "Generate"), Binding("ctrl+f", "fit", "Fit")]
 
     def __init__(self, start_dir: Path, **kwargs):
         super().__init__(**kwargs)

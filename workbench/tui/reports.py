@@ -10,7 +10,6 @@ from pathlib import Path
 
 from textual import on, work
 from textual.app import ComposeResult
-from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.validation import Number
 from textual.widgets import Button, Input, Label, ProgressBar, Static
@@ -31,7 +30,6 @@ THRESHOLD_FIELDS = (
 class ReportsPane(VerticalScroll):
     """Build the site-acceptance report of a session that has been run."""
 
-    BINDINGS = [Binding("ctrl+b", "build", "Build report")]
 
     def __init__(self, start_dir: Path, **kwargs):
         super().__init__(**kwargs)

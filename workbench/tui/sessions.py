@@ -12,7 +12,6 @@ from pathlib import Path
 
 from textual import on, work
 from textual.app import ComposeResult
-from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.validation import Integer
 from textual.widgets import Button, Checkbox, Input, Label, ProgressBar, Select
@@ -27,8 +26,6 @@ LIVE_ROWS = 12  # latest frames kept in the live table
 class SessionsPane(VerticalScroll):
     """Session folders: list, create, simulate, run."""
 
-    BINDINGS = [Binding("ctrl+r", "run", "Run"), Binding("ctrl+x", "cancel", "Cancel"),
-                Binding("ctrl+l", "refresh", "List")]
 
     def __init__(self, start_dir: Path, **kwargs):
         super().__init__(**kwargs)
@@ -46,7 +43,7 @@ class SessionsPane(VerticalScroll):
         yield Checkbox("force: redo frames already in results.csv", id="session-force", compact=True)
         with Horizontal(classes="buttons"):
             yield Button("Run ^R", compact=True, id="session-run", variant="primary")
-            yield Button("Cancel ^X", compact=True, id="session-cancel", disabled=True)
+            yield Button("Cancel ^T", compact=True, id="session-cancel", disabled=True)
         yield ProgressBar(id="session-progress", show_eta=True)
         yield Label("", id="session-status")
         yield SortableTable(id="session-live")
@@ -87,6 +84,9 @@ class SessionsPane(VerticalScroll):
 
     # ---- list ------------------------------------------------------------------
     @on(Button.Pressed, "#sessions-refresh")
+    def _list_pressed(self) -> None:
+        self.action_refresh()
+
     def action_refresh(self, quiet: bool = False) -> None:
         folder = self.resolve(self.value("sessions-folder"))
         try:
