@@ -137,3 +137,11 @@ def test_unusable_input():
     with pytest.raises(UserError):
         refine_pose_to_image(render.image, LAYOUT, CAMERA, render.R, render.t,
                              options=RefineOptions(schedule_px=(1.0,), iterations=(3, 3)))
+    # No marker where the start pose puts it: a flat frame, then pure noise.
+    flat = np.full_like(render.image, 128)
+    noise = np.random.default_rng(0).integers(0, 256, render.image.shape).astype(np.uint8)
+    for frame in (flat, noise):
+        R, t, info = refine_pose_to_image(frame, LAYOUT, CAMERA, render.R, render.t)
+        assert not info.converged and np.allclose(R, render.R) and info.message
+    R_behind, t_behind = np.eye(3), np.array([0.0, 0.0, -3000.0])
+    assert not refine_pose_to_image(render.image, LAYOUT, CAMERA, R_behind, t_behind)[2].converged

@@ -293,6 +293,8 @@ def _setup_frame(image, layout: Layout, cells: _Cells, camera: CameraModel, R, t
     grey = _as_grey(image, camera)
     centre = np.array([*layout.centre_mm(), 0.0])
     depth = float((R @ centre + t)[2])
+    if not depth > 0:
+        return None
     mm_per_px = depth / camera.fx
     corners = camera.project(_extent_corners(layout, (opts.margin_px + _START_SLACK_PX) * mm_per_px), R, t)
     pad = int(np.ceil(4 * max(opts.schedule_px + (0.0,)) + 2))
@@ -562,8 +564,11 @@ def refine_poses_jointly(images, layout: Layout, camera: CameraModel, R, t, *,
     cells = _cell_table(layout)
     frames = [_setup_frame(im, layout, cells, camera, R, t, opts) for im in images]
     if not frames or any(f is None for f in frames):
-        return _failed(R, t, "marker out of view")
-    out, message = _solve(frames, layout, cells, camera, R, t, opts)
+        return _failed(R, t, "marker out of view or behind the camera")
+    try:
+        out, message = _solve(frames, layout, cells, camera, R, t, opts)
+    except np.linalg.LinAlgError:   # no contrast: the normal equations are singular
+        out, message = None, "no marker contrast where the start pose puts the marker"
     if out is None:
         return _failed(R, t, message)
     return out
