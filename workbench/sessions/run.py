@@ -170,7 +170,7 @@ def _previous_rows(session: Session, path: Path) -> dict[int, dict]:
 
 
 # ---- the loop ------------------------------------------------------------------------
-def _reference_rotation(session: Session, robust: bool) -> np.ndarray:
+def _reference_rotation(session: Session) -> np.ndarray:
     idx = session.reference_index()
     if idx is None:
         return R_FACING_CAMERA
@@ -217,7 +217,7 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
         rows = _previous_rows(session, results_path)
         points = {f: v for f, v in read_points_csv(points_path).items() if f in rows}
         rows = {f: r for f, r in rows.items() if not r["ok"] or f in points}  # need points for joint
-    R_ref = _reference_rotation(session, cfg.robust)
+    R_ref = _reference_rotation(session)
     n = len(session.frames)
     pending = [i for i in range(n) if i not in rows]
     workers = default_workers() if workers is None else max(1, int(workers))
@@ -226,35 +226,32 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
     if progress:
         progress(done, n)
     cancelled, n_new = False, 0
-    try:
-        for chunk in _chunks(pending, size):
-            if session.frames.kind == "images":
-                jobs = [_job(session, i, R_ref) for i in chunk]
-            else:
-                jobs = [_job(session, i, R_ref, image=img) for i, img in session.frames.iter_frames(chunk)]
-            try:
-                for res in imap_ordered(process_frame, jobs, workers=min(workers, len(jobs))):
-                    i = res.index
-                    row = pose_row(i, session.frames.names[i], session.frames.timestamps_s[i], res,
-                                   session.truth.get(i), R_ref)
-                    rows[i] = row
-                    if res.pose.ok:
-                        points[i] = (res.rows, res.cols, session.layout.point_mm(res.rows, res.cols), res.image_px)
-                    done, n_new = done + 1, n_new + 1
-                    if on_row:
-                        on_row(row)
-                    if progress:
-                        progress(done, n)
-                    if cancel is not None and cancel.is_set():
-                        cancelled = True
-                        break
-            finally:
-                if n_new:
-                    _checkpoint(rows, points, results_path, points_path)
-            if cancelled:
-                break
-    except KeyboardInterrupt:
-        raise
+    for chunk in _chunks(pending, size):
+        if session.frames.kind == "images":
+            jobs = [_job(session, i, R_ref) for i in chunk]
+        else:
+            jobs = [_job(session, i, R_ref, image=img) for i, img in session.frames.iter_frames(chunk)]
+        try:
+            for res in imap_ordered(process_frame, jobs, workers=min(workers, len(jobs))):
+                rows[res.index] = row = pose_row(res.index, session.frames.names[res.index],
+                                                 session.frames.timestamps_s[res.index], res,
+                                                 session.truth.get(res.index), R_ref)
+                if res.pose.ok:
+                    points[res.index] = (res.rows, res.cols, session.layout.point_mm(res.rows, res.cols),
+                                         res.image_px)
+                done, n_new = done + 1, n_new + 1
+                if on_row:
+                    on_row(row)
+                if progress:
+                    progress(done, n)
+                if cancel is not None and cancel.is_set():
+                    cancelled = True
+                    break
+        finally:  # also on Ctrl-C or a failing frame: keep every finished row
+            if n_new:
+                _checkpoint(rows, points, results_path, points_path)
+        if cancelled:
+            break
     if not rows:
         raise UserError(f"{folder}: no frames were processed")
     from workbench.sessions.summary import summarize, write_summary
