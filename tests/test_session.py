@@ -331,3 +331,15 @@ def test_joint_whole_marker_pose_of_a_configuration(smoke):
     pose, refined = joint_pose_from_images(images, views, s.layout, s.camera, refine="on")
     assert refined and pose.ok and pose.n_points == 50
     assert abs(pose.pitch_deg - 30) < 0.3 and abs(pose.depth_mm - 3000) < 2
+
+
+def test_a_failing_frame_keeps_the_frames_before_it(session_copy):
+    bad = session_copy / "frames" / "00003_mid_p30.png"
+    good = bad.read_bytes()
+    bad.write_bytes(b"not a png")
+    with pytest.raises(UserError, match="00003_mid_p30.png: not a readable image"):
+        run_session(session_copy, workers=1, checkpoint_every=6)
+    df = read_results_csv(session_copy / "results.csv")  # complete file, frames before the failure
+    assert list(df["frame"]) == [0, 1, 2] and df["ok"].all()
+    bad.write_bytes(good)
+    assert run_session(session_copy, workers=1).n_new == 3
