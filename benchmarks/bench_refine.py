@@ -4,7 +4,8 @@ For each depth configuration (pitch 0, the paper's camera and 228 mm 4 x 4 marke
 ``--frames`` frames with the scene renderer (BENCHMARK_OPTIONS: blur 0.6 px, noise 1.2 %,
 JPEG 90, clutter, lighting; ``--supersample`` samples per pixel side) and compare
 
-* corner-only: IPPE + cv2.solvePnPRefineLM on the true saddle points + 0.05 px noise (the peer);
+* corner-only: IPPE + cv2.solvePnPRefineLM on the true saddle points + 0.05 px noise (the peer;
+  ``--peer detector``: on the points of workbench.caltag.detect, the real pipeline);
 * +marker: :func:`refine_pose_to_image` started from the corner-only pose;
 * joint: corner-only LM on the stacked points of all frames, then
   :func:`refine_poses_jointly` over all frames from it.
@@ -13,7 +14,8 @@ Prints per configuration the rotation error (geodesic, deg) and the depth error 
 centre (mm), mean and max over frames, the formal sigma of the refined rotation, and the time
 per frame; then the summary over all configurations with ratios corner-only / refined.
 
-    nice .venv/bin/python benchmarks/bench_refine.py --frames 5 --configs 12
+    nice .venv/bin/python benchmarks/bench_refine.py --frames 5 --configs 12 --supersample 16
+    nice .venv/bin/python benchmarks/bench_refine.py --peer detector --supersample 16
 """
 
 from __future__ import annotations
@@ -44,13 +46,23 @@ def _corner_pose(obj, img, camera):
     return cv2.Rodrigues(rv)[0], tv.ravel()
 
 
+def _detected_points(image, layout, camera):
+    """Saddle points found by the CALTag detector, (board mm (N, 3), image px (N, 2))."""
+    from workbench.caltag.detect import detect
+    det = detect(image, layout)
+    if not det.ok or det.image_px is None or len(det.image_px) < 4:
+        raise RuntimeError("detector found no marker in a benchmark frame")
+    board = layout.point_mm(np.asarray(det.rows, int), np.asarray(det.cols, int))
+    return np.column_stack([board, np.zeros(len(board))]), np.asarray(det.image_px, float).reshape(-1, 2)
+
+
 def _errors(R_true, t_true, R, t, centre):
     return rotation_angle_deg(R_true, R), float((R @ centre + t)[2] - (R_true @ centre + t_true)[2])
 
 
 def run_config(job) -> dict:
     """All frames of one depth configuration: errors of each method and timings."""
-    depth_mm, pitch_deg, frames, supersample, seed = job
+    depth_mm, pitch_deg, frames, supersample, seed, peer = job
     layout, camera = create_layout(4, 4, 45.6), paper_camera()
     centre = np.array([*layout.centre_mm(), 0.0])
     R_true, t_true = pose_looking_at_centre(layout.centre_mm(), depth_mm, 0.0, pitch_deg, 0.0)
@@ -61,9 +73,12 @@ def run_config(job) -> dict:
     images, objs, imgs = [], [], []
     for k in range(frames):
         render = render_scene(layout, camera, R_true, t_true, options, seed=seed * 100 + k)
-        vis = render.visible
-        obj = layout.points_3d_mm()[vis]
-        img = render.points_px[vis] + rng.normal(0.0, CORNER_NOISE_PX, (int(vis.sum()), 2))
+        if peer == "detector":
+            obj, img = _detected_points(render.image, layout, camera)
+        else:
+            vis = render.visible
+            obj = layout.points_3d_mm()[vis]
+            img = render.points_px[vis] + rng.normal(0.0, CORNER_NOISE_PX, (int(vis.sum()), 2))
         R0, t0 = _corner_pose(obj, img, camera)
         tic, cpu = time.perf_counter(), time.process_time()
         R1, t1, info = refine_pose_to_image(render.image, layout, camera, R0, t0)
@@ -95,6 +110,8 @@ def main() -> int:
                     help="renderer samples per pixel side")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--peer", choices=("true-points", "detector"), default="true-points",
+                    help="corner points of the peer: true + 0.05 px noise, or the CALTag detector's")
     ap.add_argument("--pitch-sweep", action="store_true",
                     help="pitch 0-60 deg in 10 deg steps at 4000 mm instead of the depth configurations")
     args = ap.parse_args()
@@ -102,10 +119,11 @@ def main() -> int:
         configs = [(4000.0, float(p)) for p in range(0, 61, 10)]
     else:
         configs = [(float(d), 0.0) for d in np.linspace(1963.0, 7558.0, args.configs)]
-    jobs = [(d, p, args.frames, args.supersample, args.seed + i) for i, (d, p) in enumerate(configs)]
+    jobs = [(d, p, args.frames, args.supersample, args.seed + i, args.peer) for i, (d, p) in enumerate(configs)]
     print(f"# whole-marker refinement, {len(jobs)} configs x {args.frames} frames, "
           f"{'pitch sweep at 4000 mm' if args.pitch_sweep else 'pitch 0'}, "
-          f"renderer supersample {args.supersample}, corner noise {CORNER_NOISE_PX} px")
+          f"renderer supersample {args.supersample}, peer corners: "
+          f"{'CALTag detector' if args.peer == 'detector' else f'true + {CORNER_NOISE_PX} px noise'}")
     print("# rotation error deg (mean/max over frames) | depth error mm (mean/max) | joint | CPU s/frame")
     print(f"{'depth':>6} {'pitch':>5} | {'corner':>11} {'+marker':>11} {'sigma':>5} | {'corner':>11} {'+marker':>11}"
           f" | {'c-joint':>7} {'joint':>6} {'jz_mm':>6} | {'s':>5}")
