@@ -475,7 +475,8 @@ def _paint_image_occluders(img: np.ndarray, cover: np.ndarray, occluders, n: int
 _CHUNK_SAMPLES = 1 << 20  # samples per batch: bounds memory, keeps arrays in cache
 _BACKGROUND = -1.0  # label of samples that show the background
 _ADAPTIVE = True  # super-sample only pixels that may hold an edge (tests compare with False)
-_QUADTREE = True  # refine mixed pixels by quadtree (n = 16, 32, ..) rather than n x n at once
+_QUADTREE = True  # refine mixed pixels by quadtree (n a power of 2) rather than n x n at once
+_QUADTREE_FROM = 8  # n from which the quadtree pays off (measured)
 
 
 def _render_sheet(img: np.ndarray, cover: np.ndarray, printed: PrintedSheet, camera: CameraModel, R, t,
@@ -510,7 +511,7 @@ def _render_sheet(img: np.ndarray, cover: np.ndarray, printed: PrintedSheet, cam
         rays = lambda py, px: _rays_of_samples(camera, py + i0, px + j0, n)  # noqa: E731
     iy, ix = np.nonzero(mixed)
     per = max(1, _CHUNK_SAMPLES // (n * n))
-    quadtree = _QUADTREE and _ADAPTIVE and n >= 16 and n & (n - 1) == 0  # pays off from n = 16
+    quadtree = _QUADTREE and _ADAPTIVE and n >= _QUADTREE_FROM and n & (n - 1) == 0
     for k0 in range(0, len(iy), per):
         py, px = iy[k0:k0 + per], ix[k0:k0 + per]
         if quadtree:
@@ -549,14 +550,23 @@ def _rays_of_samples(camera: CameraModel, rows, cols, n: int):
     return normalized_rays(camera, sx, sy)
 
 
-def _rays_at(cxn, cyn, py, px, u, v):
-    """Rays at fractions ``(u, v)`` (0..1, right and down) of pixels ``(py, px)``:
-    bilinear in the pixel's corner rays (the node grid's own interpolation)."""
+def _pixel_bilinear(cxn, cyn, py, px) -> list[np.ndarray]:
+    """Per pixel ``(py, px)``, the coefficients ``(4, K)`` of its rays as
+    ``a + b u + c v + d u v`` over fractions ``(u, v)`` (0..1, right and down):
+    bilinear in the pixel's corner rays, i.e. the node grid's own interpolation."""
     out = []
     for c in (cxn, cyn):
-        top = c[py, px] + u * (c[py, px + 1] - c[py, px])
-        bottom = c[py + 1, px] + u * (c[py + 1, px + 1] - c[py + 1, px])
-        out.append(top + v * (bottom - top))
+        c00, c01, c10, c11 = c[py, px], c[py, px + 1], c[py + 1, px], c[py + 1, px + 1]
+        out.append(np.stack([c00, c01 - c00, c10 - c00, c11 - c01 - c10 + c00]))
+    return out
+
+
+def _rays_at(coeffs, cells, u, v):
+    """Rays at fractions ``(u, v)`` of the pixels ``cells`` (indices into ``coeffs``)."""
+    out = []
+    for co in coeffs:
+        a, b, c, d = (np.take(co[i], cells) for i in range(4))
+        out.append(a + u * (b + v * d) + v * c)
     return out
 
 
@@ -566,12 +576,13 @@ def _refine_pixels(scene, edge, R, t, cxn, cyn, py, px, n: int):
     a child whose corners ``edge`` proves uniform is read once at its centre,
     the others split on, down to the n x n samples themselves."""
     k = len(py)
+    coeffs = _pixel_bilinear(cxn, cyn, py, px)
     sums = [np.zeros(k) for _ in range(3)]
     cell, u0, v0 = np.arange(k), np.zeros(k), np.zeros(k)
     size = 1.0
 
     def read(cells, u, v, area):
-        label, occ = scene(*_rays_at(cxn, cyn, py[cells], px[cells], u, v))[:2]
+        label, occ = scene(*_rays_at(coeffs, cells, u, v))[:2]
         seen = label != _BACKGROUND
         for acc, w in zip(sums, (np.where(seen, label, 0.0), seen, occ)):
             acc += np.bincount(cells, weights=w * area, minlength=k)
@@ -586,7 +597,7 @@ def _refine_pixels(scene, edge, R, t, cxn, cyn, py, px, n: int):
             return sums
         cu = np.stack([u0, u0 + size, u0, u0 + size])
         cv = np.stack([v0, v0, v0 + size, v0 + size])
-        xn, yn = _rays_at(cxn, cyn, py[cell][None, :], px[cell][None, :], cu, cv)
+        xn, yn = _rays_at(coeffs, cell, cu, cv)
         mixed = edge(*rays_to_board(R, t, xn, yn))
         flat = ~mixed
         read(cell[flat], u0[flat] + size / 2, v0[flat] + size / 2, size * size)
