@@ -53,7 +53,13 @@ def test_calibration_tab_runs_and_shows_rms_then_saves_camera_and_report(tmp_pat
             await pilot.pause()
             await pilot.press("f2")
             pane = app.query_one("#calibration-pane")
-            app.query_one("#calib-folder").value = str(images)
+            # pick the image folder in the tree, keyboard only
+            tree = app.query_one("#calib-tree")
+            tree.focus()
+            await pilot.pause(0.3)
+            await pilot.press("down", "enter")
+            await pilot.pause()
+            assert app.query_one("#calib-folder").value == str(images)
             app.query_one("#calib-target").value = "chessboard:9x5:20"  # wrong size: still parses
             app.query_one("#calib-target").value = "chessboard:9x6"
             await pilot.pause()

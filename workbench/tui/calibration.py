@@ -18,7 +18,7 @@ from textual.widgets import Button, Checkbox, DirectoryTree, Input, Label, Progr
 
 from workbench.errors import UserError
 from workbench.tui import adapters
-from workbench.tui.widgets import Field, NotAvailable, SortableTable, text_value
+from workbench.tui.widgets import Field, FolderTree, NotAvailable, SortableTable, text_value
 
 MODEL_OPTIONS = (("fix_aspect_ratio", "fix aspect ratio"), ("fix_principal_point", "principal point at centre"),
                  ("zero_tangent", "zero tangential"), ("fix_k3", "fix k3"), ("rational", "rational k4-k6"))
@@ -54,7 +54,7 @@ class CalibrationPane(VerticalScroll):
                 with Horizontal(classes="buttons"):
                     yield Button("Run ^R", compact=True, id="calib-run", variant="primary")
                     yield Button("Cancel ^T", compact=True, id="calib-cancel", disabled=True)
-            yield DirectoryTree(str(self.start_dir), id="calib-tree", classes="side tree")
+            yield FolderTree(str(self.start_dir), id="calib-tree", classes="side tree")
         yield ProgressBar(id="calib-progress", show_eta=False)
         yield Static("", id="calib-summary")
         with Horizontal(classes="columns"):

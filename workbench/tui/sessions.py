@@ -103,7 +103,10 @@ class SessionsPane(VerticalScroll):
             self.app.log_action(f"sessions: {len(rows)} sessions in {folder}")
 
     @on(SortableTable.RowHighlighted, "#sessions-table")
-    def _pick(self, event: SortableTable.RowHighlighted) -> None:
+    @on(SortableTable.RowSelected, "#sessions-table")
+    def _pick(self, event) -> None:
+        if isinstance(event, SortableTable.RowHighlighted) and not event.data_table.has_focus:
+            return  # the table was refilled, not a choice of the user
         row = event.data_table.get_row_index(event.row_key) if event.row_key is not None else None
         if row is not None and row < len(self.session_paths):
             path = self.session_paths[int(row)]

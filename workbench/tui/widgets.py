@@ -16,7 +16,7 @@ from textual.binding import Binding
 from textual.containers import Grid, Horizontal
 from textual.screen import ModalScreen
 from textual.widget import Widget
-from textual.widgets import Button, DataTable, Label, Static
+from textual.widgets import Button, DataTable, DirectoryTree, Label, Static
 
 HALF_BLOCK = "▀"  # top half in the foreground colour, bottom half in the background colour
 
@@ -89,6 +89,13 @@ class MarkerPreview(Static):
         h = self._layout.height_mm + 2 * margin_mm
         scale = fit_pixels_per_mm(w, h, cols, rows)
         self.update(half_block_text(rasterize(self._layout, scale, margin_mm=margin_mm, supersample=3)))
+
+
+class FolderTree(DirectoryTree):
+    """A directory tree of folders only (pick where the images are)."""
+
+    def filter_paths(self, paths):
+        return [p for p in paths if p.is_dir() and not p.name.startswith(".")]
 
 
 class Field(Horizontal):
