@@ -343,3 +343,14 @@ def test_a_failing_frame_keeps_the_frames_before_it(session_copy):
     assert list(df["frame"]) == [0, 1, 2] and df["ok"].all()
     bad.write_bytes(good)
     assert run_session(session_copy, workers=1).n_new == 3
+
+
+def test_edited_ground_truth_applies_without_force(session_copy):
+    run_session(session_copy, workers=1)
+    gt = session_copy / "ground_truth.csv"
+    gt.write_text(gt.read_text().replace("near_p00,0-1,2000", "near_p00,0-1,2100"))
+    res = run_session(session_copy, workers=1)
+    assert res.n_new == 0
+    df = read_results_csv(session_copy / "results.csv")
+    assert (df.loc[:1, "true_depth_mm"] == 2100).all() and (df.loc[:1, "err_depth_mm"] > 95).all()
+    assert res.summary["configs"][0]["true_depth_mm"] == 2100

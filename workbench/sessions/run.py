@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+import cv2
 import numpy as np
 import pandas as pd
 
@@ -98,6 +99,9 @@ def _angle_err(true, est) -> float:
     return abs((true - est + 180.0) % 360.0 - 180.0) if math.isfinite(true) else math.nan
 
 
+TRUTH_KEYS = ("true_roll_deg", "true_pitch_deg", "true_yaw_deg", "true_x_mm", "true_y_mm", "true_depth_mm")
+
+
 def pose_row(index: int, name: str, timestamp_s: float, res: FrameResult, truth: dict | None,
              R_ref: np.ndarray) -> dict:
     """One ``results.csv`` row: detection counts, pose, sigmas, truth and Eq. 4/5 errors."""
@@ -106,26 +110,34 @@ def pose_row(index: int, name: str, timestamp_s: float, res: FrameResult, truth:
     row.update(frame=index, image=name, timestamp_s=timestamp_s, ok=int(p.ok), n_points=int(p.n_points),
                n_ids=int(res.n_ids), ambiguous=int(p.ambiguous), refined=int(res.refined),
                error=p.error or "")
-    if truth:
-        row["config"] = truth["config"]
-        for k, v in truth.items():
-            if k.startswith("true_"):
-                row[k] = v
-    if not p.ok:
-        return row
-    row.update(rms_px=p.rms_px, alt_rms_px=p.alt_rms_px, roll_deg=p.roll_deg, pitch_deg=p.pitch_deg,
-               yaw_deg=p.yaw_deg, x_mm=p.centre_cam_mm[0], y_mm=p.centre_cam_mm[1], depth_mm=p.depth_mm)
-    row.update({f"rvec_{a}": v for a, v in zip("xyz", p.rvec)})
-    row.update({f"t_{a}_mm": v for a, v in zip("xyz", p.t_mm)})
-    row.update({f"sigma_{k}": p.sigma[k] for k in ("roll_deg", "pitch_deg", "yaw_deg", "x_mm", "y_mm",
-                                                    "depth_mm")})
+    if p.ok:
+        row.update(rms_px=p.rms_px, alt_rms_px=p.alt_rms_px, roll_deg=p.roll_deg, pitch_deg=p.pitch_deg,
+                   yaw_deg=p.yaw_deg, x_mm=p.centre_cam_mm[0], y_mm=p.centre_cam_mm[1], depth_mm=p.depth_mm)
+        row.update({f"rvec_{a}": v for a, v in zip("xyz", p.rvec)})
+        row.update({f"t_{a}_mm": v for a, v in zip("xyz", p.t_mm)})
+        row.update({f"sigma_{k}": p.sigma[k] for k in ("roll_deg", "pitch_deg", "yaw_deg", "x_mm", "y_mm",
+                                                        "depth_mm")})
+    return apply_truth(row, truth, R_ref)
+
+
+def apply_truth(row: dict, truth: dict | None, R_ref: np.ndarray) -> dict:
+    """Set ``config``, ``true_*`` and the Eq. 4/5 errors of a row from its estimate and ``truth``.
+
+    Also used on the rows kept by a resumed run, so an edited ground_truth.csv takes effect
+    without redoing the frames.
+    """
+    row["config"] = truth["config"] if truth else ""
+    for k in TRUTH_KEYS:
+        row[k] = truth.get(k, math.nan) if truth else math.nan
     for k in ("roll", "pitch", "yaw"):
-        row[f"err_{k}_deg"] = _angle_err(row[f"true_{k}_deg"], row[f"{k}_deg"])
+        row[f"err_{k}_deg"] = _angle_err(row[f"true_{k}_deg"], row[f"{k}_deg"]) if row["ok"] else math.nan
     for k in ("x", "y", "depth"):
-        row[f"err_{k}_mm"] = abs(row[f"true_{k}_mm"] - row[f"{k}_mm"])
-    if all(math.isfinite(row[f"true_{k}_deg"]) for k in ("roll", "pitch", "yaw")):
+        row[f"err_{k}_mm"] = abs(row[f"true_{k}_mm"] - row[f"{k}_mm"]) if row["ok"] else math.nan
+    row["err_rot_deg"] = math.nan
+    if row["ok"] and all(math.isfinite(row[f"true_{k}_deg"]) for k in ("roll", "pitch", "yaw")):
         R_true = rotation_from_euler(row["true_roll_deg"], row["true_pitch_deg"], row["true_yaw_deg"], R_ref)
-        row["err_rot_deg"] = rotation_angle_deg(R_true, p.R)
+        R = cv2.Rodrigues(np.array([row["rvec_x"], row["rvec_y"], row["rvec_z"]], float))[0]
+        row["err_rot_deg"] = rotation_angle_deg(R_true, R)
     return row
 
 
@@ -218,6 +230,8 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
         points = {f: v for f, v in read_points_csv(points_path).items() if f in rows}
         rows = {f: r for f, r in rows.items() if not r["ok"] or f in points}  # need points for joint
     R_ref = _reference_rotation(session)
+    for f, row in rows.items():
+        apply_truth(row, session.truth.get(f), R_ref)
     n = len(session.frames)
     pending = [i for i in range(n) if i not in rows]
     workers = default_workers() if workers is None else max(1, int(workers))
@@ -254,6 +268,8 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
             break
     if not rows:
         raise UserError(f"{folder}: no frames were processed")
+    if not n_new:  # resumed rows may carry edited ground truth
+        write_results_csv(results_frame(list(rows.values())), results_path)
     from workbench.sessions.summary import summarize, write_summary
 
     df = results_frame(list(rows.values()))
