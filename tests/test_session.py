@@ -299,7 +299,11 @@ def test_reference_frame_sets_the_zero_of_the_angles(session_copy):
     # frame 0 is facing the camera within its error, so frame 2 is still ~30 deg relative to it
     assert abs(df.loc[2, "pitch_deg"] - 30) < 2.0
     assert json.loads((session_copy / "summary.json").read_text())["reference_frame"] == "frames/00000_near_p00.png"
-    p.write_text(p.read_text().replace('"frames/00000_near_p00.png"', '"99"'))
+    p.write_text(p.read_text().replace('"frames/00000_near_p00.png"', '"2"'))
+    with pytest.raises(UserError, match="reference orientation changed"):
+        run_session(session_copy, workers=1)
+    assert abs(run_session(session_copy, workers=1, force=True).summary["configs"][1]["joint"]["pitch_deg"]) < 2
+    p.write_text(p.read_text().replace('reference_frame = "2"', 'reference_frame = "99"'))
     with pytest.raises(UserError, match="reference_frame '99'"):
         run_session(session_copy, workers=1)
 

@@ -194,6 +194,19 @@ def _reference_rotation(session: Session) -> np.ndarray:
     return res.pose.R
 
 
+def _check_same_reference(summary_path: Path, R_ref: np.ndarray, folder: Path) -> None:
+    """Kept rows hold angles relative to the earlier run's reference; refuse if it changed."""
+    import json
+
+    try:
+        old = json.loads(summary_path.read_text(encoding="utf-8")).get("R_ref")
+    except (OSError, ValueError):
+        return
+    if old is not None and not np.allclose(np.asarray(old, float), R_ref, atol=1e-9):
+        raise UserError(f"{folder / 'session.toml'}: the reference orientation changed since the last run; "
+                        f"rerun with `workbench run {folder} --force`")
+
+
 def _job(session: Session, index: int, R_ref, image=None) -> FrameJob:
     cfg = session.config
     path = str(session.frames.paths[index]) if session.frames.kind == "images" else ""
@@ -230,6 +243,8 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
         points = {f: v for f, v in read_points_csv(points_path).items() if f in rows}
         rows = {f: r for f, r in rows.items() if not r["ok"] or f in points}  # need points for joint
     R_ref = _reference_rotation(session)
+    if rows:
+        _check_same_reference(folder / SUMMARY_FILE, R_ref, folder)
     for f, row in rows.items():
         apply_truth(row, session.truth.get(f), R_ref)
     n = len(session.frames)

@@ -201,6 +201,7 @@ def summarize(df: pd.DataFrame, session, points: dict, R_ref, complete: bool = T
         "session": session.config.name, "site": session.config.site, "machine": session.config.machine,
         "convention": CONVENTION + "; X_cam = R X_board + t (mm); depth = z of board centre (mm)",
         "reference_frame": session.config.reference_frame or None,
+        "R_ref": np.asarray(R_ref, float).tolist(),
         "complete": bool(complete), "n_frames": len(session.frames), "n_processed": len(df),
         "n_ok": len(ok), "n_ambiguous": int(ok["ambiguous"].sum()), "n_refined": int(ok["refined"].sum()),
         "rms_px": _stats(ok["rms_px"]),
