@@ -213,6 +213,8 @@ def test_capture_from_a_video_file(smoke, tmp_path):
     assert cfg.images == "frames/*.png" and cfg.frame_rate_hz == pytest.approx(5.0)
     with pytest.raises(UserError, match="--force"):
         capture(str(clip), out)
+    assert main(["capture", "--source", str(clip), "--out", str(tmp_path / "cli"), "--count", "1"]) == 0
+    assert sorted(p.name for p in (tmp_path / "cli" / "frames").iterdir()) == ["00000.png", "timestamps.csv"]
     with pytest.raises(UserError, match="no such video"):
         capture(str(tmp_path / "missing.avi"), tmp_path / "x")
     # the captured folder runs once it has the camera and marker
@@ -358,3 +360,15 @@ def test_edited_ground_truth_applies_without_force(session_copy):
     df = read_results_csv(session_copy / "results.csv")
     assert (df.loc[:1, "true_depth_mm"] == 2100).all() and (df.loc[:1, "err_depth_mm"] > 95).all()
     assert res.summary["configs"][0]["true_depth_mm"] == 2100
+
+
+def test_robust_refinement_from_session_toml(session_copy):
+    p = session_copy / "session.toml"
+    p.write_text(p.read_text().replace("robust = false", "robust = true"))
+    assert load_session_config(session_copy).robust
+    run_session(session_copy, workers=2)
+    df = read_results_csv(session_copy / "results.csv")
+    assert df["ok"].all() and (df["err_depth_mm"] < 5).all() and (df["err_rot_deg"] < 1.5).all()
+    p.write_text(p.read_text().replace("robust = true", 'robust = "yes"'))
+    with pytest.raises(UserError, match="robust must be true or false"):
+        load_session_config(session_copy)
