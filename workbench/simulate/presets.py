@@ -42,6 +42,7 @@ SMOKE_OPTIONS = BENCHMARK_OPTIONS.with_(supersample=8)
 
 PAPER_DEPTHS_MM = tuple(int(round(d)) for d in np.linspace(1963, 7558, 12))
 PAPER_PARTS = ("depth", "pitch", "range")
+PRESET_NAMES = ("paper-2021", "smoke")
 
 
 @dataclass(frozen=True)
