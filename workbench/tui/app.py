@@ -113,15 +113,28 @@ class WorkbenchApp(App):
         self.query_one(ReportsPane).set_session(path)
 
     # ---- services for the panes (safe from worker threads) ----------------------
-    def _on_ui_thread(self, func: Callable, *args) -> None:
+    def ui(self, func: Callable, *args, **kwargs) -> None:
+        """Call ``func`` on the UI thread (workers call this); a no-op once the app
+        has closed, so that a run stopping after ``q`` ends quietly."""
         if threading.get_ident() == self._thread_id:
-            func(*args)
-        else:
-            self.call_from_thread(func, *args)
+            func(*args, **kwargs)
+            return
+        try:
+            self.call_from_thread(func, *args, **kwargs)
+        except RuntimeError:  # the app is no longer running
+            pass
+
+    async def action_quit(self) -> None:
+        """Quit; running calibrations and session runs are told to stop first
+        (frames already done stay in results.csv)."""
+        for pane in self.query("#calibration-pane, #sessions-pane"):
+            if getattr(pane, "cancel_event", None) is not None:
+                pane.cancel_event.set()
+        self.exit()
 
     def log_action(self, message: str) -> None:
         """One line in the log panel: what an action did and where it wrote."""
-        self._on_ui_thread(self.query_one("#log", RichLog).write, message)
+        self.ui(self.query_one("#log", RichLog).write, message)
 
     def show_error(self, exc: BaseException, title: str = "workbench") -> None:
         """A UserError (same one line as the CLI) or a missing core function as a
@@ -133,8 +146,8 @@ class WorkbenchApp(App):
         else:  # a bug: keep the app alive, but show the traceback in the log
             text = f"{type(exc).__name__}: {exc} (a bug; traceback in the log)"
             trace = "".join(traceback.format_exception(exc))
-            self._on_ui_thread(self.query_one("#log", RichLog).write, trace)
-        self._on_ui_thread(self._notify_error, text, title)
+            self.ui(self.query_one("#log", RichLog).write, trace)
+        self.ui(self._notify_error, text, title)
 
     def _notify_error(self, text: str, title: str) -> None:
         self.notify(text, title=title, severity="error", timeout=10)

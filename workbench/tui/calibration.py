@@ -122,7 +122,7 @@ class CalibrationPane(VerticalScroll):
         self.cancel_event.set()
 
     def _progress(self, done: int, total: int) -> None:
-        self.app.call_from_thread(self.query_one("#calib-progress", ProgressBar).update,
+        self.app.ui(self.query_one("#calib-progress", ProgressBar).update,
                                   total=total, progress=done)
 
     @work(thread=True, exclusive=True, group="calibrate")
@@ -131,9 +131,9 @@ class CalibrationPane(VerticalScroll):
             result = adapters.calibrate(images, spec, options, progress=self._progress, cancel=cancel)
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "calibrate")
-            self.app.call_from_thread(self._busy, False)
+            self.app.ui(self._busy, False)
             return
-        self.app.call_from_thread(self.show_result, result)
+        self.app.ui(self.show_result, result)
 
     def _busy(self, busy: bool) -> None:
         self.query_one("#calib-run", Button).disabled = busy
@@ -187,4 +187,4 @@ class CalibrationPane(VerticalScroll):
             self.app.show_error(exc, "calibrate")
             return
         self.app.log_action(f"calibrate: wrote report {out}")
-        self.app.call_from_thread(self.app.notify, f"wrote {out}", title="calibrate")
+        self.app.ui(self.app.notify, f"wrote {out}", title="calibrate")

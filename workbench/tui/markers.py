@@ -202,7 +202,7 @@ class MarkersPane(VerticalScroll):
         self.app.confirm_overwrite(paths, lambda force: self._generate(layout, page, prefix, force))
 
     def _progress(self, done: int, total: int) -> None:
-        self.app.call_from_thread(self.query_one("#marker-progress", ProgressBar).update,
+        self.app.ui(self.query_one("#marker-progress", ProgressBar).update,
                                   total=total, progress=done)
 
     @work(thread=True, exclusive=True, group="marker")
@@ -214,4 +214,4 @@ class MarkersPane(VerticalScroll):
             return
         self.app.log_action(f"marker create: wrote {pdf} ({plan.n_pages} page{'s' * (plan.n_pages > 1)}) "
                             f"and {js}")
-        self.app.call_from_thread(self.app.notify, f"wrote {pdf} and {js}", title="marker create")
+        self.app.ui(self.app.notify, f"wrote {pdf} and {js}", title="marker create")

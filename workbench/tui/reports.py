@@ -93,20 +93,20 @@ class ReportsPane(VerticalScroll):
                                                                      thresholds, force))
 
     def _progress(self, done: int, total: int) -> None:
-        self.app.call_from_thread(self.query_one("#report-progress", ProgressBar).update,
+        self.app.ui(self.query_one("#report-progress", ProgressBar).update,
                                   total=total, progress=done)
 
     @work(thread=True, exclusive=True, group="report")
     def _build(self, session: Path, out: Path, thresholds_file, thresholds: dict, force: bool) -> None:
-        self.app.call_from_thread(self._busy, True)
+        self.app.ui(self._busy, True)
         try:
             outcome = adapters.build_report(session, out, thresholds_file, thresholds, force=force,
                                             progress=self._progress)
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "report")
-            self.app.call_from_thread(self._busy, False)
+            self.app.ui(self._busy, False)
             return
-        self.app.call_from_thread(self.show_outcome, outcome)
+        self.app.ui(self.show_outcome, outcome)
 
     def _busy(self, busy: bool) -> None:
         self.query_one("#report-build", Button).disabled = busy

@@ -151,16 +151,16 @@ class SessionsPane(VerticalScroll):
 
     @work(thread=True, exclusive=True, group="session")
     def _simulate(self, preset: str, out: Path, frames: int, seed: int, force: bool) -> None:
-        self.app.call_from_thread(self._busy, True, f"simulating {preset} into {out} ...")
+        self.app.ui(self._busy, True, f"simulating {preset} into {out} ...")
         try:
             adapters.simulate_session(preset, out, frames_per_config=frames, seed=seed, force=force,
                                       progress=self._progress)
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "simulate session")
-            self.app.call_from_thread(self._busy, False, "")
+            self.app.ui(self._busy, False, "")
             return
         self.app.log_action(f"simulate session: wrote {out} (preset {preset}, {frames} frames per config)")
-        self.app.call_from_thread(self._simulated, out)
+        self.app.ui(self._simulated, out)
 
     def _simulated(self, out: Path) -> None:
         self._busy(False, f"simulated {out}")
@@ -194,11 +194,11 @@ class SessionsPane(VerticalScroll):
             self.query_one("#session-status", Label).update("cancelling: finishing the frames in flight ...")
 
     def _progress(self, done: int, total: int) -> None:
-        self.app.call_from_thread(self.query_one("#session-progress", ProgressBar).update,
+        self.app.ui(self.query_one("#session-progress", ProgressBar).update,
                                   total=total, progress=done)
 
     def _row(self, row: dict) -> None:
-        self.app.call_from_thread(self._add_live_row, row)
+        self.app.ui(self._add_live_row, row)
 
     def _add_live_row(self, row: dict) -> None:
         self.live_rows = (self.live_rows + [row])[-LIVE_ROWS:]
@@ -213,15 +213,15 @@ class SessionsPane(VerticalScroll):
 
     @work(thread=True, exclusive=True, group="session")
     def _run(self, folder: Path, force: bool, cancel: threading.Event) -> None:
-        self.app.call_from_thread(self._busy, True, f"running {folder} ...")
+        self.app.ui(self._busy, True, f"running {folder} ...")
         try:
             outcome = adapters.run_session(folder, force=force, progress=self._progress, cancel=cancel,
                                            on_row=self._row)
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "run")
-            self.app.call_from_thread(self._busy, False, "")
+            self.app.ui(self._busy, False, "")
             return
         message = adapters.run_message(folder, outcome, cancel.is_set())
         self.app.log_action(f"run: {message}")
-        self.app.call_from_thread(self._busy, False, message)
-        self.app.call_from_thread(self.action_refresh, True)
+        self.app.ui(self._busy, False, message)
+        self.app.ui(self.action_refresh, True)
