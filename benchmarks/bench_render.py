@@ -10,7 +10,8 @@ noise, JPEG, clutter), and two peers measured in the same run:
   pattern rasterised at 4x into a 4x image then ``INTER_AREA`` down-sampling
   (no lens distortion, no clutter, no noise - less work than ours).
 
-Then the truth check: on noiseless 16-bit renders (16x super-sampling) the
+Then 16 x 16 super-sampling (the session preset): quadtree refinement against
+sampling every edge pixel n x n. Then the truth check: on noiseless 16-bit renders (16x super-sampling) the
 intensity-weighted position of every square edge, row by row, against the
 projected board edge (paper camera, 2 m, pitch 30, yaw 20, roll 5): RMS and max
 error in px, for ours and for the cv2 warp peer (which ignores lens distortion).
@@ -134,7 +135,22 @@ def main() -> None:
             warp = _median_ms(lambda: _warp_peer(layout, camera, R, t), args.repeats)
             print(f"{depth_m:>7} {pitch:>5} {ours:>8.0f} {f'({wall:.0f})':>7} {full:>10.0f} {warp:>11.0f} "
                   f"{ours / full:>9.2f} {ours / warp:>9.2f}")
+    supersample_16(layout, camera, args.repeats)
     truth_check()
+
+
+def supersample_16(layout, camera, repeats: int) -> None:
+    """Session renders use 16 x 16 samples: quadtree refinement vs sampling every edge pixel."""
+    opts = scene.BENCHMARK_OPTIONS.with_(supersample=16)
+    print("\nsupersample 16 (session preset), pitch 30, CPU ms: quadtree vs flat n x n on edge pixels")
+    print(f"{'depth_m':>7} {'quadtree_ms':>11} {'flat_ms':>8} {'ratio':>6}")
+    for depth_m in (2, 5, 10, 16):
+        R, t = pose_looking_at_centre(layout.centre_mm(), depth_m * 1000.0, 0.0, 30.0, 0.0)
+        quad = _median_ms(lambda: scene.render_scene(layout, camera, R, t, opts, seed=1), repeats)
+        scene._QUADTREE = False
+        flat = _median_ms(lambda: scene.render_scene(layout, camera, R, t, opts, seed=1), repeats)
+        scene._QUADTREE = True
+        print(f"{depth_m:>7} {quad:>11.0f} {flat:>8.0f} {quad / flat:>6.2f}")
 
 
 if __name__ == "__main__":
