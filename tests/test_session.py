@@ -191,7 +191,7 @@ def test_session_from_an_mjpg_video(smoke, tmp_path):
     set_refine(folder)
     write_avi(smoke, folder / "clip.avi")
     shutil.copy(smoke / "ground_truth.csv", folder / "ground_truth.csv")
-    res = run_session(folder, workers=2)
+    res = run_session(folder, workers=2, checkpoint_every=4)  # two chunks, one pass through the video
     df = read_results_csv(folder / "results.csv")
     assert res.n_done == 6 and df["ok"].all()
     assert df.loc[3, "image"] == "clip.avi#3"

@@ -15,6 +15,7 @@ files holding the frames done so far, and a rerun continues from there (unless `
 from __future__ import annotations
 
 import io
+import itertools
 import math
 import threading
 from dataclasses import dataclass, field
@@ -255,11 +256,12 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
     if progress:
         progress(done, n)
     cancelled, n_new = False, 0
+    decoded = session.frames.iter_frames(pending) if session.frames.kind == "video" else None
     for chunk in _chunks(pending, size):
-        if session.frames.kind == "images":
+        if decoded is None:
             jobs = [_job(session, i, R_ref) for i in chunk]
-        else:
-            jobs = [_job(session, i, R_ref, image=img) for i, img in session.frames.iter_frames(chunk)]
+        else:  # one pass through the video for the whole run
+            jobs = [_job(session, i, R_ref, image=img) for i, img in itertools.islice(decoded, len(chunk))]
         try:
             for res in imap_ordered(process_frame, jobs, workers=min(workers, len(jobs))):
                 rows[res.index] = row = pose_row(res.index, session.frames.names[res.index],
@@ -281,6 +283,8 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
                 _checkpoint(rows, points, results_path, points_path)
         if cancelled:
             break
+    if decoded is not None:
+        decoded.close()
     if not rows:
         raise UserError(f"{folder}: no frames were processed")
     if not n_new:  # resumed rows may carry edited ground truth
