@@ -32,7 +32,10 @@ def test_simulate_run_cancel_resume_list_and_report(tmp_path):
             await pilot.pause()
             await pilot.press("f3")
             pane = app.query_one("#sessions-pane")
-            assert app.query_one("#sim-preset").value == "smoke"
+            from workbench.simulate.presets import PRESET_NAMES
+            preset = app.query_one("#sim-preset")
+            assert preset.value == PRESET_NAMES[0]  # the core's list fills the choice
+            preset.value = "smoke"
             app.query_one("#sim-out").value = str(sim)
             app.query_one("#sim-frames").value = "1"
             pane.simulate()

@@ -153,9 +153,8 @@ def create_session(folder: Path, camera: str, marker: str, frames: str, truth: s
 
 def simulation_presets() -> list[str]:
     """Names accepted by ``workbench simulate session --preset``."""
-    core_function("workbench.simulate.presets", "preset")
-    from workbench.simulate import presets
-    return list(getattr(presets, "PRESET_NAMES", ("smoke", "paper-2021")))
+    from workbench.simulate.presets import PRESET_NAMES
+    return list(PRESET_NAMES)
 
 
 def simulate_session(preset: str, out: Path, frames_per_config: int, seed: int, force: bool, progress=None):

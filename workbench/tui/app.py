@@ -15,7 +15,7 @@ from typing import Callable, Iterable
 
 from textual.app import App, ComposeResult
 from textual.binding import Binding
-from textual.widgets import Footer, Header, RichLog, TabbedContent, TabPane, Tabs
+from textual.widgets import Footer, Header, ProgressBar, RichLog, TabbedContent, TabPane, Tabs
 
 from workbench import __version__
 from workbench.errors import UserError
@@ -123,6 +123,15 @@ class WorkbenchApp(App):
             self.call_from_thread(func, *args, **kwargs)
         except RuntimeError:  # the app is no longer running
             pass
+
+    def progress_callback(self, bar_id: str) -> Callable[[int, int], None]:
+        """A core ``progress(done, total)`` callback that moves the ProgressBar ``#bar_id``."""
+        def progress(done: int, total: int) -> None:
+            self.ui(self._move_bar, bar_id, done, total)
+        return progress
+
+    def _move_bar(self, bar_id: str, done: int, total: int) -> None:
+        self.query_one(f"#{bar_id}", ProgressBar).update(total=total, progress=done)
 
     async def action_quit(self) -> None:
         """Quit; running calibrations and session runs are told to stop first

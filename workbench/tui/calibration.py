@@ -33,7 +33,6 @@ def image_files(folder: Path, pattern: str) -> list[str]:
 class CalibrationPane(VerticalScroll):
     """Calibrate a camera from a folder of target images."""
 
-
     def __init__(self, start_dir: Path, **kwargs):
         super().__init__(**kwargs)
         self.start_dir = start_dir
@@ -121,14 +120,11 @@ class CalibrationPane(VerticalScroll):
     def action_cancel(self) -> None:
         self.cancel_event.set()
 
-    def _progress(self, done: int, total: int) -> None:
-        self.app.ui(self.query_one("#calib-progress", ProgressBar).update,
-                                  total=total, progress=done)
-
     @work(thread=True, exclusive=True, group="calibrate")
     def _run(self, images: list[str], spec: str, options: dict, cancel: threading.Event) -> None:
         try:
-            result = adapters.calibrate(images, spec, options, progress=self._progress, cancel=cancel)
+            result = adapters.calibrate(images, spec, options, cancel=cancel,
+                                        progress=self.app.progress_callback("calib-progress"))
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "calibrate")
             self.app.ui(self._busy, False)

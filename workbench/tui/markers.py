@@ -1,8 +1,9 @@
 """Markers tab: the marker form, the fit table, the half-block preview, Generate.
 
 Same core calls as ``workbench marker create`` / ``marker fit``:
-:func:`workbench.caltag.layout.create_layout`, :func:`save_layout` and the
-printing package's PDF writer and fit candidates.
+:func:`workbench.caltag.layout.create_layout` (validation as you type and the
+preview), ``workbench.printing`` ``parse_page``, ``write_marker`` (PDF + layout
+JSON) and ``fit_candidates``, through :mod:`workbench.tui.adapters`.
 """
 
 from __future__ import annotations
@@ -69,11 +70,11 @@ def _cell(value) -> str:
 class MarkersPane(VerticalScroll):
     """Design a marker: form on the left, preview and fit table on the right."""
 
-
     def __init__(self, start_dir: Path, **kwargs):
         super().__init__(**kwargs)
         self.start_dir = start_dir
         self.marker_layout = None
+        self.page_mm: tuple[float, float] | None = None
         self.status_message = ""
         self.candidates: list[dict] = []
 
@@ -137,7 +138,7 @@ class MarkersPane(VerticalScroll):
             return
         lay = self.marker_layout
         self.status_message = (f"{lay.rows}x{lay.cols} {lay.kind}, {lay.width_mm:.1f} x {lay.height_mm:.1f} mm, "
-                      f"dot {lay.dot_mm:.2f} mm, IDs {int(lay.ids.min())}-{int(lay.ids.max())}, "
+                               f"dot {lay.dot_mm:.2f} mm, IDs {int(lay.ids.min())}-{int(lay.ids.max())}, "
                                f"page {self.page_mm[0]:g} x {self.page_mm[1]:g} mm")
         status.update(self.status_message)
         status.set_class(False, "error")
@@ -201,14 +202,11 @@ class MarkersPane(VerticalScroll):
         layout, page, prefix = self.marker_layout, self.value("page"), self.prefix()
         self.app.confirm_overwrite(paths, lambda force: self._generate(layout, page, prefix, force))
 
-    def _progress(self, done: int, total: int) -> None:
-        self.app.ui(self.query_one("#marker-progress", ProgressBar).update,
-                                  total=total, progress=done)
-
     @work(thread=True, exclusive=True, group="marker")
     def _generate(self, layout, page: str, prefix: Path, force: bool) -> None:
         try:
-            pdf, js, plan = adapters.write_marker(layout, prefix, page, force=force, progress=self._progress)
+            pdf, js, plan = adapters.write_marker(layout, prefix, page, force=force,
+                                                  progress=self.app.progress_callback("marker-progress"))
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "marker create")
             return

@@ -30,7 +30,6 @@ THRESHOLD_FIELDS = (
 class ReportsPane(VerticalScroll):
     """Build the site-acceptance report of a session that has been run."""
 
-
     def __init__(self, start_dir: Path, **kwargs):
         super().__init__(**kwargs)
         self.start_dir = start_dir
@@ -40,8 +39,10 @@ class ReportsPane(VerticalScroll):
         with Horizontal(classes="columns"):
             with Vertical(classes="form"):
                 yield Field("Session", Input("", id="report-session", placeholder="sessions/yard-1"))
-                yield Field("Report PDF", Input("", id="report-out", placeholder="default: SESSION/report/acceptance.pdf"))
-                yield Field("Threshold file", Input("", id="report-thresholds", placeholder="optional .toml/.json"))
+                yield Field("Report PDF", Input("", id="report-out",
+                                                placeholder="default: SESSION/report/acceptance.pdf"))
+                yield Field("Threshold file", Input("", id="report-thresholds",
+                                                    placeholder="optional .toml/.json"))
             with Vertical(classes="form"):
                 for key, label, placeholder in THRESHOLD_FIELDS:
                     yield Field(label, Input("", id=f"th-{key}", placeholder=placeholder,
@@ -59,6 +60,9 @@ class ReportsPane(VerticalScroll):
     def resolve(self, text: str) -> Path:
         path = Path(text).expanduser()
         return path if path.is_absolute() else self.start_dir / path
+
+    def optional_path(self, fid: str) -> Path | None:
+        return self.resolve(self.value(fid)) if self.value(fid) else None
 
     def set_session(self, path: str) -> None:
         self.query_one("#report-session", Input).value = path
@@ -81,27 +85,21 @@ class ReportsPane(VerticalScroll):
             if not self.value("report-session"):
                 raise UserError("pick a session (Sessions tab) or enter its folder")
             session = self.resolve(self.value("report-session"))
-            out = self.resolve(self.value("report-out")) if self.value("report-out") else \
-                adapters.default_report_path(session)
-            thresholds_file = self.resolve(self.value("report-thresholds")) if self.value("report-thresholds") \
-                else None
+            out = self.optional_path("report-out") or adapters.default_report_path(session)
+            thresholds_file = self.optional_path("report-thresholds")
             thresholds = self.thresholds()
         except (UserError, NotAvailable) as exc:
             self.app.show_error(exc, "report")
             return
-        self.app.confirm_overwrite(adapters.report_outputs(out), lambda force: self._build(session, out, thresholds_file,
-                                                                     thresholds, force))
-
-    def _progress(self, done: int, total: int) -> None:
-        self.app.ui(self.query_one("#report-progress", ProgressBar).update,
-                                  total=total, progress=done)
+        self.app.confirm_overwrite(adapters.report_outputs(out),
+                                   lambda force: self._build(session, out, thresholds_file, thresholds, force))
 
     @work(thread=True, exclusive=True, group="report")
     def _build(self, session: Path, out: Path, thresholds_file, thresholds: dict, force: bool) -> None:
         self.app.ui(self._busy, True)
         try:
             outcome = adapters.build_report(session, out, thresholds_file, thresholds, force=force,
-                                            progress=self._progress)
+                                            progress=self.app.progress_callback("report-progress"))
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "report")
             self.app.ui(self._busy, False)

@@ -26,7 +26,6 @@ LIVE_ROWS = 12  # latest frames kept in the live table
 class SessionsPane(VerticalScroll):
     """Session folders: list, create, simulate, run."""
 
-
     def __init__(self, start_dir: Path, **kwargs):
         super().__init__(**kwargs)
         self.start_dir = start_dir
@@ -154,7 +153,7 @@ class SessionsPane(VerticalScroll):
         self.app.ui(self._busy, True, f"simulating {preset} into {out} ...")
         try:
             adapters.simulate_session(preset, out, frames_per_config=frames, seed=seed, force=force,
-                                      progress=self._progress)
+                                      progress=self.app.progress_callback("session-progress"))
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "simulate session")
             self.app.ui(self._busy, False, "")
@@ -193,10 +192,6 @@ class SessionsPane(VerticalScroll):
             self.cancel_event.set()
             self.query_one("#session-status", Label).update("cancelling: finishing the frames in flight ...")
 
-    def _progress(self, done: int, total: int) -> None:
-        self.app.ui(self.query_one("#session-progress", ProgressBar).update,
-                                  total=total, progress=done)
-
     def _row(self, row: dict) -> None:
         self.app.ui(self._add_live_row, row)
 
@@ -215,8 +210,8 @@ class SessionsPane(VerticalScroll):
     def _run(self, folder: Path, force: bool, cancel: threading.Event) -> None:
         self.app.ui(self._busy, True, f"running {folder} ...")
         try:
-            outcome = adapters.run_session(folder, force=force, progress=self._progress, cancel=cancel,
-                                           on_row=self._row)
+            outcome = adapters.run_session(folder, force=force, cancel=cancel, on_row=self._row,
+                                           progress=self.app.progress_callback("session-progress"))
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "run")
             self.app.ui(self._busy, False, "")
