@@ -119,9 +119,10 @@ class SessionsPane(VerticalScroll):
         try:
             if folder is None:
                 raise UserError("enter the folder of the new session, e.g. sessions/yard-1")
-            out = adapters.create_session(folder, camera=self.value("new-camera"),
-                                          marker=self.value("new-marker"), frames=self.value("new-frames"),
-                                          truth=self.value("new-truth") or None)
+            camera, marker, truth = (str(self.resolve(self.value(f))) if self.value(f) else ""
+                                     for f in ("new-camera", "new-marker", "new-truth"))
+            out = adapters.create_session(folder, camera=camera, marker=marker, frames=self.value("new-frames"),
+                                          truth=truth or None)
         except (UserError, NotAvailable) as exc:
             self.app.show_error(exc, "session new")
             return
