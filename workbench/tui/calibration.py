@@ -66,9 +66,17 @@ class CalibrationPane(VerticalScroll):
             yield Button("Save camera ^S", compact=True, id="calib-save", disabled=True)
             yield Button("Write report ^O", compact=True, id="calib-write-report", disabled=True)
 
+    def on_mount(self) -> None:
+        self._validate()
+
     # ---- input -----------------------------------------------------------------
     def value(self, fid: str) -> str:
         return text_value(self.query_one(f"#{fid}"))
+
+    def path(self, fid: str) -> Path:
+        """A path field, relative paths taken from the app's folder."""
+        path = Path(self.value(fid)).expanduser()
+        return path if path.is_absolute() else self.start_dir / path
 
     @on(DirectoryTree.DirectorySelected, "#calib-tree")
     def _folder_picked(self, event: DirectoryTree.DirectorySelected) -> None:
@@ -90,14 +98,14 @@ class CalibrationPane(VerticalScroll):
             status.set_class(True, "error")
 
     def images(self) -> list[str]:
-        folder = Path(self.value("calib-folder")).expanduser()
+        folder = self.path("calib-folder")
         if not folder.is_dir():
             raise UserError(f"{folder}: no such image folder; pick one in the tree")
         return image_files(folder, self.value("calib-glob") or "*")
 
     def options(self) -> dict:
         opts = {key: self.query_one(f"#opt-{key}", Checkbox).value for key, _ in MODEL_OPTIONS}
-        opts["guess"] = self.value("calib-guess") or None
+        opts["guess"] = str(self.path("calib-guess")) if self.value("calib-guess") else None
         return opts
 
     # ---- run -------------------------------------------------------------------
@@ -155,7 +163,7 @@ class CalibrationPane(VerticalScroll):
         if self.result is None:
             self.app.show_error(UserError("run a calibration first (Ctrl+R)"), "calibrate")
             return
-        path = Path(self.value("calib-out")).expanduser()
+        path = self.path("calib-out")
         self.app.confirm_overwrite([path], lambda force: self._save(path, force))
 
     def _save(self, path: Path, force: bool) -> None:
@@ -172,7 +180,7 @@ class CalibrationPane(VerticalScroll):
         if self.result is None:
             self.app.show_error(UserError("run a calibration first (Ctrl+R)"), "calibrate")
             return
-        path = Path(self.value("calib-report")).expanduser()
+        path = self.path("calib-report")
         self.app.confirm_overwrite([path], lambda force: self._report(path, force))
 
     @work(thread=True, exclusive=True, group="calib-report")
