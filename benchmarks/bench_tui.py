@@ -96,7 +96,7 @@ def main() -> None:
               f"bare Textual app with the same header/tabs/footer {b * 1000:.0f} ms (x{o / b:.2f})")
     print(f"form change -> validated layout + preview redrawn, CPU: {edit_s * 1000:.1f} ms; "
           f"its core work (create_layout + rasterize + half blocks) {core_s * 1000:.1f} ms (x{edit_s / core_s:.1f})")
-    print(f"tab switch (focus moves into the pane), CPU: {switch_s * 1000:.1f} ms")
+    print(f"tab switch (focus on the tab bar), CPU: {switch_s * 1000:.1f} ms")
 
 
 if __name__ == "__main__":
