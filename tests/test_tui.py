@@ -187,3 +187,17 @@ def test_workbench_without_arguments_starts_the_app_and_quits_on_q(tmp_path):
         if proc.poll() is None:
             proc.kill()
         os.close(master)
+
+
+def test_preview_grows_with_the_terminal(tmp_path):
+    widths = {}
+    for size in ((80, 24), (160, 50)):
+        async def script(app, pilot, size=size):
+            preview = app.query_one("#preview")
+            lines = str(preview.render()).splitlines()
+            widths[size] = (len(lines), max(len(line) for line in lines))
+            # the 4 x 4 checker marker plus its quiet zone is square: as many pixels across as down
+            rows, cols = widths[size]
+            assert abs(2 * rows - cols) <= 2
+        run_app(tmp_path, script, size=size)
+    assert widths[(160, 50)][1] > widths[(80, 24)][1]
