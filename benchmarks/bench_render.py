@@ -11,10 +11,10 @@ noise, JPEG, clutter), and two peers measured in the same run:
   (no lens distortion, no clutter, no noise - less work than ours).
 
 Then 16 x 16 super-sampling (the session preset): quadtree refinement against
-sampling every edge pixel n x n. Then the truth check: on noiseless 16-bit renders (16x super-sampling) the
-intensity-weighted position of every square edge, row by row, against the
-projected board edge (paper camera, 2 m, pitch 30, yaw 20, roll 5): RMS and max
-error in px, for ours and for the cv2 warp peer (which ignores lens distortion).
+sampling every edge pixel n x n. Then the truth check: on noiseless 16-bit
+renders (4x, 8x, 16x super-sampling, 5 poses) the intensity-weighted position of every square edge, row by row,
+against the projected board edge: RMS and max error in px, for ours and for the
+cv2 warp peer (which ignores lens distortion).
 
 Run: ``nice .venv/bin/python benchmarks/bench_render.py [--repeats 5]``
 """
@@ -95,19 +95,32 @@ def edge_errors_px(img01, layout, camera, R, t) -> np.ndarray:
     return np.array(errors)
 
 
+TRUTH_POSES = ((2000.0, (5.0, 30.0, 20.0)), (2000.0, (0.0, 0.0, 0.0)), (6000.0, (30.0, 40.0, -10.0)),
+               (3000.0, (45.0, 0.0, 0.0)), (3000.0, (1.0, 10.0, 3.0)))  # depth mm, (roll, pitch, yaw)
+
+
 def truth_check() -> None:
     camera = paper_camera()
     layout = create_layout(4, 4, 57.0)
-    R, t = pose_looking_at_centre(layout.centre_mm(), 2000.0, 5.0, 30.0, 20.0)
-    opts = scene.NOISELESS_OPTIONS.with_(supersample=16, bit_depth=16)
-    img = scene.render_scene(layout, camera, R, t, opts).image / 65535.0
-    ours = edge_errors_px((img - opts.paper_black) / (opts.paper_white - opts.paper_black), layout, camera, R, t)
+    print("\ntruth check: intensity-weighted square edges vs projected board edges, noiseless 16-bit,")
+    print("5 poses (2 m facing / tilted, 3 m roll 45 / near axis-aligned, 6 m oblique); per image row")
+    print(f"{'renderer':>16} {'rows':>5} {'rms_px':>8} {'max_px':>8} {'worst pose rms':>15}")
+    for n in (4, 8, 16):
+        opts = scene.NOISELESS_OPTIONS.with_(supersample=n, bit_depth=16)
+        errors, worst = [], 0.0
+        for depth, angles in TRUTH_POSES:
+            R, t = pose_looking_at_centre(layout.centre_mm(), depth, *angles)
+            img = scene.render_scene(layout, camera, R, t, opts).image / 65535.0
+            e = edge_errors_px((img - opts.paper_black) / (opts.paper_white - opts.paper_black), layout, camera, R, t)
+            errors.append(e)
+            worst = max(worst, float(np.sqrt(np.mean(e ** 2))))
+        e = np.concatenate(errors)
+        print(f"{f'ours {n}x{n}':>16} {len(e):>5} {np.sqrt(np.mean(e ** 2)):>8.4f} {np.abs(e).max():>8.4f} {worst:>15.4f}")
+    depth, angles = TRUTH_POSES[0]
+    R, t = pose_looking_at_centre(layout.centre_mm(), depth, *angles)
     warp, _ = _warp_peer(layout, camera, R, t, n=8)
-    peer = edge_errors_px(warp / 255.0, layout, camera, R, t)
-    print("\ntruth check: intensity-weighted square edges vs projected board edges, 2 m, pitch 30, yaw 20, roll 5")
-    print(f"{'renderer':>10} {'rows':>5} {'rms_px':>8} {'max_px':>8}")
-    for name, e in (("ours", ours), ("cv2 warp", peer)):
-        print(f"{name:>10} {len(e):>5} {np.sqrt(np.mean(e ** 2)):>8.4f} {np.abs(e).max():>8.4f}")
+    e = edge_errors_px(warp / 255.0, layout, camera, R, t)
+    print(f"{'cv2 warp 8x pose1':>16} {len(e):>5} {np.sqrt(np.mean(e ** 2)):>8.4f} {np.abs(e).max():>8.4f} {'(no distortion)':>15}")
 
 
 def main() -> None:

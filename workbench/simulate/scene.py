@@ -6,10 +6,11 @@ Model (every step in this order; see docs/simulation.md):
    inside the box covering the marker sheet and board-frame occluders) is
    turned into a ray by exact undistortion of the camera model, the ray meets
    the board plane ``X_cam = R X_board + t`` and the printed pattern is read
-   there with :func:`workbench.caltag.raster.pattern_intensity`. Sample
-   ``k`` of pixel ``j`` sits at ``j - 0.5 + (k + 0.5) / n`` (OpenCV pixels:
-   (0, 0) is the centre of the top-left pixel). Pixels that provably hold no
-   edge are read once (exact adaptive super-sampling, see
+   there with :func:`workbench.caltag.raster.pattern_intensity`. A pixel's
+   n x n samples follow :func:`sample_pattern` (one per stratum, all x and y
+   positions distinct) from its top-left corner at ``(j - 0.5, i - 0.5)``
+   (OpenCV pixels: (0, 0) is the centre of the top-left pixel). Pixels that
+   provably hold no edge are read once (exact adaptive super-sampling, see
    :func:`_render_sheet`).
 2. Radiance. Ink and paper map to ``paper_black`` / ``paper_white``; outside
    the printed sheet the background (plain grey or clutter) shows; occluders
@@ -520,34 +521,55 @@ def _render_sheet(img: np.ndarray, cover: np.ndarray, printed: PrintedSheet, cam
             value[py, px], known[py, px], occ_frac[py, px] = parts
             continue
         label, occ = scene(*rays(py, px))[:2]
-        value[py, px] = np.where(label == _BACKGROUND, 0.0, label).mean(axis=(1, 2))
-        known[py, px] = (label != _BACKGROUND).mean(axis=(1, 2))
-        occ_frac[py, px] = occ.mean(axis=(1, 2))
+        value[py, px] = np.where(label == _BACKGROUND, 0.0, label).mean(axis=1)
+        known[py, px] = (label != _BACKGROUND).mean(axis=1)
+        occ_frac[py, px] = occ.mean(axis=1)
     img[i0:i1, j0:j1] = value + (1.0 - known) * img[i0:i1, j0:j1]
     if board_occ:
         cover[i0:i1, j0:j1] = np.maximum(cover[i0:i1, j0:j1], occ_frac)
 
 
+@lru_cache(maxsize=16)
+def sample_pattern(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The n x n sample positions ``(u, v)`` of the flat super-sampling path, as
+    fractions 0..1 from a pixel's top-left corner (right, down): correlated
+    multi-jittered (Kensler 2013) with fixed permutations and no jitter. Each of
+    the n x n strata holds one sample and all n^2 x (and y) positions differ, so
+    near axis-aligned edges are resolved to 1/n^2 px instead of 1/n."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n))
+    return _stratum_sample(n, i.ravel(), j.ravel())
+
+
+@lru_cache(maxsize=16)
+def _cmj_permutations(n: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(1)
+    return rng.permutation(n), rng.permutation(n)
+
+
+def _stratum_sample(n: int, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The :func:`sample_pattern` sample of stratum ``(i, j)`` (column, row of the n x n strata)."""
+    perm_x, perm_y = _cmj_permutations(n)
+    return (i + (perm_x[j] + 0.5) / n) / n, (j + (perm_y[i] + 0.5) / n) / n
+
+
 def _rays_from_corners(cxn, cyn, py, px, n: int):
-    """Rays ``(k, n, n)`` of the n x n samples of pixels ``(py, px)`` (indices into the
-    corner grids ``cxn``, ``cyn``): bilinear in the four corner rays, which is the
-    node grid's own interpolation because nodes lie on pixel corners."""
-    w = (np.arange(n) + 0.5) / n
-    wx, wy = w[None, None, :], w[None, :, None]
+    """Rays ``(k, n*n)`` of the :func:`sample_pattern` samples of pixels ``(py, px)``
+    (indices into the corner grids ``cxn``, ``cyn``): bilinear in the four corner
+    rays, which is the node grid's own interpolation because nodes lie on pixel corners."""
+    u, v = sample_pattern(n)
+    wx, wy = u[None, :], v[None, :]
     out = []
     for c in (cxn, cyn):
-        top = c[py, px][:, None, None] * (1 - wx) + c[py, px + 1][:, None, None] * wx
-        bottom = c[py + 1, px][:, None, None] * (1 - wx) + c[py + 1, px + 1][:, None, None] * wx
+        top = c[py, px][:, None] * (1 - wx) + c[py, px + 1][:, None] * wx
+        bottom = c[py + 1, px][:, None] * (1 - wx) + c[py + 1, px + 1][:, None] * wx
         out.append(top * (1 - wy) + bottom * wy)
     return out
 
 
 def _rays_of_samples(camera: CameraModel, rows, cols, n: int):
-    """Rays ``(k, n, n)`` of the n x n samples of pixels ``(rows, cols)``, one by one."""
-    offs = (np.arange(n) + 0.5) / n - 0.5
-    sy = rows[:, None, None] + offs[None, :, None] + np.zeros((1, 1, n))
-    sx = cols[:, None, None] + offs[None, None, :] + np.zeros((1, n, 1))
-    return normalized_rays(camera, sx, sy)
+    """Rays ``(k, n*n)`` of the :func:`sample_pattern` samples of pixels ``(rows, cols)``, one by one."""
+    u, v = sample_pattern(n)
+    return normalized_rays(camera, cols[:, None] - 0.5 + u[None, :], rows[:, None] - 0.5 + v[None, :])
 
 
 def _pixel_bilinear(cxn, cyn, py, px) -> list[np.ndarray]:
@@ -571,10 +593,10 @@ def _rays_at(coeffs, cells, u, v):
 
 
 def _refine_pixels(scene, edge, R, t, cxn, cyn, py, px, n: int):
-    """Area-weighted ``(value, known, occluded)`` of pixels ``(py, px)``, equal to n x n
-    super-sampling (n a power of 2) but by quadtree: each cell is split in four;
-    a child whose corners ``edge`` proves uniform is read once at its centre,
-    the others split on, down to the n x n samples themselves."""
+    """Area-weighted ``(value, known, occluded)`` of pixels ``(py, px)``, equal to
+    :func:`sample_pattern` super-sampling (n a power of 2) but by quadtree: each cell
+    is split in four; a child whose corners ``edge`` proves uniform is read once at
+    its centre, the others split on, down to the n x n strata, each read at its sample."""
     k = len(py)
     coeffs = _pixel_bilinear(cxn, cyn, py, px)
     sums = [np.zeros(k) for _ in range(3)]
@@ -592,8 +614,9 @@ def _refine_pixels(scene, edge, R, t, cxn, cyn, py, px, n: int):
         cell = np.repeat(cell, 4)
         u0 = np.repeat(u0, 4) + np.tile([0.0, size, 0.0, size], len(u0))
         v0 = np.repeat(v0, 4) + np.tile([0.0, 0.0, size, size], len(v0))
-        if size * n <= 1.0 + 1e-9:
-            read(cell, u0 + size / 2, v0 + size / 2, size * size)
+        if size * n <= 1.0 + 1e-9:  # the strata themselves: read each at its pattern sample
+            read(cell, *_stratum_sample(n, np.rint(u0 * n).astype(int), np.rint(v0 * n).astype(int)),
+                 size * size)
             return sums
         cu = np.stack([u0, u0 + size, u0, u0 + size])
         cv = np.stack([v0, v0, v0 + size, v0 + size])
