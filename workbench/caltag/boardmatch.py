@@ -51,6 +51,7 @@ class Placement:
     rows: np.ndarray         # grid (row, col) of the lattice points on the board
     cols: np.ndarray
     points_px: np.ndarray
+    weak: bool = False       # one exact code only: needs a second, independent one
 
 
 def _cell_homographies(lattice: Lattice) -> np.ndarray:
@@ -122,7 +123,10 @@ def match_board(lattice: Lattice, bits: CellBits, layout: Layout, *, max_error_r
     ``max_error_rate`` of the dots, a runner-up margin of at least 8 % of the
     dots (and 3), and either two exact code reads or an error count
     ``z_chance`` standard deviations below chance (``joint=False``: exact
-    code reads only, as the original CALTag).
+    code reads only, as the original CALTag). A placement with a single
+    exact code read and the other tests passed is returned with ``weak=True``:
+    the caller accepts it only together with another weak placement of a
+    different marker that agrees with it (a board cut in pieces by an occluder).
     """
     side = layout.spec.side
     nbits = side * side
@@ -162,12 +166,13 @@ def match_board(lattice: Lattice, bits: CellBits, layout: Layout, *, max_error_r
     chance_limit = n_dots / 2 - z_chance * np.sqrt(n_dots) / 2
     margin_ok = runner - e0 >= max(3.0, 0.08 * n_dots)
     exact_count = int(best[4].sum())
-    if e0 > max_error_rate * n_dots or not margin_ok or not (exact_count >= 2 or (joint and e0 <= chance_limit)):
+    if e0 > max_error_rate * n_dots or not margin_ok or exact_count < 1:
         return None
+    weak = not (exact_count >= 2 or (joint and e0 <= chance_limit))
     q, ox, oy = best[1], best[2], best[3]
     px, py = _rot(q, lattice.points[:, 0], lattice.points[:, 1])
     cols, rows = px + ox, py + oy
     on_board = (cols >= 0) & (cols <= layout.cols) & (rows >= 0) & (rows <= layout.rows)
     ids = sorted(int(layout.ids[r, c]) for r, c, ok in zip(best[5], best[6], best[4]) if ok)
     return Placement(q, (ox, oy), e0, runner, n_dots, ids, rows[on_board].astype(int), cols[on_board].astype(int),
-                     lattice.points_px[on_board])
+                     lattice.points_px[on_board], weak)

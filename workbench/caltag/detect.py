@@ -160,8 +160,30 @@ def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placem
         covered = {(int(r), int(c)) for p in found for r, c in zip(p.rows, p.cols)}
         if len(covered) >= 0.8 * layout.n_points:  # the grid growth recovers the rest
             break
-    found.sort(key=lambda p: p.errors - p.n_dots)  # most well-read dots first
-    return found
+    strong = [p for p in found if not p.weak]
+    if not strong:
+        strong = _agreeing_weak(found, layout)
+    strong.sort(key=lambda p: p.errors - p.n_dots)  # most well-read dots first
+    return strong
+
+
+def _agreeing_weak(weak: list[Placement], layout: Layout) -> list[Placement]:
+    """Weak placements (one exact code each) of at least two different markers
+    whose points fit one homography within 1/10 square."""
+    for i, a in enumerate(weak):
+        group = [a]
+        for b in weak[i + 1:]:
+            if set(b.exact_ids) & set().union(*(g.exact_ids for g in group)):
+                continue
+            keys = np.concatenate([np.column_stack([g.cols, g.rows]) for g in group + [b]])
+            px = np.concatenate([g.points_px for g in group + [b]])
+            H, _ = grid.fit_homography(keys, px, 1e9)
+            if H is not None and np.max(np.hypot(*(grid.project(H, keys) - px).T)) < \
+                    0.1 * np.median(grid.square_px(H, keys)):
+                group.append(b)
+        if len(group) >= 2:
+            return group
+    return []
 
 
 def _lattice_dark(lat: Lattice) -> grid.DarkFn:
@@ -197,7 +219,7 @@ def _complete_lattice(grey, lat: Lattice, layout: Layout, opts: DetectOptions) -
     have = {tuple(k) for k in pts.keys.tolist()}
     cells = np.array(sorted({(x, y) for x, y in have
                              if {(x + 1, y), (x, y + 1), (x + 1, y + 1)} <= have}), int).reshape(-1, 2)
-    if len(cells) < 2:
+    if len(cells) < 1:
         return None
     return Lattice(cells, dark(cells[:, 0], cells[:, 1]), pts.keys, pts.px, lat.cell_px)
 
