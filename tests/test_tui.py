@@ -7,7 +7,6 @@ widgets show and on the files written.
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 import json
 import os
 import pty
@@ -95,12 +94,6 @@ def test_markers_preview_is_drawn_in_half_blocks(tmp_path):
     run_app(tmp_path, script)
 
 
-needs_printing = pytest.mark.skipif(
-    importlib.util.find_spec("workbench.printing") is None,
-    reason="workbench.printing (PDF writer, issue 2) has not landed yet")
-
-
-@needs_printing
 def test_generate_writes_pdf_and_layout_and_asks_before_overwriting(tmp_path):
     async def script(app, pilot):
         await set_value(app, pilot, "#rows", "3")
@@ -131,7 +124,6 @@ def test_generate_writes_pdf_and_layout_and_asks_before_overwriting(tmp_path):
     run_app(tmp_path, script)
 
 
-@needs_printing
 def test_fit_table_lists_candidates_and_fills_the_form(tmp_path):
     async def script(app, pilot):
         await set_value(app, pilot, "#manipulator-width-mm", "300")
