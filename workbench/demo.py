@@ -6,9 +6,9 @@ one folder (default ``reports/demo``)::
 
     OUT/marker/caltag-4x4-228mm.pdf, .json   the printable default marker
     OUT/camera.yaml                          the paper's camera (Table 1)
-    OUT/session/                             session.toml, frames/, ground_truth.csv,
+    OUT/paper-2021/                          the session: session.toml, frames/, ground_truth.csv,
                                              results.csv, points.csv, summary.json
-    OUT/session/report/acceptance.pdf        the report, with summary.json,
+    OUT/paper-2021/report/acceptance.pdf     the report, with summary.json,
                                              configurations.csv and fig-*.png beside it
     OUT/demo.json                            paths and headline figures
 
@@ -32,6 +32,7 @@ from workbench.parallel import ProgressCallback
 
 DEFAULT_FRAMES_PER_CONFIG = 3
 DEMO_FILE = "demo.json"
+SESSION_DIR = "paper-2021"  # the session folder inside OUT; its name is the session's name
 
 
 @dataclass
@@ -117,8 +118,8 @@ def run_demo(out_dir: str | Path = "reports/demo", *, frames_per_config: int | N
 
     out = Path(out_dir)
     check_overwrite(out / DEMO_FILE, force)
-    if (out / "session").exists() and not force:
-        raise UserError(f"{out / 'session'} already exists; pass --force to replace the demo in {out}")
+    if (out / SESSION_DIR).exists() and not force:
+        raise UserError(f"{out / SESSION_DIR} already exists; pass --force to replace the demo in {out}")
     fpc = int(frames_per_config or DEFAULT_FRAMES_PER_CONFIG)
     if fpc < 1:
         raise UserError(f"--frames-per-config must be at least 1 (got {fpc})")
@@ -134,8 +135,8 @@ def run_demo(out_dir: str | Path = "reports/demo", *, frames_per_config: int | N
     pdf, js, _ = stages.run("marker", lambda cb: write_marker(layout, out / "marker" / DEFAULT_MARKER.name,
                                                               DEFAULT_MARKER.page, force=True))
     camera_file = save_camera(spec.camera, out / "camera.yaml", force=True)
-    say(f"2/4 simulating {spec.name}: {len(spec.configs)} configurations x {fpc} frames -> {out / 'session'}")
-    session = stages.run("simulate", lambda cb: simulate_session(spec, out / "session", frames_per_config=fpc,
+    say(f"2/4 simulating {spec.name}: {len(spec.configs)} configurations x {fpc} frames -> {out / SESSION_DIR}")
+    session = stages.run("simulate", lambda cb: simulate_session(spec, out / SESSION_DIR, frames_per_config=fpc,
                                                                  force=True, workers=workers, progress=cb))
     say("3/4 running detection + pose on every frame")
     run = stages.run("run", lambda cb: run_session(session, workers=workers, force=True, progress=cb,

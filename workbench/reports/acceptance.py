@@ -208,23 +208,28 @@ def _camera_part(camera: CameraModel | None, camera_text: str, st) -> list:
 
 
 APPENDIX_COLUMNS = (("config", "config", None), ("depth m", "depth_mm", 1e-3), ("pitch °", "pitch_deg", 1),
-                    ("frames", "frames", None), ("det. %", "detection_rate", 100),
-                    ("pitch err mean °", "err_pitch_deg_mean", 1), ("median °", "err_pitch_deg_median", 1),
+                    ("n", "frames", None), ("det. %", "detection_rate", 100),
+                    ("pitch err mean °", "err_pitch_deg_mean", 1), ("med. °", "err_pitch_deg_median", 1),
                     ("max °", "err_pitch_deg_max", 1), ("depth err mean mm", "err_depth_mm_mean", 1),
-                    ("median mm", "err_depth_mm_median", 1), ("max mm", "err_depth_mm_max", 1),
+                    ("med. mm", "err_depth_mm_median", 1), ("max mm", "err_depth_mm_max", 1),
                     ("≤3σ pitch %", "within_3sigma_pitch", 100), ("≤3σ depth %", "within_3sigma_depth", 100))
 
 
 def _appendix(a: Analysis, st, csv_name: str) -> list:
-    header = [Paragraph(f"<b>{h}</b>", st["cell"]) for h, _, _ in APPENDIX_COLUMNS]
+    head = ParagraphStyle("hd", parent=st["cell"], fontSize=6.5, leading=7.5)
+    name = ParagraphStyle("nm", parent=st["cell"], fontSize=6.5, leading=7.5)
+    header = [Paragraph(f"<b>{h}</b>", head) for h, _, _ in APPENDIX_COLUMNS]
     rows = [header]
     for _, c in a.configs.iterrows():
         row = []
         for _, col, scale in APPENDIX_COLUMNS:
             v = c[col]
-            row.append(str(v) if scale is None else _fmt(float(v) * scale, 0 if scale == 100 else 2))
+            if col == "config":
+                row.append(Paragraph(str(v), name))
+            else:
+                row.append(str(v) if scale is None else _fmt(float(v) * scale, 0 if scale == 100 else 2))
         rows.append(row)
-    widths = [2.3 * cm] + [1.22 * cm] * (len(APPENDIX_COLUMNS) - 1)
+    widths = [3.0 * cm, 1.15 * cm, 1.15 * cm, 0.7 * cm] + [1.2 * cm] * (len(APPENDIX_COLUMNS) - 4)
     return [Paragraph(HEADINGS[6], st["h1"]), _table(rows, widths, font_size=7), Spacer(1, 0.3 * cm),
             Paragraph(f"Errors are the paper's Eq. 4/5 absolute errors |true − estimate| over detected frames; "
                       f"all columns (roll, yaw, x, y, geodesic rotation too) are in {csv_name}.", st["small"]),
