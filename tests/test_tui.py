@@ -39,7 +39,7 @@ def notifications(app) -> list[str]:
 
 
 def log_text(app) -> str:
-    return "\n".join(line.text for line in app.query_one("#log").lines)
+    return "\n".join(app.history)
 
 
 async def settle(app, pilot) -> None:
@@ -193,3 +193,23 @@ def test_preview_grows_with_the_terminal(tmp_path):
             assert abs(2 * rows - cols) <= 2
         run_app(tmp_path, script, size=size)
     assert widths[(160, 50)][1] > widths[(80, 24)][1]
+
+
+def test_core_errors_are_notified_with_the_cli_message(tmp_path, capsys):
+    """Run on a folder that is not a session: the notification is the CLI's error line."""
+    from workbench.cli import main
+    missing = tmp_path / "not-a-session"
+    assert main(["run", str(missing)]) == 2
+    cli_line = capsys.readouterr().err.strip()
+    assert cli_line.startswith("workbench: error: ")
+    message = cli_line.removeprefix("workbench: error: ")
+
+    async def script(app, pilot):
+        await pilot.press("f3")
+        app.query_one("#session-dir").value = str(missing)
+        await pilot.press("ctrl+r")
+        await settle(app, pilot)
+        assert message in notifications(app)
+        assert f"error: {message}" in log_text(app)
+        assert not app.query_one("#session-run").disabled  # ready for another try
+    run_app(tmp_path, script)

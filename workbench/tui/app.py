@@ -58,6 +58,7 @@ class WorkbenchApp(App):
     def __init__(self, start_dir: str | Path | None = None):
         super().__init__()
         self.start_dir = Path(start_dir or Path.cwd()).resolve()
+        self.history: list[str] = []  # every line of the log panel, unwrapped
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -143,7 +144,11 @@ class WorkbenchApp(App):
 
     def log_action(self, message: str) -> None:
         """One line in the log panel: what an action did and where it wrote."""
-        self.ui(self.query_one("#log", RichLog).write, message)
+        self.ui(self._write_log, message)
+
+    def _write_log(self, message: str) -> None:
+        self.history.append(message)
+        self.query_one("#log", RichLog).write(message)
 
     def show_error(self, exc: BaseException, title: str = "workbench") -> None:
         """A UserError (same one line as the CLI) or a missing core function as a
@@ -160,7 +165,7 @@ class WorkbenchApp(App):
 
     def _notify_error(self, text: str, title: str) -> None:
         self.notify(text, title=title, severity="error", timeout=10)
-        self.query_one("#log", RichLog).write(f"error: {text}")
+        self._write_log(f"error: {text}")
 
     def confirm_overwrite(self, paths: Iterable[str | Path], then: Callable[[bool], None]) -> None:
         """Call ``then(force)``: at once with False when none of ``paths`` exists,
