@@ -14,7 +14,8 @@ Then 16 x 16 super-sampling (the session preset): quadtree refinement against
 sampling every edge pixel n x n. Then the truth check: on noiseless 16-bit
 renders (4x, 8x, 16x super-sampling, 5 poses) the intensity-weighted position of every square edge, row by row,
 against the projected board edge: RMS and max error in px, for ours and for the
-cv2 warp peer (which ignores lens distortion).
+cv2 warp peer (which ignores lens distortion). Last, how far the sampling alone
+moves cv2.cornerSubPix saddles (n x n against 32 x 32 renders).
 
 Run: ``nice .venv/bin/python benchmarks/bench_render.py [--repeats 5]``
 """
@@ -123,6 +124,28 @@ def truth_check() -> None:
     print(f"{'cv2 warp 8x pose1':>16} {len(e):>5} {np.sqrt(np.mean(e ** 2)):>8.4f} {np.abs(e).max():>8.4f} {'(no distortion)':>15}")
 
 
+def saddle_shift() -> None:
+    """How far the super-sampling alone moves cv2.cornerSubPix saddles (blur 0.6, no noise, 16-bit),
+    against the same renders at 32 x 32 samples, over 6 poses."""
+    camera = paper_camera()
+    layout = create_layout(4, 4, 57.0)
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-6)
+    poses = TRUTH_POSES + ((8000.0, (0.0, 0.0, 0.0)),)
+    found = {n: [] for n in (4, 8, 16, 32)}
+    for depth, angles in poses:
+        R, t = pose_looking_at_centre(layout.centre_mm(), depth, *angles)
+        for n in found:
+            opts = scene.NOISELESS_OPTIONS.with_(supersample=n, blur_px=0.6, bit_depth=16)
+            r = scene.render_scene(layout, camera, R, t, opts)
+            start = r.points_px.astype(np.float32).reshape(-1, 1, 2).copy()
+            found[n].append(cv2.cornerSubPix(r.image.astype(np.float32), start, (4, 4), (-1, -1), crit).reshape(-1, 2))
+    print("\nsaddle shift from super-sampling alone: cornerSubPix on n x n vs 32 x 32 renders, 6 poses, 150 points")
+    print(f"{'samples':>8} {'rms_px':>8} {'max_px':>8}")
+    for n in (4, 8, 16):
+        d = np.linalg.norm(np.concatenate(found[n]) - np.concatenate(found[32]), axis=1)
+        print(f"{f'{n}x{n}':>8} {np.sqrt(np.mean(d ** 2)):>8.4f} {d.max():>8.4f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=5)
@@ -150,6 +173,7 @@ def main() -> None:
                   f"{ours / full:>9.2f} {ours / warp:>9.2f}")
     supersample_16(layout, camera, args.repeats)
     truth_check()
+    saddle_shift()
 
 
 def supersample_16(layout, camera, repeats: int) -> None:

@@ -166,7 +166,7 @@ def test_cli_writes_image_and_truth(tmp_path):
     assert main(args) == 0
     truth = json.loads(out.with_suffix(".json").read_text())
     img = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
-    again = render_at(layout, 7000.0, pitch_deg=40.0, seed=5)
+    again = render_at(layout, 7000.0, pitch_deg=40.0, options=BENCHMARK_OPTIONS, seed=5)  # CLI defaults
     assert np.array_equal(img, again.image)
     pts = np.array([[p["x"], p["y"]] for p in truth["points"]])
     np.testing.assert_allclose(pts, again.points_px, atol=1e-9)

@@ -32,7 +32,8 @@ def register(sub) -> None:
     p.add_argument("--lighting", type=float, default=0.15, help="uneven-lighting amplitude (0 = even)")
     p.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality 1..100, 0 for none")
     p.add_argument("--bit-depth", type=int, choices=(8, 16), default=8, help="output bit depth")
-    p.add_argument("--supersample", type=int, default=4, help="samples per pixel side")
+    p.add_argument("--supersample", type=int, default=8,
+                   help="samples per pixel side (default 8, as the benchmarks; 4 is faster, 16 finer)")
     p.add_argument("--no-clutter", action="store_true", help="plain grey background")
     p.add_argument("--distractors", action="store_true",
                    help="add checkerboard patches and fake code squares to the clutter")

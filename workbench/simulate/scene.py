@@ -174,8 +174,9 @@ class SceneOptions:
         return replace(self, **changes)
 
 
-#: The detector benchmark's noise: blur 0.6 px, noise 1.2 %, JPEG 90, clutter, lighting 0.15.
-BENCHMARK_OPTIONS = SceneOptions()
+#: The detector benchmark's noise: blur 0.6 px, noise 1.2 %, JPEG 90, clutter, lighting 0.15;
+#: 8 x 8 samples, because at 4 x 4 the sampling alone moves refined saddles by ~0.03 px RMS.
+BENCHMARK_OPTIONS = SceneOptions(supersample=8)
 #: Exact geometry for truth checks: no blur, noise, lighting, clutter or JPEG.
 NOISELESS_OPTIONS = SceneOptions(blur_px=0.0, noise=0.0, lighting=0.0, clutter=False, jpeg_quality=None)
 
