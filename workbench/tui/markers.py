@@ -21,7 +21,7 @@ from workbench.caltag.codes import SUPPORTED_BITS
 from workbench.caltag.layout import LAYOUT_KINDS, create_layout
 from workbench.errors import UserError
 from workbench.tui import adapters
-from workbench.tui.widgets import Field, MarkerPreview, NotAvailable, text_value
+from workbench.tui.widgets import Field, MarkerPreview, NotAvailable, cell, text_value
 
 # (id, label, default, validator): the form of `workbench marker create` and `marker fit`.
 FIT_FIELDS = (
@@ -59,12 +59,6 @@ def candidate_dict(candidate) -> dict:
     else:
         data = dict(vars(candidate))
     return {k: v for k, v in data.items() if isinstance(v, (int, float, str, bool)) or v is None}
-
-
-def _cell(value) -> str:
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return "" if value is None else str(value)
 
 
 class MarkersPane(VerticalScroll):
@@ -174,14 +168,14 @@ class MarkersPane(VerticalScroll):
         table.add_columns("", *(label for _, label in FIT_COLUMNS))
         best = candidate_dict(result.recommended)
         for cand in self.candidates:
-            table.add_row("*" if cand == best else "", *(_cell(cand.get(k)) for k, _ in FIT_COLUMNS))
+            table.add_row("*" if cand == best else "", *(cell(cand.get(k)) for k, _ in FIT_COLUMNS))
         self.query_one("#fit-reason", Label).update(f"* recommended: {result.reason} (Enter fills the form)")
 
     @on(DataTable.RowSelected, "#fit-table")
     def _use_candidate(self, event: DataTable.RowSelected) -> None:
         cand = self.candidates[event.cursor_row]
         for key, fid in (("rows", "rows"), ("cols", "cols"), ("square_mm", "square-mm")):
-            self.query_one(f"#{fid}", Input).value = _cell(cand[key])
+            self.query_one(f"#{fid}", Input).value = cell(cand[key])
         self.app.log_action(f"marker fit: using {cand['rows']}x{cand['cols']} of {cand['square_mm']:g} mm squares")
 
     # ---- generate --------------------------------------------------------------

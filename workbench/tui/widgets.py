@@ -1,5 +1,6 @@
-"""Widgets shared by the tabs: the confirm dialog, the half-block marker preview,
-labelled form fields and the lookup of core functions that may not exist yet.
+"""Widgets shared by the tabs: the overwrite dialog, the half-block marker preview,
+labelled one-line form fields, a folder-only tree, a sortable table, and the
+lookup of core functions that may not exist yet.
 
 Presentation only: every number shown comes from a core function.
 """
