@@ -35,7 +35,7 @@ import numpy as np
 from workbench.caltag import grid
 from workbench.caltag.boardmatch import Placement, match_board, sample_cells
 from workbench.caltag.layout import Layout
-from workbench.caltag.quads import Lattice, find_quads, grow_lattices, to_grey, to_uint8
+from workbench.caltag.quads import Lattice, Quads, find_quads, grow_lattices, merge_quads, to_grey, to_uint8
 from workbench.caltag.saddle import REFINERS, smooth_sigma_px, smoothed
 from workbench.errors import UserError
 
@@ -137,34 +137,70 @@ def _window_px(square_px, opts: DetectOptions) -> np.ndarray:
 
 
 def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placement]:
-    found = []
+    found: list[Placement] = []
+    full_res: list[Quads] = []
     # at full resolution dark squares alone usually seed the lattices; light
     # ones are searched only when they did not (half the cost on most frames)
     passes = [p for s in opts.scales for p in ([(s, True, True)] if s > 1 else [(1, True, False), (1, False, True)])]
     for s, dark, light in passes:
-        if s == 1 and not dark and found:
+        if s == 1 and not dark and any(not p.weak for p in found):
             break
         small = grey8 if s == 1 else cv2.resize(grey8, None, fx=1 / s, fy=1 / s, interpolation=cv2.INTER_AREA)
         if min(small.shape) < 16:
             continue
-        quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s,
-                           dark=dark, light=light)
-        for lat in grow_lattices(quads):
-            lat = _complete_lattice(grey, lat, layout, opts)
-            if lat is None:
-                continue
-            placed = match_board(lat, sample_cells(grey, lat, layout.spec.side), layout,
-                                 max_error_rate=opts.max_error_rate, z_chance=opts.z_chance, joint=opts.joint)
-            if placed is not None and len(placed.rows):
-                found.append(placed)
-        covered = {(int(r), int(c)) for p in found for r, c in zip(p.rows, p.cols)}
+        quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark, light=light)
+        if s == 1:
+            full_res.append(quads)
+        found += _place_lattices(grey, grow_lattices(quads), layout, opts)
+        covered = {(int(r), int(c)) for p in found for r, c in zip(p.rows, p.cols) if not p.weak}
         if len(covered) >= 0.8 * layout.n_points:  # the grid growth recovers the rest
             break
+    if not any(not p.weak for p in found) and full_res:
+        # long range: squares that never paired up as quads may still seed a board alone
+        found += _place_lattices(grey, _single_seeds(grey, merge_quads(full_res), opts), layout, opts)
     strong = [p for p in found if not p.weak]
     if not strong:
         strong = _agreeing_weak(found, layout)
     strong.sort(key=lambda p: p.errors - p.n_dots)  # most well-read dots first
     return strong
+
+
+def _place_lattices(grey, lattices, layout: Layout, opts: DetectOptions) -> list[Placement]:
+    out = []
+    for lat in lattices:
+        lat = _complete_lattice(grey, lat, layout, opts)
+        if lat is None:
+            continue
+        placed = match_board(lat, sample_cells(grey, lat, layout.spec.side), layout,
+                             max_error_rate=opts.max_error_rate, z_chance=opts.z_chance, joint=opts.joint)
+        if placed is not None and len(placed.rows):
+            out.append(placed)
+    return out
+
+
+_UNIT_XY = np.array([(0, 0), (1, 0), (1, 1), (0, 1)])
+
+
+def _single_seeds(grey, quads: Quads, opts: DetectOptions, limit: int = 12) -> list[Lattice]:
+    """One-cell lattices from the quads whose four corners all refine to
+    saddles with the checker's colours around them (the best ``limit``)."""
+    if not len(quads):
+        return []
+    n = len(quads)
+    sizes = quads.sizes_px
+    ref = refine_points(grey, quads.corners_px.reshape(-1, 2), np.repeat(sizes, 4), opts)
+    px = ref.points_px.reshape(n, 4, 2)
+    Hs = np.array([cv2.getPerspectiveTransform(_UNIT_XY.astype(np.float32), c.astype(np.float32)) for c in px])
+    keys = np.tile(_UNIT_XY, (n, 1))
+    dark_cell = np.repeat(quads.dark, 4)
+    small = cv2.resize(grey, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA)
+    lo, hi, _, _ = cv2.minMaxLoc(small)
+    quality, _ = grid.quadrant_quality(
+        grey, keys, px.reshape(-1, 2), np.repeat(Hs, 4, axis=0),
+        lambda x, y: (((x + y) % 2) == 0) == dark_cell[:, None], 0.4 * (hi - lo))
+    worst = np.where(ref.ok, quality, -np.inf).reshape(n, 4).min(axis=1)
+    best = [i for i in np.argsort(-worst)[:limit] if worst[i] >= opts.min_quality]
+    return [Lattice(np.zeros((1, 2), int), quads.dark[i:i + 1], _UNIT_XY.copy(), px[i], float(sizes[i])) for i in best]
 
 
 def _agreeing_weak(weak: list[Placement], layout: Layout) -> list[Placement]:
