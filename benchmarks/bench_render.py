@@ -154,22 +154,24 @@ def main() -> None:
     camera = paper_camera()
     layout = create_layout(4, 4, 57.0)  # the paper's 228 mm 4 x 4 marker
     opts = scene.BENCHMARK_OPTIONS
-    print(f"renderer speed, {camera.width} x {camera.height}, 228 mm 4 x 4 checker, BENCHMARK_OPTIONS, "
+    print(f"renderer speed, {camera.width} x {camera.height}, 228 mm 4 x 4 checker, BENCHMARK_OPTIONS (8 x 8), "
           f"median of {args.repeats}, cv2 threads 1")
-    print("CPU ms per frame (wall ms for ours in brackets)")
-    print(f"{'depth_m':>7} {'pitch':>5} {'ours_ms':>8} {'(wall)':>7} {'full_ss_ms':>10} {'cv2_warp_ms':>11} "
-          f"{'ours/full':>9} {'ours/warp':>9}")
+    print("CPU ms per frame (wall ms for ours in brackets); 'ss4' = SceneOptions() defaults (4 x 4 samples)")
+    print(f"{'depth_m':>7} {'pitch':>5} {'ours_ms':>8} {'(wall)':>7} {'ss4_ms':>7} {'full_ss_ms':>10} "
+          f"{'cv2_warp_ms':>11} {'ours/full':>9} {'ours/warp':>9}")
     for depth_m in (2, 5, 8, 11, 16):
         for pitch in (0, 45):
             R, t = pose_looking_at_centre(layout.centre_mm(), depth_m * 1000.0, 0.0, pitch, 0.0)
             scene.render_scene(layout, camera, R, t, opts)  # warm the ray cache
             ours = _median_ms(lambda: scene.render_scene(layout, camera, R, t, opts, seed=1), args.repeats)
             wall = _median_wall_ms(lambda: scene.render_scene(layout, camera, R, t, opts, seed=1), args.repeats)
+            ss4 = _median_ms(lambda: scene.render_scene(layout, camera, R, t, scene.SceneOptions(), seed=1),
+                             args.repeats)
             scene._ADAPTIVE = False
             full = _median_ms(lambda: scene.render_scene(layout, camera, R, t, opts, seed=1), args.repeats)
             scene._ADAPTIVE = True
             warp = _median_ms(lambda: _warp_peer(layout, camera, R, t), args.repeats)
-            print(f"{depth_m:>7} {pitch:>5} {ours:>8.0f} {f'({wall:.0f})':>7} {full:>10.0f} {warp:>11.0f} "
+            print(f"{depth_m:>7} {pitch:>5} {ours:>8.0f} {f'({wall:.0f})':>7} {ss4:>7.0f} {full:>10.0f} {warp:>11.0f} "
                   f"{ours / full:>9.2f} {ours / warp:>9.2f}")
     supersample_16(layout, camera, args.repeats)
     truth_check()
