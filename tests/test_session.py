@@ -372,3 +372,13 @@ def test_robust_refinement_from_session_toml(session_copy):
     p.write_text(p.read_text().replace("robust = true", 'robust = "yes"'))
     with pytest.raises(UserError, match="robust must be true or false"):
         load_session_config(session_copy)
+
+
+def test_truncated_results_csv_is_refused(tmp_path):
+    from workbench.sessions.results import read_results_csv, results_frame, write_results_csv
+    from workbench.errors import UserError
+    path = write_results_csv(results_frame([{"frame": 0, "ok": 1}, {"frame": 1, "ok": 1}]), tmp_path / "results.csv")
+    text = path.read_text()
+    path.write_text(text[: len(text) - 40])  # cut mid-line, as a crash of a foreign writer would
+    with pytest.raises(UserError, match="truncated"):
+        read_results_csv(path)

@@ -144,18 +144,6 @@ def analyse_frames(results: pd.DataFrame, thresholds: Thresholds = Thresholds(),
     return Analysis(info or {}, frames, configs, max_depths, thresholds, criteria, results_csv)
 
 
-def _check_complete(path: Path) -> None:
-    """Every row must have every column: a cut-off last line would otherwise
-    read as a frame with empty fields."""
-    with path.open(newline="", encoding="utf-8", errors="replace") as fh:
-        rows = csv.reader(line for line in fh if not line.startswith("#"))
-        width = len(next(rows, []))
-        for n, row in enumerate(rows, start=2):
-            if row and len(row) != width:
-                raise UserError(f"{path}: truncated or damaged at data line {n} ({len(row)} of {width} "
-                                f"fields); rerun with `workbench run {path.parent} --force`")
-
-
 def analyse_session(session_dir: str | Path, thresholds_path: str | Path | None = None,
                     overrides: dict | None = None) -> Analysis:
     """Analyse a session folder that has been run. Thresholds: defaults, then
@@ -170,7 +158,6 @@ def analyse_session(session_dir: str | Path, thresholds_path: str | Path | None 
         thresholds = thresholds_from_mapping(dict(overrides), "thresholds", thresholds)
     results_csv = session_dir / "results.csv"
     results = read_results_csv(results_csv)
-    _check_complete(results_csv)
     has_truth = results[["true_depth_mm", "true_pitch_deg"]].astype(float).notna().any().any()
     if not has_truth and not Path(info["ground_truth"]).is_file():
         raise UserError(f"{session_dir}: no ground_truth.csv and results.csv holds no truth; add "

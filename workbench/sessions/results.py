@@ -14,6 +14,7 @@ angle between true and estimated rotation.
 
 from __future__ import annotations
 
+import csv
 import io
 from pathlib import Path
 
@@ -81,6 +82,20 @@ def write_results_csv(df: pd.DataFrame, path: str | Path, force: bool = True) ->
     return write_text_atomic(path, buf.getvalue(), force=force)
 
 
+def _check_complete(path: Path, skip: int) -> None:
+    """Every row must have every column: pandas would read a cut-off last line
+    as a frame with empty fields."""
+    with path.open(newline="", encoding="utf-8", errors="replace") as fh:
+        for _ in range(skip):
+            next(fh)
+        rows = csv.reader(fh)
+        width = len(next(rows, []))
+        for n, row in enumerate(rows, start=skip + 2):
+            if row and len(row) != width:
+                raise UserError(f"{path}: truncated or damaged at line {n} ({len(row)} of {width} "
+                                f"fields); rerun with `workbench run {path.parent} --force`")
+
+
 def read_results_csv(path: str | Path) -> pd.DataFrame:
     """Read and validate a ``results.csv``; clear errors for missing or truncated files."""
     path = Path(path)
@@ -93,6 +108,7 @@ def read_results_csv(path: str | Path) -> pd.DataFrame:
                 if not line.startswith("#"):
                     break
                 skip += 1
+        _check_complete(path, skip)
         df = pd.read_csv(path, skiprows=skip, keep_default_na=True, dtype={c: str for c in STRING_COLUMNS})
     except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise UserError(f"{path}: unreadable or truncated results file ({exc.__class__.__name__}); "
