@@ -186,8 +186,9 @@ def test_adaptive_supersampling_equals_full_supersampling(kind, depth_mm, angles
     layout = create_layout(3, 3, 40.0, kind=kind)
     camera = small_camera()
     R, t = pose_looking_at_centre(layout.centre_mm(), depth_mm, *angles)
-    disc = Occluder.disc((30.0, 50.0), 9.0, colour=0.6)
-    options = NOISELESS_OPTIONS.with_(supersample=6, bit_depth=16, occluders=(disc,))
+    occluders = (Occluder.disc((30.0, 50.0), 9.0, colour=0.6), Occluder.bar((-20, 10), (140, 90), 7.0, colour=0.2),
+                 Occluder.polygon([(70, 70), (130, 75), (90, 100), (100, 80)], colour=0.5))
+    options = NOISELESS_OPTIONS.with_(supersample=6, bit_depth=16, occluders=occluders)
     adaptive = render_scene(layout, camera, R, t, options).image.astype(int)
     monkeypatch.setattr(scene, "_ADAPTIVE", False)
     full = render_scene(layout, camera, R, t, options).image.astype(int)
@@ -315,8 +316,9 @@ def test_quadtree_refinement_equals_flat_supersampling(kind, monkeypatch):
     import workbench.simulate.scene as scene
     layout = create_layout(3, 3, 40.0, kind=kind)
     R, t = pose_looking_at_centre(layout.centre_mm(), 700.0, 30.0, 40.0, -10.0)
-    options = NOISELESS_OPTIONS.with_(supersample=16, bit_depth=16,
-                                      occluders=(Occluder.disc((30.0, 50.0), 9.0, colour=0.6),))
+    occluders = (Occluder.disc((30.0, 50.0), 9.0, colour=0.6), Occluder.bar((-20, 10), (140, 90), 7.0, colour=0.2),
+                 Occluder.polygon([(70, 70), (130, 75), (90, 100), (100, 80)], colour=0.5))
+    options = NOISELESS_OPTIONS.with_(supersample=16, bit_depth=16, occluders=occluders)
     quad = render_scene(layout, small_camera(), R, t, options).image.astype(int)
     monkeypatch.setattr(scene, "_QUADTREE", False)
     flat = render_scene(layout, small_camera(), R, t, options).image.astype(int)

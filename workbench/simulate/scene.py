@@ -97,17 +97,36 @@ class Occluder:
         pad = self.size if self.kind == "disc" else self.size / 2
         return (pts[:, 0].min() - pad, pts[:, 1].min() - pad, pts[:, 0].max() + pad, pts[:, 1].max() + pad)
 
+    def boundary_distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Distance from the points ``(x, y)`` to the shape's outline (its frame's unit)."""
+        pts = np.asarray(self.points)
+        if self.kind == "disc":
+            return np.abs(np.hypot(x - pts[0, 0], y - pts[0, 1]) - self.size)
+        if self.kind == "bar":
+            return np.abs(_segment_distance(x, y, pts[0], pts[1]) - self.size / 2)
+        return np.min([_segment_distance(x, y, a, b) for a, b in zip(pts, np.roll(pts, -1, axis=0))], axis=0)
+
+    def box_distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Distance from ``(x, y)`` to the shape's bounding box (0 inside): a lower
+        bound of the distance to the shape, cheap to compute."""
+        x0, y0, x1, y1 = self.bounds()
+        return np.hypot(np.maximum(np.maximum(x0 - x, x - x1), 0.0), np.maximum(np.maximum(y0 - y, y - y1), 0.0))
+
     def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Boolean mask of the points ``(x, y)`` (this occluder's frame) inside the shape."""
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        x0, y0, x1, y1 = self.bounds()
+        near = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+        out = np.zeros(x.shape, dtype=bool)
+        out[near] = self._contains(x[near], y[near])
+        return out
+
+    def _contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         pts = np.asarray(self.points)
         if self.kind == "disc":
             return (x - pts[0, 0]) ** 2 + (y - pts[0, 1]) ** 2 <= self.size ** 2
         if self.kind == "bar":
-            (x0, y0), (x1, y1) = pts
-            dx, dy = x1 - x0, y1 - y0
-            length2 = max(dx * dx + dy * dy, 1e-300)
-            u = np.clip(((x - x0) * dx + (y - y0) * dy) / length2, 0.0, 1.0)
-            return (x - x0 - u * dx) ** 2 + (y - y0 - u * dy) ** 2 <= (self.size / 2) ** 2
+            return _segment_distance(x, y, pts[0], pts[1]) <= self.size / 2
         inside = np.zeros(np.broadcast(x, y).shape, dtype=bool)
         for (xa, ya), (xb, yb) in zip(pts, np.roll(pts, -1, axis=0)):  # even-odd rule
             crosses = (ya > y) != (yb > y)
@@ -115,6 +134,13 @@ class Occluder:
                 x_cross = xa + (y - ya) * (xb - xa) / (yb - ya)
             inside ^= crosses & (x < x_cross)
         return inside
+
+
+def _segment_distance(x, y, a, b) -> np.ndarray:
+    """Distance from points ``(x, y)`` to the segment ``a``-``b``."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    u = np.clip(((x - a[0]) * dx + (y - a[1]) * dy) / max(dx * dx + dy * dy, 1e-300), 0.0, 1.0)
+    return np.hypot(x - a[0] - u * dx, y - a[1] - u * dy)
 
 
 @dataclass(frozen=True)
@@ -652,41 +678,57 @@ def _cell_keys(layout: Layout, bx: np.ndarray, by: np.ndarray) -> list[np.ndarra
             eighth(d + BOWTIE_LEG_UNITS)]
 
 
-def _edge_keys(printed: PrintedSheet, board_occ, bx, by, front):
-    """``(keys, near)``: integer arrays equal at two points of a convex region
-    only if no edge of the print, the sheet or an occluder's box can lie between
-    them; and where a point is inside an occluder's box (never provably uniform)."""
+def _edge_keys(printed: PrintedSheet, board_occ, bx, by, front, limit: float = np.inf):
+    """``(keys, occ_dist)``: integer arrays equal at two points of a convex region
+    only if no edge of the print or the sheet can lie between them; and each
+    point's distance (mm) to the nearest occluder outline (inf without occluders),
+    exact up to ``limit`` and a lower bound beyond."""
     safe_x = np.where(front, bx, 0.0)
     safe_y = np.where(front, by, 0.0)
     keys = printed.cell_keys(safe_x, safe_y)
-    # Sides of the sheet's and occluders' boxes (the latter catch an occluder inside one pixel).
-    for x0, y0, x1, y1 in [printed.box_mm] + [o.bounds() for o in board_occ]:
-        keys.append((safe_x >= x0).astype(np.int8) + (safe_x >= x1))
-        keys.append((safe_y >= y0).astype(np.int8) + (safe_y >= y1))
+    x0, y0, x1, y1 = printed.box_mm
+    keys.append((safe_x >= x0).astype(np.int8) + (safe_x >= x1))
+    keys.append((safe_y >= y0).astype(np.int8) + (safe_y >= y1))
     keys.append(front)
-    near = np.zeros(front.shape, dtype=bool)
-    for x0, y0, x1, y1 in [o.bounds() for o in board_occ]:
-        near |= front & (bx >= x0) & (bx <= x1) & (by >= y0) & (by <= y1)
-    return keys, near
+    occ_dist = np.full(front.shape, np.inf)
+    for occ in board_occ:
+        d = occ.box_distance(safe_x, safe_y)
+        near = d <= limit  # beyond, the box distance already proves the cell clear
+        d[near] = occ.boundary_distance(safe_x[near], safe_y[near])
+        occ_dist = np.minimum(occ_dist, d)
+    return keys, occ_dist
+
+
+def _reach(cx, cy) -> np.ndarray:
+    """For cells given by corners ``(4, ...)`` (order 00, 01, 10, 11), the largest
+    distance from corner 0 to another corner: the cell lies in that ball (convex)."""
+    return np.max([np.hypot(cx[k] - cx[0], cy[k] - cy[0]) for k in (1, 2, 3)], axis=0)
 
 
 def _may_hold_edge(printed: PrintedSheet, board_occ, bx, by, front) -> np.ndarray:
     """``(h, w)`` mask of pixels (between the ``(h+1, w+1)`` corner samples)
     that may hold an edge of the pattern, the sheet or an occluder."""
-    keys, near = _edge_keys(printed, board_occ, bx, by, front)
-    mixed = near[:-1, :-1] | near[1:, :-1] | near[:-1, 1:] | near[1:, 1:]
+    corners = lambda a: np.stack([a[:-1, :-1], a[:-1, 1:], a[1:, :-1], a[1:, 1:]])  # noqa: E731
+    reach = 1.01 * _reach(corners(np.where(front, bx, 0.0)), corners(np.where(front, by, 0.0))) + 1e-9
+    keys, occ_dist = _edge_keys(printed, board_occ, bx, by, front, float(reach.max(initial=0.0)))
+    mixed = np.zeros((bx.shape[0] - 1, bx.shape[1] - 1), dtype=bool)
     for k in keys:
         ref = k[:-1, :-1]
         mixed |= (ref != k[1:, :-1]) | (ref != k[:-1, 1:]) | (ref != k[1:, 1:])
+    if board_occ:
+        mixed |= ~(occ_dist[:-1, :-1] > reach)  # the outline may cross the pixel
     return mixed
 
 
 def _cells_mixed(printed: PrintedSheet, board_occ, bx, by, front) -> np.ndarray:
     """``(M,)`` mask of cells, given by their ``(4, M)`` corners, that may hold an edge."""
-    keys, near = _edge_keys(printed, board_occ, bx, by, front)
-    mixed = near.any(axis=0)
+    reach = 1.01 * _reach(np.where(front, bx, 0.0), np.where(front, by, 0.0)) + 1e-9
+    keys, occ_dist = _edge_keys(printed, board_occ, bx, by, front, float(reach.max(initial=0.0)))
+    mixed = np.zeros(front.shape[1:], dtype=bool)
     for k in keys:
         mixed |= (k[1:] != k[0]).any(axis=0)
+    if board_occ:
+        mixed |= ~(occ_dist[0] > reach)
     return mixed
 
 
