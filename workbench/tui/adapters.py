@@ -2,58 +2,58 @@
 function as the matching CLI command and turns its result into rows and
 strings to show. No computation happens here beyond formatting.
 
-Core packages are written in parallel with the TUI; a function that has not
-landed raises :class:`NotAvailable`, which the app shows as a notification.
+Core modules are imported inside the functions so that the app starts
+without loading OpenCV-heavy packages it may not need.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from workbench.tui.widgets import NotAvailable, core_function  # noqa: F401  (re-exported)
-
 
 # ---- markers -------------------------------------------------------------------------
 def parse_page(page: str):
     """Page size ``(w, h)`` mm of ``a4|a3|letter|WxHmm`` (UserError otherwise)."""
-    return core_function("workbench.printing.pages", "parse_page")(page)
+    from workbench.printing import pages
+    return pages.parse_page(page)
 
 
 def marker_paths(prefix: Path) -> tuple[Path, Path]:
     """``(PREFIX.pdf, PREFIX.json)`` as ``workbench marker create --out PREFIX`` writes them."""
-    return core_function("workbench.printing", "marker_paths")(prefix)
+    from workbench import printing
+    return printing.marker_paths(prefix)
 
 
 def write_marker(layout, prefix: Path, page: str, force: bool, progress=None):
     """PDF + layout JSON, both or neither: ``(pdf, json, page plan)``."""
-    return core_function("workbench.printing", "write_marker")(layout, prefix, page, force=force,
-                                                                progress=progress)
+    from workbench import printing
+    return printing.write_marker(layout, prefix, page, force=force, progress=progress)
 
 
 def fit_marker(width_mm: float, margin_mm: float, camera_file: str | None, max_depth_m: float | None,
                kind: str):
     """``workbench marker fit``: a FitResult (candidates, recommended, reason)."""
+    from workbench.printing import fit_candidates
     from workbench.camera import load_camera
     camera = load_camera(camera_file) if camera_file else None
-    return core_function("workbench.printing", "fit_candidates")(
-        width_mm, margin_mm, camera=camera, max_depth_m=max_depth_m, kind=kind)
+    return fit_candidates(width_mm, margin_mm, camera=camera, max_depth_m=max_depth_m, kind=kind)
 
 
 # ---- calibration ---------------------------------------------------------------------
 def parse_target(spec: str):
-    return core_function("workbench.targets", "parse_target")(spec)
+    from workbench import targets
+    return targets.parse_target(spec)
 
 
 def calibrate(images: list[str], spec: str, options: dict, progress=None, cancel=None):
     """Detection (both cores) + Zhang + diagnostics, as ``workbench calibrate``;
     ``options``: the CalibrationOptions flags, ``guess`` a camera file or None."""
+    from workbench.calibration import CalibrationOptions, calibrate_images
     from workbench.camera import load_camera
-    calib = core_function("workbench.calibration", "calibrate_images")
-    opts = core_function("workbench.calibration", "CalibrationOptions")
     guess = options.get("guess")
     chosen = {k: v for k, v in options.items() if k != "guess"}
-    return calib(images, spec, opts(**chosen, guess=load_camera(guess) if guess else None),
-                 progress=progress, cancel=cancel)
+    options = CalibrationOptions(**chosen, guess=load_camera(guess) if guess else None)
+    return calibrate_images(images, spec, options, progress=progress, cancel=cancel)
 
 
 def calibration_view(result) -> dict:
@@ -87,7 +87,8 @@ def save_calibration(result, path: Path, force: bool) -> Path:
 
 
 def write_calibration_report(result, path: Path, force: bool) -> Path:
-    return core_function("workbench.reports.calibration", "build_calibration_report")(result, path, force=force)
+    from workbench.reports.calibration import build_calibration_report
+    return build_calibration_report(result, path, force=force)
 
 
 # ---- sessions ------------------------------------------------------------------------
@@ -158,15 +159,16 @@ def simulation_presets() -> list[str]:
 
 
 def simulate_session(preset: str, out: Path, frames_per_config: int, seed: int, force: bool, progress=None):
-    spec = core_function("workbench.simulate.presets", "preset")(preset)
-    return core_function("workbench.simulate.session", "simulate_session")(
-        spec, out, frames_per_config=frames_per_config, seed=seed, force=force, progress=progress)
+    """``workbench simulate session --preset NAME --out OUT``."""
+    from workbench.simulate import presets, session
+    return session.simulate_session(presets.preset(preset), out, frames_per_config=frames_per_config,
+                                    seed=seed, force=force, progress=progress)
 
 
 def run_session(folder: Path, force: bool, progress, cancel, on_row):
     """``workbench run SESSION``: resumable, cancellable; returns the RunResult."""
-    return core_function("workbench.sessions.run", "run_session")(
-        folder, force=force, progress=progress, cancel=cancel, on_row=on_row)
+    from workbench.sessions import run
+    return run.run_session(folder, force=force, progress=progress, cancel=cancel, on_row=on_row)
 
 
 def run_message(folder: Path, outcome, cancelled: bool) -> str:
@@ -184,20 +186,23 @@ def run_message(folder: Path, outcome, cancelled: bool) -> str:
 # ---- reports -------------------------------------------------------------------------
 def default_report_path(session: Path) -> Path:
     """Where ``workbench report SESSION`` writes by default."""
-    return core_function("workbench.reports.acceptance", "default_report_path")(session)
+    from workbench.reports import acceptance
+    return acceptance.default_report_path(session)
 
 
 def report_outputs(pdf: Path) -> list[Path]:
     """Every file a report writes (PDF, summary.json, configurations.csv, figures)."""
-    files = core_function("workbench.reports.acceptance", "output_paths")(pdf)
+    from workbench.reports.acceptance import output_paths
+    files = output_paths(pdf)
     return [files.pdf, files.summary_json, files.configurations_csv, *files.figures.values()]
 
 
 def build_report(session: Path, out: Path, thresholds_file, thresholds: dict, force: bool, progress=None):
     """``workbench report SESSION --out PDF [--thresholds FILE]`` plus the form's thresholds
     (applied after the file): ``(Analysis, ReportFiles)``."""
-    return core_function("workbench.reports.acceptance", "write_session_report")(
-        session, out, thresholds_file, force=force, progress=progress, overrides=thresholds or None)
+    from workbench.reports.acceptance import write_session_report
+    return write_session_report(session, out, thresholds_file, force=force, progress=progress,
+                                overrides=thresholds or None)
 
 
 def _fmt(value, digits=2) -> str:

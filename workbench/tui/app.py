@@ -23,7 +23,7 @@ from workbench.tui.calibration import CalibrationPane
 from workbench.tui.markers import MarkersPane
 from workbench.tui.reports import ReportsPane
 from workbench.tui.sessions import SessionsPane
-from workbench.tui.widgets import ConfirmScreen, NotAvailable, existing
+from workbench.tui.widgets import ConfirmScreen, existing
 
 TABS = (("markers", "Markers"), ("calibration", "Calibration"), ("sessions", "Sessions"),
         ("reports", "Reports"))
@@ -151,11 +151,11 @@ class WorkbenchApp(App):
         self.query_one("#log", RichLog).write(message)
 
     def show_error(self, exc: BaseException, title: str = "workbench") -> None:
-        """A UserError (same one line as the CLI) or a missing core function as a
-        notification; anything else is a bug and shows its type too."""
+        """A UserError as a notification (the same one line as the CLI); anything
+        else is a bug and shows its type too, with the traceback in the log."""
         if isinstance(exc, UserError):
             text = str(exc)
-        elif isinstance(exc, NotAvailable):
+        elif isinstance(exc):
             text = f"not available yet: {exc}"
         else:  # a bug: keep the app alive, but show the traceback in the log
             text = f"{type(exc).__name__}: {exc} (a bug; traceback in the log)"

@@ -18,7 +18,7 @@ from textual.widgets import Button, Checkbox, DirectoryTree, Input, Label, Progr
 
 from workbench.errors import UserError
 from workbench.tui import adapters
-from workbench.tui.widgets import Field, FolderTree, NotAvailable, SortableTable, text_value
+from workbench.tui.widgets import Field, FolderTree, SortableTable, text_value
 
 MODEL_OPTIONS = (("fix_aspect_ratio", "fix aspect ratio"), ("fix_principal_point", "principal point at centre"),
                  ("zero_tangent", "zero tangential"), ("fix_k3", "fix k3"), ("rational", "rational k4-k6"))
@@ -93,7 +93,7 @@ class CalibrationPane(VerticalScroll):
                 adapters.parse_target(spec)
             status.update(f"{n} images" + ("" if spec else "; enter a target spec"))
             status.set_class(False, "error")
-        except (UserError, NotAvailable) as exc:
+        except (UserError) as exc:
             status.update(str(exc))
             status.set_class(True, "error")
 
@@ -169,7 +169,7 @@ class CalibrationPane(VerticalScroll):
     def _save(self, path: Path, force: bool) -> None:
         try:
             out = adapters.save_calibration(self.result, path, force)
-        except (UserError, NotAvailable) as exc:
+        except (UserError) as exc:
             self.app.show_error(exc, "calibrate")
             return
         self.app.log_action(f"calibrate: wrote camera file {out}")

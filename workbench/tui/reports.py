@@ -16,7 +16,7 @@ from textual.widgets import Button, Input, Label, ProgressBar, Static
 
 from workbench.errors import UserError
 from workbench.tui import adapters
-from workbench.tui.widgets import Field, NotAvailable, SortableTable, text_value
+from workbench.tui.widgets import Field, SortableTable, text_value
 
 # (Thresholds field, label, placeholder): blank keeps the session's / the default value.
 THRESHOLD_FIELDS = (
@@ -88,7 +88,7 @@ class ReportsPane(VerticalScroll):
             out = self.optional_path("report-out") or adapters.default_report_path(session)
             thresholds_file = self.optional_path("report-thresholds")
             thresholds = self.thresholds()
-        except (UserError, NotAvailable) as exc:
+        except (UserError) as exc:
             self.app.show_error(exc, "report")
             return
         self.app.confirm_overwrite(adapters.report_outputs(out),

@@ -18,7 +18,7 @@ from textual.widgets import Button, Checkbox, Input, Label, ProgressBar, Select
 
 from workbench.errors import UserError
 from workbench.tui import adapters
-from workbench.tui.widgets import Field, NotAvailable, SortableTable, text_value
+from workbench.tui.widgets import Field, SortableTable, text_value
 
 LIVE_ROWS = 12  # latest frames kept in the live table
 
@@ -64,10 +64,7 @@ class SessionsPane(VerticalScroll):
                 yield Button("Create", compact=True, id="new-create")
 
     def on_mount(self) -> None:
-        try:
-            presets = adapters.simulation_presets()
-        except NotAvailable:
-            presets = []
+        presets = adapters.simulation_presets()
         select = self.query_one("#sim-preset", Select)
         select.set_options([(p, p) for p in presets])
         if presets:
@@ -90,7 +87,7 @@ class SessionsPane(VerticalScroll):
         folder = self.resolve(self.value("sessions-folder"))
         try:
             rows = adapters.list_sessions(folder)
-        except (UserError, NotAvailable) as exc:
+        except (UserError) as exc:
             if not quiet:
                 self.app.show_error(exc, "sessions")
             return
@@ -123,7 +120,7 @@ class SessionsPane(VerticalScroll):
                                      for f in ("new-camera", "new-marker", "new-truth"))
             out = adapters.create_session(folder, camera=camera, marker=marker, frames=self.value("new-frames"),
                                           truth=truth or None)
-        except (UserError, NotAvailable) as exc:
+        except (UserError) as exc:
             self.app.show_error(exc, "session new")
             return
         self.app.log_action(f"session new: wrote {out}")
@@ -138,12 +135,12 @@ class SessionsPane(VerticalScroll):
             if out is None:
                 raise UserError("enter the output folder of the simulated session, e.g. sessions/sim-1")
             if preset in (Select.BLANK, None):
-                raise NotAvailable("no simulation presets (workbench.simulate.session) yet")
+                raise UserError("choose a simulation preset")
             frames, seed = int(self.value("sim-frames")), int(self.value("sim-seed"))
         except ValueError:
             self.app.show_error(UserError("--frames-per-config and --seed must be whole numbers"), "simulate")
             return
-        except (UserError, NotAvailable) as exc:
+        except (UserError) as exc:
             self.app.show_error(exc, "simulate session")
             return
         self.app.confirm_overwrite([out / "session.toml"],

@@ -7,8 +7,6 @@ Presentation only: every number shown comes from a core function.
 
 from __future__ import annotations
 
-import importlib
-from typing import Callable
 
 import numpy as np
 from rich.text import Text
@@ -20,27 +18,6 @@ from textual.widget import Widget
 from textual.widgets import Button, DataTable, DirectoryTree, Label, Static
 
 HALF_BLOCK = "▀"  # top half in the foreground colour, bottom half in the background colour
-
-
-class NotAvailable(Exception):
-    """A core function this action needs has not landed in the library yet."""
-
-
-def core_function(module: str, *names: str) -> Callable:
-    """The first of ``names`` found in ``module``; :class:`NotAvailable` otherwise.
-
-    Core modules are written in parallel with the TUI, so a missing one must
-    give a clear notification, not a traceback.
-    """
-    try:
-        mod = importlib.import_module(module)
-    except ImportError as exc:
-        raise NotAvailable(f"{module} is not available yet ({exc})") from exc
-    for name in names:
-        func = getattr(mod, name, None)
-        if callable(func):
-            return func
-    raise NotAvailable(f"{module}.{names[0]} is not available yet")
 
 
 def half_block_text(image: np.ndarray) -> Text:
