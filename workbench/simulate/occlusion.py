@@ -75,7 +75,7 @@ def random_bar(layout: Layout, fraction: float, seed: int = 0, colour: float | N
     x0, y0, x1, y1 = layout.extent_mm()
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2]) + rng.uniform(-0.2, 0.2, 2) * (x1 - x0, y1 - y0)
     a = rng.uniform(0, np.pi)
-    half = np.hypot(x1 - x0, y1 - y0) * np.array([np.cos(a), np.sin(a)])
+    half = 0.8 * np.hypot(x1 - x0, y1 - y0) * np.array([np.cos(a), np.sin(a)])  # just past the extent
     grey = float(rng.uniform(0.1, 0.7) if colour is None else colour)
 
     def make(width):

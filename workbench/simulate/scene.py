@@ -527,7 +527,7 @@ def _render_sheet(img: np.ndarray, cover: np.ndarray, printed: PrintedSheet, cam
     if _ADAPTIVE and n > 1:
         cxn, cyn = grid_rays(camera, np.arange(j0, j1 + 1) - 0.5, np.arange(i0, i1 + 1) - 0.5)
         label, occ, bx, by, front = scene(cxn, cyn)
-        mixed = _may_hold_edge(printed, board_occ, bx, by, front)
+        mixed = _may_hold_edge(printed, board_occ, bx, by, front, occ)
         ref = label[:-1, :-1]
         value = np.where(ref == _BACKGROUND, 0.0, ref)
         known = (ref != _BACKGROUND).astype(float)
@@ -705,9 +705,10 @@ def _reach(cx, cy) -> np.ndarray:
     return np.max([np.hypot(cx[k] - cx[0], cy[k] - cy[0]) for k in (1, 2, 3)], axis=0)
 
 
-def _may_hold_edge(printed: PrintedSheet, board_occ, bx, by, front) -> np.ndarray:
+def _may_hold_edge(printed: PrintedSheet, board_occ, bx, by, front, covered) -> np.ndarray:
     """``(h, w)`` mask of pixels (between the ``(h+1, w+1)`` corner samples)
-    that may hold an edge of the pattern, the sheet or an occluder."""
+    that may hold an edge of the pattern, the sheet or an occluder; ``covered``:
+    corners inside a board occluder."""
     corners = lambda a: np.stack([a[:-1, :-1], a[:-1, 1:], a[1:, :-1], a[1:, 1:]])  # noqa: E731
     reach = 1.01 * _reach(corners(np.where(front, bx, 0.0)), corners(np.where(front, by, 0.0))) + 1e-9
     keys, occ_dist = _edge_keys(printed, board_occ, bx, by, front, float(reach.max(initial=0.0)))
@@ -716,7 +717,8 @@ def _may_hold_edge(printed: PrintedSheet, board_occ, bx, by, front) -> np.ndarra
         ref = k[:-1, :-1]
         mixed |= (ref != k[1:, :-1]) | (ref != k[:-1, 1:]) | (ref != k[1:, 1:])
     if board_occ:
-        mixed |= ~(occ_dist[:-1, :-1] > reach)  # the outline may cross the pixel
+        clear = occ_dist[:-1, :-1] > reach  # no occluder outline crosses the pixel
+        mixed = (mixed & ~(clear & covered[:-1, :-1])) | ~clear  # wholly covered: one colour
     return mixed
 
 
@@ -728,7 +730,11 @@ def _cells_mixed(printed: PrintedSheet, board_occ, bx, by, front) -> np.ndarray:
     for k in keys:
         mixed |= (k[1:] != k[0]).any(axis=0)
     if board_occ:
-        mixed |= ~(occ_dist[0] > reach)
+        clear = occ_dist[0] > reach
+        covered = np.zeros(clear.shape, dtype=bool)
+        for occ in board_occ:
+            covered |= front[0] & occ.contains(bx[0], by[0])
+        mixed = (mixed & ~(clear & covered)) | ~clear
     return mixed
 
 
