@@ -135,7 +135,7 @@ def match_board(lattice: Lattice, bits: CellBits, layout: Layout, *, max_error_r
     M = len(lattice.cells)
     n_dots = M * nbits
     centres = lattice.cells + 0.5
-    scored = []  # (errors, q, ox, oy, per-cell exact)
+    per_q = []  # (q, OX, OY, err (K,), exact (K, M), rc (K, M), cc (K, M))
     for q in range(4):
         soft_q = np.rot90(bits.soft, q, axes=(1, 2))
         cx, cy = _rot(q, centres[:, 0], centres[:, 1])
@@ -148,31 +148,34 @@ def match_board(lattice: Lattice, bits: CellBits, layout: Layout, *, max_error_r
         r = cb[None, :] + OY[:, None]
         inside = (c >= 0) & (c < layout.cols) & (r >= 0) & (r < layout.rows)
         rc, cc = np.clip(r, 0, layout.rows - 1), np.clip(c, 0, layout.cols - 1)
-        expect = board[rc, cc]  # (K, M, n, n)
-        dot_err = np.clip(0.5 - 0.5 * soft_q[None] * expect, 0, 1).sum(axis=(2, 3))
-        hard_ok = ((soft_q[None] * expect) > 0).all(axis=(2, 3))
+        agree = soft_q[None] * board[rc, cc]  # (K, M, n, n)
+        dot_err = np.clip(0.5 - 0.5 * agree, 0, 1).sum(axis=(2, 3))
         colour_ok = board_dark[rc, cc] == lattice.dark[None, :]
         cell_err = np.where(inside, np.where(colour_ok, dot_err, nbits), nbits / 2)
-        err = cell_err.sum(axis=1)
-        exact = inside & colour_ok & hard_ok
-        for k in range(len(err)):
-            scored.append((float(err[k]), q, int(OX[k]), int(OY[k]), exact[k], rc[k], cc[k]))
-    if not scored:
+        exact = inside & colour_ok & (agree > 0).all(axis=(2, 3))
+        per_q.append((q, OX, OY, cell_err.sum(axis=1), exact, rc, cc))
+    errs = np.concatenate([e for *_, e, _x, _r, _c in per_q]) if per_q else np.zeros(0)
+    if not len(errs):
         return None
-    scored.sort(key=lambda s: s[0])
-    best = scored[0]
-    runner = scored[1][0] if len(scored) > 1 else float(n_dots)
-    e0 = best[0]
+    order = np.argsort(errs)
+    e0 = float(errs[order[0]])
+    runner = float(errs[order[1]]) if len(errs) > 1 else float(n_dots)
+    k = int(order[0])
+    for q, OX, OY, err, exact, rc, cc in per_q:
+        if k < len(err):
+            break
+        k -= len(err)
+    ox, oy, exact, rc, cc = int(OX[k]), int(OY[k]), exact[k], rc[k], cc[k]
     chance_limit = n_dots / 2 - z_chance * np.sqrt(n_dots) / 2
     margin_ok = runner - e0 >= max(3.0, 0.08 * n_dots)
-    exact_count = int(best[4].sum())
-    if e0 > max_error_rate * n_dots or not margin_ok or exact_count < 1:
+    exact_count = int(exact.sum())
+    strong = exact_count >= 2 or (joint and e0 <= chance_limit)
+    if e0 > max_error_rate * n_dots or not margin_ok or not (strong or exact_count == 1):
         return None
-    weak = not (exact_count >= 2 or (joint and e0 <= chance_limit))
-    q, ox, oy = best[1], best[2], best[3]
+    weak = not strong
     px, py = _rot(q, lattice.points[:, 0], lattice.points[:, 1])
     cols, rows = px + ox, py + oy
     on_board = (cols >= 0) & (cols <= layout.cols) & (rows >= 0) & (rows <= layout.rows)
-    ids = sorted(int(layout.ids[r, c]) for r, c, ok in zip(best[5], best[6], best[4]) if ok)
+    ids = sorted(int(layout.ids[r, c]) for r, c, ok in zip(rc, cc, exact) if ok)
     return Placement(q, (ox, oy), e0, runner, n_dots, ids, rows[on_board].astype(int), cols[on_board].astype(int),
                      lattice.points_px[on_board], weak)
