@@ -389,12 +389,6 @@ def _marker_box(camera: CameraModel, R, t, regions) -> tuple[int, int, int, int]
     return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
 
-def _sample_positions(start: int, stop: int, n: int) -> np.ndarray:
-    """Sample k of pixel j at ``j - 0.5 + (k + 0.5) / n``, for pixels start..stop-1."""
-    offs = (np.arange(n) + 0.5) / n - 0.5
-    return (np.arange(start, stop)[:, None] + offs[None, :]).ravel()
-
-
 def _distractors(canvas: np.ndarray, rng: np.random.Generator) -> None:
     """Hard negatives drawn in place: checkerboard patches and CALTag-like black
     squares with random dot codes, each under a random affine map."""
@@ -481,23 +475,28 @@ def _lighting_field(rng: np.random.Generator, width: int, height: int, amplitude
 
 
 def _paint_image_occluders(img: np.ndarray, cover: np.ndarray, occluders, n: int) -> None:
-    """Paint image-frame occluders into ``img`` in place, super-sampled over their boxes."""
+    """Paint image-frame occluders into ``img`` in place. A pixel whose corner is
+    farther from the outline than the pixel's diagonal is wholly in or out; the
+    others get the n x n :func:`sample_pattern` samples."""
     h, w = img.shape
+    u, v = sample_pattern(n)
     for occ in occluders:
         x0, y0, x1, y1 = occ.bounds()
         j0, i0 = max(0, int(np.floor(x0))), max(0, int(np.floor(y0)))
         j1, i1 = min(w, int(np.ceil(x1)) + 1), min(h, int(np.ceil(y1)) + 1)
         if j1 <= j0 or i1 <= i0:
             continue
-        sx = _sample_positions(j0, j1, n)
-        band = max(1, _CHUNK_SAMPLES // ((j1 - j0) * n * n))
-        for b0 in range(i0, i1, band):
-            b1 = min(i1, b0 + band)
-            inside = occ.contains(sx[None, :], _sample_positions(b0, b1, n)[:, None])
-            alpha = inside.reshape(b1 - b0, n, j1 - j0, n).mean(axis=(1, 3)).astype(np.float32)
-            region = img[b0:b1, j0:j1]
-            region += alpha * (np.float32(occ.colour) - region)
-            np.maximum(cover[b0:b1, j0:j1], alpha, out=cover[b0:b1, j0:j1])
+        cy, cx = np.mgrid[i0:i1, j0:j1] - 0.5  # top-left corner of every pixel
+        alpha = occ.contains(cx, cy).astype(np.float32)
+        iy, ix = np.nonzero(occ.boundary_distance(cx, cy) <= 1.01 * np.sqrt(2.0))
+        per = max(1, _CHUNK_SAMPLES // (n * n))
+        for k0 in range(0, len(iy), per):
+            py, px = iy[k0:k0 + per], ix[k0:k0 + per]
+            inside = occ.contains(cx[py, px][:, None] + u[None, :], cy[py, px][:, None] + v[None, :])
+            alpha[py, px] = inside.mean(axis=1)
+        region = img[i0:i1, j0:j1]
+        region += alpha * (np.float32(occ.colour) - region)
+        np.maximum(cover[i0:i1, j0:j1], alpha, out=cover[i0:i1, j0:j1])
 
 
 _CHUNK_SAMPLES = 1 << 20  # samples per batch: bounds memory, keeps arrays in cache
