@@ -174,8 +174,23 @@ def main() -> None:
             print(f"{depth_m:>7} {pitch:>5} {ours:>8.0f} {f'({wall:.0f})':>7} {ss4:>7.0f} {full:>10.0f} {warp:>11.0f} "
                   f"{ours / full:>9.2f} {ours / warp:>9.2f}")
     supersample_16(layout, camera, args.repeats)
+    occluded(layout, camera, args.repeats)
     truth_check()
     saddle_shift()
+
+
+def occluded(layout, camera, repeats: int) -> None:
+    """Frames of the occlusion benchmark: 30 % of the pattern under random blobs or a bar."""
+    from workbench.simulate.occlusion import random_bar, random_blobs
+    print("\n30 % occluded (BENCHMARK_OPTIONS), pitch 20, CPU ms")
+    print(f"{'depth_m':>7} {'blobs_ms':>9} {'bar_ms':>7} {'clear_ms':>9}")
+    for depth_m in (2, 4, 8):
+        R, t = pose_looking_at_centre(layout.centre_mm(), depth_m * 1000.0, 0.0, 20.0, 0.0)
+        row = []
+        for occ in (random_blobs(layout, 0.3, seed=2), random_bar(layout, 0.3, seed=2), []):
+            opts = scene.BENCHMARK_OPTIONS.with_(occluders=tuple(occ))
+            row.append(_median_ms(lambda: scene.render_scene(layout, camera, R, t, opts, seed=1), repeats))
+        print(f"{depth_m:>7} {row[0]:>9.0f} {row[1]:>7.0f} {row[2]:>9.0f}")
 
 
 def supersample_16(layout, camera, repeats: int) -> None:
