@@ -512,9 +512,11 @@ def _render_sheet(img: np.ndarray, cover: np.ndarray, printed: PrintedSheet, cam
 
     Adaptive super-sampling, exact: the printed pattern is constant inside the
     cells of a few families of parallel lines (:func:`_cell_keys`). A pixel
-    whose four corners fall in the same cell of every family (and the same
-    side of the sheet's and occluders' box edges) sees one colour, read at a
-    corner; every other pixel gets n x n samples."""
+    whose four corners fall in the same cell of every family and on the same
+    side of the sheet's edges, and whose corner is farther from every occluder
+    outline than the pixel is wide, sees one colour, read at a corner (so does
+    a pixel wholly under an occluder); every other pixel gets the n x n
+    :func:`sample_pattern` samples, from n = 8 through :func:`_refine_pixels`."""
     sheet = printed.box_mm
     board_occ = [o for o in options.occluders if o.frame == "board"]
     box = _marker_box(camera, R, t, [sheet] + [o.bounds() for o in board_occ])
