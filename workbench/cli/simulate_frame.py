@@ -10,8 +10,8 @@ def register(sub) -> None:
         sub, "frame", help="render one frame of a marker with known pose and points",
         description="Render a CALTag marker seen by a camera (default: the paper's camera) and "
         "write the image plus IMAGE.json with the true pose and every true saddle point "
-        "(OpenCV pixels). Defaults are the detector benchmark's noise: blur 0.6 px, "
-        "noise 1.2 %, JPEG 90, clutter.",
+        "(OpenCV pixels). Defaults are the detector benchmark's (BENCHMARK_OPTIONS): blur 0.6 px, "
+        "noise 1.2 %, JPEG 90, clutter, lighting 0.15, 8 x 8 samples. See docs/simulation.md.",
         example="workbench simulate frame --marker markers/m228.json --depth-mm 8000 --pitch-deg 45 "
         "--out sim/m228_8m.png\n"
         "workbench simulate frame --marker markers/m228.json --depth-mm 4000 --occlude bar --occlude-fraction 0.3 "
@@ -21,17 +21,17 @@ def register(sub) -> None:
     p.add_argument("--square-mm", type=float, help="square size for a .mat pattern (mm)")
     p.add_argument("--scale-unit", choices=("in", "cm"), help="read a .mat pattern's square size from its scale field")
     p.add_argument("--depth-mm", type=float, required=True, help="camera-frame z of the grid centre (mm)")
-    p.add_argument("--pitch-deg", type=float, default=0.0, help="tilt about the board's x axis (deg)")
-    p.add_argument("--yaw-deg", type=float, default=0.0, help="turn about the board's y axis (deg)")
-    p.add_argument("--roll-deg", type=float, default=0.0, help="turn about the face normal (deg)")
+    p.add_argument("--pitch-deg", type=float, default=0.0, help="tilt about the board's x axis, + = top toward the camera (deg, default 0)")
+    p.add_argument("--yaw-deg", type=float, default=0.0, help="turn about the board's y axis (deg, default 0)")
+    p.add_argument("--roll-deg", type=float, default=0.0, help="turn about the face normal (deg, default 0)")
     p.add_argument("--offset-mm", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
-                   help="camera-frame x, y of the grid centre (mm)")
+                   help="camera-frame x, y of the grid centre (mm, default 0 0)")
     p.add_argument("--camera", metavar="CAM.yaml", help="camera file (default: the paper's camera)")
-    p.add_argument("--blur-px", type=float, default=0.6, help="Gaussian blur sigma (px)")
-    p.add_argument("--noise", type=float, default=0.012, help="noise std, fraction of full scale")
-    p.add_argument("--lighting", type=float, default=0.15, help="uneven-lighting amplitude (0 = even)")
-    p.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality 1..100, 0 for none")
-    p.add_argument("--bit-depth", type=int, choices=(8, 16), default=8, help="output bit depth")
+    p.add_argument("--blur-px", type=float, default=0.6, help="Gaussian blur sigma (px, default 0.6)")
+    p.add_argument("--noise", type=float, default=0.012, help="noise std, fraction of full scale (default 0.012)")
+    p.add_argument("--lighting", type=float, default=0.15, help="uneven-lighting amplitude, 0 = even (default 0.15)")
+    p.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality 1..100, 0 for none (default 90)")
+    p.add_argument("--bit-depth", type=int, choices=(8, 16), default=8, help="output bit depth (default 8; 16-bit is never JPEG-compressed)")
     p.add_argument("--supersample", type=int, default=8,
                    help="samples per pixel side (default 8, as the benchmarks; 4 is faster, 16 finer)")
     p.add_argument("--no-clutter", action="store_true", help="plain grey background")
@@ -40,7 +40,7 @@ def register(sub) -> None:
     p.add_argument("--occlude", choices=("blobs", "bar"), help="hide part of the pattern with random blobs or a bar")
     p.add_argument("--occlude-fraction", type=float, default=0.3,
                    help="fraction of the printed pattern to hide with --occlude (default 0.3)")
-    p.add_argument("--seed", type=int, default=0, help="noise and clutter seed")
+    p.add_argument("--seed", type=int, default=0, help="seed of clutter, lighting and noise (default 0)")
     p.add_argument("--force", action="store_true", help="overwrite IMAGE and IMAGE.json")
     p.add_argument("--json", action="store_true", help="print a one-line JSON summary")
     p.add_argument("--out", required=True, metavar="IMAGE.png", help="output image (PNG recommended)")
