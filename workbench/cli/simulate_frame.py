@@ -50,7 +50,7 @@ def run(args) -> int:
     from workbench.camera import load_camera, paper_camera
     from workbench.caltag.layout import load_marker
     from workbench.simulate.occlusion import pattern_coverage, random_bar, random_blobs
-    from workbench.simulate.scene import SceneOptions, render_at, write_render
+    from workbench.simulate.scene import BENCHMARK_OPTIONS, render_at, write_render
 
     layout = load_marker(args.marker, square_mm=args.square_mm, scale_unit=args.scale_unit)
     camera = load_camera(args.camera) if args.camera else paper_camera()
@@ -58,7 +58,7 @@ def run(args) -> int:
     if args.occlude:
         make = random_blobs if args.occlude == "blobs" else random_bar
         occluders = make(layout, args.occlude_fraction, seed=args.seed)
-    options = SceneOptions(supersample=args.supersample, blur_px=args.blur_px, noise=args.noise,
+    options = BENCHMARK_OPTIONS.with_(supersample=args.supersample, blur_px=args.blur_px, noise=args.noise,
                            lighting=args.lighting, clutter=not args.no_clutter, distractors=args.distractors,
                            occluders=tuple(occluders), jpeg_quality=args.jpeg_quality or None,
                            bit_depth=args.bit_depth)
