@@ -58,10 +58,10 @@ def run(args) -> int:
     if args.occlude:
         make = random_blobs if args.occlude == "blobs" else random_bar
         occluders = make(layout, args.occlude_fraction, seed=args.seed)
-    options = BENCHMARK_OPTIONS.with_(supersample=args.supersample, blur_px=args.blur_px, noise=args.noise,
-                           lighting=args.lighting, clutter=not args.no_clutter, distractors=args.distractors,
-                           occluders=tuple(occluders), jpeg_quality=args.jpeg_quality or None,
-                           bit_depth=args.bit_depth)
+    options = BENCHMARK_OPTIONS.with_(
+        supersample=args.supersample, blur_px=args.blur_px, noise=args.noise, lighting=args.lighting,
+        clutter=not args.no_clutter, distractors=args.distractors, occluders=tuple(occluders),
+        jpeg_quality=args.jpeg_quality or None, bit_depth=args.bit_depth)
     render = render_at(layout, args.depth_mm, roll_deg=args.roll_deg, pitch_deg=args.pitch_deg,
                        yaw_deg=args.yaw_deg, offset_mm=args.offset_mm, camera=camera, options=options,
                        seed=args.seed)
