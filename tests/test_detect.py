@@ -81,8 +81,9 @@ def test_render_points_are_subpixel_accurate():
 
 
 def test_long_range_board_is_placed_jointly():
-    """At 14 m a code dot is 1.3 px: few single codes pass, the joint match reads the board."""
-    render = render_at(LAYOUT_228, 14000, options=BENCHMARK_OPTIONS, seed=1)
+    """At 15 m a code dot is 1.2 px: single codes fail their check, the joint match reads the board."""
+    render = render_at(LAYOUT_228, 15000, options=BENCHMARK_OPTIONS, seed=1)
+    assert len(detect(render.image, LAYOUT_228, DetectOptions(joint=False))) == 0
     det = detect(render.image, LAYOUT_228)
     assert len(det) >= 13
     assert _errors(render, det).max() < 0.5
