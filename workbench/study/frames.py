@@ -52,7 +52,7 @@ def render_texture(candidate: Candidate, camera: CameraModel, R, t, options: Sce
     """A uint8 image of a reference marker (texture on a white sheet) under ``X_cam = R X + t``."""
     rng = np.random.default_rng(seed)
     w, h = camera.width, camera.height
-    img = scene._clutter(rng, w, h) if options.clutter else np.full((h, w), options.background, np.float32)
+    img = scene.clutter_image(rng, w, h) if options.clutter else np.full((h, w), options.background, np.float32)
     tex = texture(candidate.kind, candidate.size_mm)
     size = candidate.size_mm
     margin = size / (10 if candidate.kind == "charuco" else 8) if options.sheet_margin_mm is None \
@@ -87,8 +87,8 @@ def render_texture(candidate: Candidate, camera: CameraModel, R, t, options: Sce
             samples = np.where(on_sheet, value, np.repeat(np.repeat(box, n, 0), n, 1))
             img[ya:yb, xa:xb] = samples.reshape(yb - ya, n, xb - xa, n).mean(axis=(1, 3))
     if options.lighting > 0:
-        img *= scene._lighting_field(rng, w, h, options.lighting)
-    return scene._sensor(img.astype(np.float32), rng, options)
+        img *= scene.lighting_field(rng, w, h, options.lighting)
+    return scene.apply_sensor(img, rng, options)
 
 
 def _detect_reference(candidate: Candidate, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
