@@ -10,6 +10,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -156,3 +161,48 @@ def test_json_output_is_one_parsable_line(files, capsys):
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1
     assert isinstance(json.loads(out[0]), dict)
+
+
+def test_python_dash_m_workbench_prints_the_version():
+    out = subprocess.run([sys.executable, "-m", "workbench", "--version"], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == f"workbench {__version__}"
+
+
+ROOT = Path(__file__).resolve().parents[1]
+USER_DOCS = ["README.md", "docs/guide.md"]
+
+
+def _doc_commands(path: Path) -> list[list[str]]:
+    """`workbench ...` lines of the ```sh blocks of a doc, continuation lines joined."""
+    commands, block, text = [], False, path.read_text(encoding="utf-8")
+    for line in text.replace("\\\n", " ").splitlines():
+        if line.startswith("```"):
+            block = line.strip() == "```sh"
+            continue
+        words = shlex.split(line, comments=True) if block else []
+        if words and words[0].endswith("workbench") and len(words) > 1:
+            commands.append(words[1:])
+    return commands
+
+
+@pytest.mark.parametrize("doc", USER_DOCS)
+def test_every_command_in_the_user_docs_parses(doc):
+    commands = _doc_commands(ROOT / doc)
+    assert len(commands) >= 8
+    parser = build_parser()
+    for argv in commands:
+        try:
+            args = parser.parse_args(argv[: argv.index("&&")] if "&&" in argv else argv)
+        except SystemExit as exc:
+            pytest.fail(f"{doc}: `workbench {' '.join(argv)}` does not parse (exit {exc.code})")
+        assert getattr(args, "func", None), argv
+
+
+def test_architecture_package_map_names_real_modules():
+    text = (ROOT / "docs/architecture.md").read_text(encoding="utf-8")
+    rows = [line.split("|")[1] for line in text.splitlines() if line.startswith("| `workbench/")]
+    assert len(rows) >= 15
+    for cell in rows:
+        for path in re.findall(r"`(workbench/[^`]+)`", cell):
+            assert (ROOT / path).exists(), f"docs/architecture.md names {path}, which does not exist"
