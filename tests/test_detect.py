@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from workbench.caltag.detect import DetectOptions, Detection, detect
+from workbench.camera import from_values
 from workbench.caltag.layout import create_layout
 from workbench.caltag.matfile import import_mat
 from workbench.errors import UserError
@@ -106,6 +107,18 @@ def test_board_cut_by_the_image_border():
     visible = int(render.visible.sum())
     assert 5 <= visible < 25
     assert len(det) >= visible - 1 and _errors(render, det).max() < 0.5
+
+
+def test_strong_lens_distortion_uses_local_homographies():
+    """Barrel distortion bends the grid by ~0.7 px off any homography: still every point, accurately."""
+    camera = from_values(800, 800, 640, 480, 1280, 960, k1=-0.35, k2=0.12)
+    layout = create_layout(6, 8, 30.0)
+    render = render_at(layout, 700, pitch_deg=20, offset_mm=(-300.0, -200.0), camera=camera,
+                       options=BENCHMARK_OPTIONS, seed=3)
+    det = detect(render.image, layout)
+    assert det.residual_px > 0.3  # the grid really is not a homography
+    assert len(det) == int(render.visible.sum()) == 63
+    assert _errors(render, det).max() < 0.15
 
 
 def _fake_scenes(n=20, seed=0):
