@@ -5,23 +5,25 @@ top-left pixel, x right, y down); grid ``(row, col)`` is the original's (row 0
 = bottom edge of the printed grid, col 0 = its left edge); board positions are
 board-frame mm (x = col * square_mm, y = row * square_mm).
 
-Pipeline (:func:`detect`):
+Pipeline (:func:`detect`; docs/detector.md has the details and figures):
 
 1. grey float image once; 8-bit contrast-stretched copy for binarisation;
-2. at several scales (1/2 and full resolution) a local-mean binarisation in
-   both polarities gives convex quads (:mod:`workbench.caltag.quads`);
+2. at 1/2 and full resolution a local-mean binarisation gives convex quads
+   (:mod:`workbench.caltag.quads`);
 3. quads sharing corners grow into lattices; their corners are refined to
-   sub-pixel saddles (:mod:`workbench.caltag.saddle`);
+   sub-pixel saddles (:mod:`workbench.caltag.saddle`) and the lattice grows
+   point by point through the saddle test (:mod:`workbench.caltag.grid`);
+   if nothing could be placed, single quads with four saddle corners seed it;
 4. the code dots of every cell are sampled through the cell's homography and
    the whole lattice is placed on the board jointly - all markers, four
    rotations, all offsets - accepting only unambiguous placements
    (:mod:`workbench.caltag.boardmatch`);
-5. a robust homography (RANSAC; USAC_MAGSAC in OpenCV 5.1 fails on grid-like points) from the placed points predicts every missing
-   grid point (local homographies from found neighbours once some are
-   found); each prediction is refined and kept only if it passes a saddle test
-   - the fit is a saddle, it stayed near the prediction, and its four
-   quadrants have the checker's colours - which is what survives occlusion
-   and border cuts.
+5. a robust homography (RANSAC; OpenCV 5.1's USAC_MAGSAC fails on grid-like
+   points) of the placed points predicts every missing grid point (local
+   homographies under strong distortion); each prediction is refined and kept
+   only if it passes the saddle test - the fit is a saddle, it stayed near the
+   prediction, and its four quadrants have the checker's colours - which is
+   what survives occlusion and border cuts.
 """
 
 from __future__ import annotations
