@@ -7,7 +7,7 @@ lattice before its board placement is known (colours from the quads'
 polarity) and the board's grid after it (colours from the layout).
 
 The saddle test sees a point as genuine when the fit converged to a saddle
-near the prediction and its four quadrants, sampled 1.5 code units from the
+near the prediction and its four quadrants, sampled 1 code unit from the
 point diagonally (inside the squares' plain border rings), have the expected
 checker colours with a clear margin: an occluder, the paper margin or a
 border cut fails it.
@@ -27,7 +27,7 @@ from workbench.caltag.saddle import sample
 # quadrant k = (+,+), (-,+), (-,-), (+,-) covers the square with lower corner (x + dx, y + dy)
 _QUAD_SIGN = np.array([(1, 1), (-1, 1), (-1, -1), (1, -1)], float)
 _QUAD_CELL = np.array([(0, 0), (-1, 0), (-1, -1), (0, -1)], int)
-QUADRANT_OFFSET = 1.5 / UNITS_PER_SQUARE
+QUADRANT_OFFSET = 1.0 / UNITS_PER_SQUARE
 
 DarkFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
