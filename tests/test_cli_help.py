@@ -122,7 +122,7 @@ BAD_INPUT = {
     "demo-out-is-a-file": (["demo", "--out", "{d}/existing.yaml"], "existing.yaml"),
 }
 KNOWN_BUGS = {
-    "camera-garbage": "an unparsable camera YAML raises cv2.error (traceback, exit 1)",
+    "camera-garbage": "an unparsable YAML escapes load_camera as SystemError (traceback, exit 1)",
     "demo-out-is-a-file": "demo --out FILE raises NotADirectoryError (traceback, exit 1)",
 }
 
