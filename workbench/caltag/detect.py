@@ -168,11 +168,18 @@ def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placem
 
 
 def _place_lattices(grey, lattices, layout: Layout, opts: DetectOptions) -> list[Placement]:
-    out = []
+    """Complete and place each lattice; a lattice whose corners all lie on an
+    already completed one is skipped (growth made it part of that one)."""
+    out, done_px = [], np.zeros((0, 2))
     for lat in lattices:
+        if len(done_px):
+            d = np.min(np.hypot(*(lat.points_px[:, None, :] - done_px[None, :, :]).transpose(2, 0, 1)), axis=1)
+            if np.all(d < 0.25 * lat.cell_px):
+                continue
         lat = _complete_lattice(grey, lat, layout, opts)
         if lat is None:
             continue
+        done_px = np.concatenate([done_px, lat.points_px])
         placed = match_board(lat, sample_cells(grey, lat, layout.spec.side), layout,
                              max_error_rate=opts.max_error_rate, z_chance=opts.z_chance, joint=opts.joint)
         if placed is not None and len(placed.rows):
