@@ -56,3 +56,11 @@ def test_cli_demo_help_has_example(capsys):
     with pytest.raises(SystemExit):
         main(["demo", "--help"])
     assert "workbench demo --frames-per-config" in capsys.readouterr().out
+
+
+def test_demo_frames_per_config_zero_is_refused_not_defaulted(tmp_path):
+    for bad in (0, -2):
+        with pytest.raises(UserError, match="frames-per-config must be at least 1"):
+            run_demo(tmp_path / "d", frames_per_config=bad, spec=small_spec())
+    assert not (tmp_path / "d").exists()
+

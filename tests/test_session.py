@@ -252,6 +252,20 @@ def test_run_command_and_bad_session(smoke, tmp_path, capsys):
     assert "no session file" in capsys.readouterr().err
 
 
+def test_simulate_session_frames_per_config_zero_is_refused(tmp_path, capsys):
+    from workbench.simulate.presets import preset
+    from workbench.simulate.session import simulate_session
+
+    for bad in ("0", "-1"):
+        assert main(["simulate", "session", "--preset", "smoke", "--out", str(tmp_path / "s"),
+                     "--frames-per-config", bad]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "--frames-per-config" in err and len(err.splitlines()) == 1
+    with pytest.raises(UserError, match="frames-per-config"):
+        simulate_session(preset("smoke"), tmp_path / "s", frames_per_config=0)
+    assert not (tmp_path / "s").exists()
+
+
 # ---- presets and set-up files ----------------------------------------------------------
 def test_paper_preset_configurations():
     from workbench.simulate.presets import PAPER_DEPTHS_MM, preset

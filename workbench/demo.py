@@ -120,7 +120,7 @@ def run_demo(out_dir: str | Path = "reports/demo", *, frames_per_config: int | N
     check_overwrite(out / DEMO_FILE, force)
     if (out / SESSION_DIR).exists() and not force:
         raise UserError(f"{out / SESSION_DIR} already exists; pass --force to replace the demo in {out}")
-    fpc = int(frames_per_config or DEFAULT_FRAMES_PER_CONFIG)
+    fpc = DEFAULT_FRAMES_PER_CONFIG if frames_per_config is None else int(frames_per_config)
     if fpc < 1:
         raise UserError(f"--frames-per-config must be at least 1 (got {fpc})")
     say = log or (lambda _msg: None)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from workbench.cli.common import Progress, add_command, print_json
+from workbench.errors import UserError
 
 
 def register(sub) -> None:
@@ -34,7 +35,9 @@ def run(args) -> int:
 
     parts = [s.strip() for s in args.parts.split(",") if s.strip()] if args.parts else None
     spec = load_spec(args.spec) if args.spec else preset(args.preset or "paper-2021", parts)
-    fpc = args.frames_per_config or spec.frames_per_config
+    fpc = spec.frames_per_config if args.frames_per_config is None else args.frames_per_config
+    if fpc < 1:
+        raise UserError(f"--frames-per-config must be at least 1 (got {fpc}); pass a positive count")
     bar = Progress(len(spec.configs) * fpc, "render")
     try:
         out = simulate_session(spec, args.out, frames_per_config=fpc, seed=args.seed, force=args.force,

@@ -55,7 +55,7 @@ def simulate_session(spec: SessionSpec, out: str | Path, *, frames_per_config: i
     Refuses to write into an existing session unless ``force``.
     """
     out = Path(out)
-    fpc = int(frames_per_config or spec.frames_per_config)
+    fpc = spec.frames_per_config if frames_per_config is None else int(frames_per_config)
     if fpc < 1:
         raise UserError(f"--frames-per-config must be >= 1 (got {fpc})")
     check_overwrite(out / SESSION_FILE, force)
