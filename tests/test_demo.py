@@ -64,3 +64,14 @@ def test_demo_frames_per_config_zero_is_refused_not_defaulted(tmp_path):
             run_demo(tmp_path / "d", frames_per_config=bad, spec=small_spec())
     assert not (tmp_path / "d").exists()
 
+
+def test_cli_demo_out_is_a_file_exits_2_with_one_line(tmp_path, capsys):
+    target = tmp_path / "report.pdf"
+    target.write_text("keep me")
+    for out in (target, target / "sub"):
+        assert main(["demo", "--out", str(out), "--frames-per-config", "1"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert str(target) in err and "--out" in err and len(err.splitlines()) == 1
+    assert target.read_text() == "keep me"
+    assert main(["demo", "--out", str(tmp_path / "d"), "--frames-per-config", "0"]) == 2
+    assert "--frames-per-config" in capsys.readouterr().err and not (tmp_path / "d").exists()

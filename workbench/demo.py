@@ -117,6 +117,7 @@ def run_demo(out_dir: str | Path = "reports/demo", *, frames_per_config: int | N
     from workbench.simulate.session import simulate_session
 
     out = Path(out_dir)
+    _check_out_dir(out)
     check_overwrite(out / DEMO_FILE, force)
     if (out / SESSION_DIR).exists() and not force:
         raise UserError(f"{out / SESSION_DIR} already exists; pass --force to replace the demo in {out}")
@@ -150,6 +151,15 @@ def run_demo(out_dir: str | Path = "reports/demo", *, frames_per_config: int | N
                      time.monotonic() - start, stages.times)
     write_text_atomic(out / DEMO_FILE, json.dumps(result.to_dict(), indent=2) + "\n", force=True)
     return result
+
+
+def _check_out_dir(out: Path) -> None:
+    """Raise :class:`UserError` if ``out`` or its nearest existing ancestor is not a folder."""
+    for path in (out, *out.parents):
+        if path.exists():
+            if not path.is_dir():
+                raise UserError(f"{path} is a file, not a folder; pass a folder to --out (e.g. reports/demo)")
+            return
 
 
 def _result(out, pdf, js, camera_file, session, results_csv, files, analysis, fpc, seconds, times) -> DemoResult:
