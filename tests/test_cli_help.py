@@ -33,7 +33,7 @@ def _walk(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()):
 COMMANDS = [path for path, _ in _walk(build_parser()) if path]
 
 # Groups whose --help has no example (found by this test; reported to the lead).
-NO_EXAMPLE_YET = {("session",), ("simulate",), ("study",)}
+NO_EXAMPLE_YET: set = set()
 
 
 def test_tree_holds_every_documented_command():
@@ -122,8 +122,6 @@ BAD_INPUT = {
     "demo-out-is-a-file": (["demo", "--out", "{d}/existing.yaml"], "existing.yaml"),
 }
 KNOWN_BUGS = {
-    "camera-garbage": "an unparsable YAML escapes load_camera as SystemError (traceback, exit 1)",
-    "demo-out-is-a-file": "demo --out FILE raises NotADirectoryError (traceback, exit 1)",
 }
 
 
@@ -206,3 +204,15 @@ def test_architecture_package_map_names_real_modules():
     for cell in rows:
         for path in re.findall(r"`(workbench/[^`]+)`", cell):
             assert (ROOT / path).exists(), f"docs/architecture.md names {path}, which does not exist"
+
+
+def test_a_closed_pipe_is_not_a_traceback():
+    """`workbench ... | head` closes the pipe early; the command must end quietly."""
+    import subprocess
+    import sys
+    proc = subprocess.Popen([sys.executable, "-m", "workbench", "marker", "fit", "--manipulator-width-mm", "300",
+                             "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader leaves before anything is written
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 0
+    assert "Traceback" not in err and "BrokenPipe" not in err

@@ -170,8 +170,9 @@ def load_camera(path: str | Path) -> CameraModel:
                         "`workbench camera from-values`")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error:
-        raise UserError(f"{path}: not an OpenCV FileStorage YAML camera file")
+    except (cv2.error, SystemError):  # OpenCV 5 wraps its parse error in SystemError
+        raise UserError(f"{path}: not an OpenCV FileStorage YAML camera file; make one with "
+                        "`workbench calibrate` or `workbench camera from-values`")
     try:
         if not fs.isOpened():
             raise UserError(f"{path}: not an OpenCV FileStorage YAML camera file")

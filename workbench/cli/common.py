@@ -28,6 +28,17 @@ def add_command(subparsers, name: str, *, help: str, description: str, example: 
     return parser
 
 
+def add_group(subparsers, name: str, *, help: str, description: str, example: str, dest: str,
+              metavar: str = "SUBCOMMAND"):
+    """Add a command group (``workbench NAME SUB ...``) whose ``--help`` ends with an
+    example; returns the group's subparsers for :func:`add_command`."""
+    parser = subparsers.add_parser(
+        name, help=help, description=description,
+        epilog="example:\n  " + "\n  ".join(example.strip().splitlines()),
+        formatter_class=HelpFormatter)
+    return parser.add_subparsers(dest=dest, metavar=metavar)
+
+
 def _to_jsonable(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.tolist()

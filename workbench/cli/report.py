@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from workbench.cli.common import Progress, add_command, print_json
+from workbench.cli.common import Progress, add_command, add_group, print_json
 
 
 def register(sub) -> None:
@@ -21,9 +21,11 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="overwrite an existing report")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
-    study = sub.add_parser("study", help="design studies (marker size)",
-                           description="Simulated design studies.")
-    group = study.add_subparsers(dest="study_command", metavar="STUDY")
+    group = add_group(sub, "study", help="design studies (marker size)",
+                      description="Simulated design studies.",
+                      example="workbench study marker-size --camera calib_data/paper-2021.yaml "
+                      "--manipulator-width-mm 300",
+                      dest="study_command", metavar="STUDY")
     s = add_command(group, "marker-size", help="compare marker sizes and grids (and AprilTag, ChArUco)",
                     description="Simulate range and accuracy sweeps for each candidate marker with the scene "
                     "renderer and the real detector and pose pipeline; write a table, a plot and a PDF and "

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 
-from workbench.cli.common import Progress, add_command, print_json
+from workbench.cli.common import Progress, add_command, add_group, print_json
 
 
 def register(sub) -> None:
@@ -49,9 +49,11 @@ def register(sub) -> None:
     p.add_argument("--count", type=int, help="stop after K saved frames")
     p.add_argument("--force", action="store_true", help="replace frames already captured")
 
-    p = sub.add_parser("session", help="create session folders",
-                       description="Create and manage session folders.")
-    group = p.add_subparsers(dest="session_command", metavar="WHAT")
+    group = add_group(sub, "session", help="create session folders",
+                      description="Create and manage session folders.",
+                      example="workbench session new sessions/site-a --camera calib_data/paper-2021.yaml "
+                      "--marker markers/caltag-4x4-228mm.json --images 'frames/*.png'",
+                      dest="session_command", metavar="WHAT")
     p = add_command(
         group, "new", help="create a session folder with session.toml",
         description="Create a session folder: copies of the camera file and marker layout and a "
