@@ -213,3 +213,16 @@ def test_core_errors_are_notified_with_the_cli_message(tmp_path, capsys):
         assert f"error: {message}" in log_text(app)
         assert not app.query_one("#session-run").disabled  # ready for another try
     run_app(tmp_path, script)
+
+
+def test_tui_dir_that_does_not_exist_is_refused_before_the_app_starts(tmp_path, capsys):
+    from workbench.cli import main
+
+    missing = tmp_path / "nonexistent"
+    assert main(["tui", "--dir", str(missing)]) == 2  # the app would block here if it started
+    err = capsys.readouterr().err.strip()
+    assert str(missing) in err and "--dir" in err and len(err.splitlines()) == 1
+    afile = tmp_path / "f.txt"
+    afile.write_text("x")
+    assert main(["tui", "--dir", str(afile)]) == 2
+    assert not missing.exists()

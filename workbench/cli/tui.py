@@ -6,7 +6,12 @@ from workbench.cli.common import add_command
 
 
 def cmd_tui(args) -> int:
+    from pathlib import Path
+
+    from workbench.errors import UserError
     from workbench.tui.app import WorkbenchApp
+    if args.dir is not None and not Path(args.dir).is_dir():
+        raise UserError(f"--dir {args.dir}: no such folder; create it or pass an existing folder")
     WorkbenchApp(start_dir=args.dir).run()
     return 0
 
