@@ -177,6 +177,17 @@ def test_cli_writes_image_and_truth(tmp_path):
     assert main(args + ["--force"]) == 0
 
 
+
+def test_cli_unknown_image_suffix_is_a_user_error_and_writes_nothing(tmp_path, capsys):
+    marker = tmp_path / "m.json"
+    save_layout(create_layout(4, 4, 57.0), marker)
+    for name in ("f.jpgx", "f"):
+        out = tmp_path / name
+        assert main(["simulate", "frame", "--marker", str(marker), "--depth-mm", "7000", "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert str(out) in err and ".png" in err and len(err.splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]
+
 @pytest.mark.parametrize("kind", ["checker", "rotated"])
 @pytest.mark.parametrize("depth_mm, angles", [(600.0, (20.0, 55.0, 10.0)), (1500.0, (45.0, 0.0, 0.0))])
 def test_adaptive_supersampling_equals_full_supersampling(kind, depth_mm, angles, monkeypatch):

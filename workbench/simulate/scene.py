@@ -957,6 +957,8 @@ def write_render(render: Render, layout: Layout, image_path, force: bool = False
     json_path = image_path.with_suffix(".json")
     if image_path.suffix.lower() == ".json":
         raise UserError(f"{image_path}: the image needs an image suffix such as .png")
+    if not cv2.haveImageWriter(str(image_path)):  # imwrite raises (not returns False) on an unknown suffix
+        raise UserError(f"{image_path}: OpenCV cannot write '{image_path.suffix}' images; use .png or .tif")
     check_overwrite(image_path, force)
     check_overwrite(json_path, force)
     with atomic_output(image_path, force) as tmp:

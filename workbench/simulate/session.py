@@ -40,6 +40,8 @@ def _render_frame(job: _FrameJob) -> str:
     c = job.config
     R, t = pose_looking_at_centre(job.layout.centre_mm(), c.depth_mm, c.roll_deg, c.pitch_deg, c.yaw_deg,
                                   (c.x_mm, c.y_mm))
+    if not cv2.haveImageWriter(job.path):  # imwrite raises (not returns False) on an unknown suffix
+        raise UserError(f"{job.path}: OpenCV cannot write this image type; use .png")
     render = render_scene(job.layout, job.camera, R, t, job.options, job.seed)
     with atomic_output(job.path, force=True) as tmp:
         if not cv2.imwrite(str(tmp), render.image):
