@@ -104,3 +104,13 @@ def test_wrong_matrix_shape_is_a_user_error(tmp_path, capsys):
     assert "3 x 3" in capsys.readouterr().err
     out = tmp_path / "ros.yaml"
     assert main(["camera", "export-ros", str(bad), "--out", str(out)]) == 2 and not out.exists()
+
+
+def test_from_values_names_the_bad_option():
+    import pytest
+    from workbench.camera import from_values
+    from workbench.errors import UserError
+    with pytest.raises(UserError, match="--width"):
+        from_values(3000, 3000, 640, 480, 0, 960)
+    with pytest.raises(UserError, match="--fy"):
+        from_values(3000, -1, 640, 480, 1280, 960)

@@ -48,3 +48,23 @@ def test_invalid_layout_fails_before_any_image(tmp_path, capsys):
     assert main(["detect", str(tmp_path / "never-read.png"), "--marker", str(layout)]) == 2
     captured = capsys.readouterr()
     assert "layout.json" in captured.err and captured.out == ""
+
+
+def test_unreadable_image_is_one_line_on_stderr(caltag_ref, tmp_path, capsys):
+    bad = tmp_path / "bad.png"
+    bad.write_text("not an image")
+    assert main(["detect", str(caltag_ref / "test1.png"), str(bad), *_mat_args(caltag_ref)]) == 0
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("workbench: error: ") and err[0].count("bad.png") == 1
+    assert "bad.png" not in captured.out and "45 points" in captured.out
+
+
+def test_overlays_of_images_with_the_same_name_do_not_collide(caltag_ref, tmp_path, capsys):
+    for sub in ("a", "b"):
+        (tmp_path / sub).mkdir()
+        (tmp_path / sub / "x.png").write_bytes((caltag_ref / "test1.png").read_bytes())
+    args = ["detect", str(tmp_path / "a" / "x.png"), str(tmp_path / "b" / "x.png"), *_mat_args(caltag_ref),
+            "--draw", str(tmp_path / "ov"), "--workers", "1"]
+    assert main(args) == 0
+    assert sorted(p.name for p in (tmp_path / "ov").iterdir()) == ["x_0_detect.png", "x_1_detect.png"]

@@ -104,6 +104,12 @@ def from_values(fx: float, fy: float, cx: float, cy: float, width: int, height: 
                 k1=0.0, k2=0.0, p1=0.0, p2=0.0, k3=0.0, k4=None, k5=None, k6=None,
                 one_based: bool = False, target: str = "from values") -> CameraModel:
     """A camera from plain numbers; ``one_based`` converts MATLAB's principal point (−1 px)."""
+    for name, value in (("--width", width), ("--height", height)):
+        if int(value) != value or value <= 0:
+            raise UserError(f"{name} must be a positive whole number of pixels (got {value})")
+    for name, value in (("--fx", fx), ("--fy", fy)):
+        if not value > 0:
+            raise UserError(f"{name} must be a positive focal length in pixels (got {value})")
     shift = 1.0 if one_based else 0.0
     K = np.array([[fx, 0.0, cx - shift], [0.0, fy, cy - shift], [0.0, 0.0, 1.0]])
     dist = [k1, k2, p1, p2, k3]

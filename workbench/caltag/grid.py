@@ -131,13 +131,14 @@ def quadrant_quality(grey, keys, px, Hs, dark: DarkFn, contrast: float | None = 
     base = np.concatenate([keys, np.ones((n, 1))], axis=1)  # (n, 3)
     vals = np.empty((n, 4))
     b0 = np.einsum("nij,nj->ni", Hs, base)
-    b0 = b0[:, :2] / b0[:, 2:3]
-    for k, (sx, sy) in enumerate(_QUAD_SIGN):
-        off = base + [sx * QUADRANT_OFFSET, sy * QUADRANT_OFFSET, 0]
-        b = np.einsum("nij,nj->ni", Hs, off)
-        b = b[:, :2] / b[:, 2:3]
-        pos = np.asarray(px, float) + (b - b0)
-        vals[:, k] = sample(grey, pos[:, 0], pos[:, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):  # degenerate homographies give NaN: test fails
+        b0 = b0[:, :2] / b0[:, 2:3]
+        for k, (sx, sy) in enumerate(_QUAD_SIGN):
+            off = base + [sx * QUADRANT_OFFSET, sy * QUADRANT_OFFSET, 0]
+            b = np.einsum("nij,nj->ni", Hs, off)
+            b = b[:, :2] / b[:, 2:3]
+            pos = np.asarray(px, float) + (b - b0)
+            vals[:, k] = sample(grey, pos[:, 0], pos[:, 1])
     cx = keys[:, 0:1] + _QUAD_CELL[None, :, 0]
     cy = keys[:, 1:2] + _QUAD_CELL[None, :, 1]
     is_dark = dark(cx, cy)

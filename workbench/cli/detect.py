@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from workbench.cli.common import Progress, add_command, print_json
@@ -36,7 +37,7 @@ def run(args) -> int:
     layout = load_marker(args.marker, square_mm=args.square_mm, scale_unit=args.scale_unit)
     draw = [None] * len(args.images)
     if args.draw:
-        draw = [str(Path(args.draw) / f"{Path(p).stem}_detect.png") for p in args.images]
+        draw = overlay_paths(args.images, Path(args.draw))
         for path in draw:
             check_overwrite(path, args.force)
     jobs = [FileJob(str(p), layout, None, d, args.force) for p, d in zip(args.images, draw)]
@@ -45,11 +46,22 @@ def run(args) -> int:
     for result in imap_ordered(detect_file, jobs, workers=args.workers, progress=bar.callback):
         obj = result.json
         n_read += result.readable
+        if not result.readable:
+            print(f"workbench: error: {obj['error']}", file=sys.stderr)
         if args.json:
             print_json(obj)
         elif obj["ok"]:
             print(f"{obj['image']}: {len(obj['points'])} points, {len(obj['ids'])} IDs decoded")
-        else:
+        elif result.readable:
             print(f"{obj['image']}: {obj['error'] or 'no marker found'}")
     bar.close()
     return 0 if n_read else 2
+
+
+def overlay_paths(images: list[str], out_dir: Path) -> list[str]:
+    """``OUTDIR/STEM_detect.png`` per image; images whose stems clash (``a/x.png``,
+    ``b/x.png``) get their position in the argument list appended, so none is lost."""
+    stems = [Path(p).stem for p in images]
+    clash = {s for s in stems if stems.count(s) > 1}
+    return [str(out_dir / (f"{s}_{i}_detect.png" if s in clash else f"{s}_detect.png"))
+            for i, s in enumerate(stems)]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from workbench.caltag.layout import LAYOUT_KINDS, create_layout, load_marker, save_layout
-from workbench.caltag.matfile import MM_PER_UNIT, export_mat
+from workbench.caltag.matfile import MM_PER_UNIT, export_mat, import_mat
 from workbench.camera import load_camera
 from workbench.cli.common import HelpFormatter, Progress, add_command, print_json
 from workbench.errors import UserError
@@ -178,7 +178,7 @@ def cmd_fit(args) -> int:
 
 
 def cmd_import_mat(args) -> int:
-    layout = load_marker(args.mat, square_mm=args.square_mm, scale_unit=args.scale_unit)
+    layout = import_mat(args.mat, square_mm=args.square_mm, scale_unit=args.scale_unit)
     path = save_layout(layout, args.out, args.force)
     print(f"wrote {path}: {layout.kind} {layout.rows} x {layout.cols}, square {layout.square_mm:g} mm")
     return 0
