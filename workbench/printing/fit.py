@@ -17,7 +17,9 @@ from workbench.camera import CameraModel
 from workbench.errors import UserError
 
 #: Pixels per code dot below which the detector is assumed to stop decoding.
-#: Provisional; the detector's range benchmark is to tune it.
+#: Set from benchmarks/bench_detect_range.py (docs/benchmarks.md): the 228 mm
+#: 4 x 4 marker reads at every depth of the sweep to 16 m at pitch 0 (1.13 px
+#: per dot, the sweep's end), so 1.2 is slightly conservative.
 DEFAULT_MIN_PX_PER_DOT = 1.2
 #: Headroom on the decode depth: a marker pitched by 37 deg shows its dots
 #: cos(37 deg) = 0.8 times as long, so the level-marker range must exceed the
