@@ -244,6 +244,38 @@ def test_pose_command_json_lines(smoke, capsys):
     assert not bad["ok"] and "no such file" in bad["error"]
 
 
+def test_pose_command_unreadable_images(smoke, tmp_path, capsys):
+    img = smoke / "frames" / "00000_near_p00.png"
+    junk = tmp_path / "junk.png"
+    junk.write_bytes(b"not a png")
+    common = ["--camera", str(smoke / "camera.yaml"), "--marker", str(smoke / "marker.json"), "--refine", "off"]
+    assert main(["pose", str(junk), str(img), *common, "--workers", "2"]) == 0
+    out, err = capsys.readouterr()
+    bad, good = out.splitlines()
+    assert bad == f"{junk}: no pose ({junk}: not a readable image)" and good.startswith(f"{img}: depth 20")
+    assert err.strip() == f"workbench: error: {junk}: not a readable image"
+    assert main(["pose", str(junk), str(tmp_path / "missing.png"), *common, "--json"]) == 2
+    out, err = capsys.readouterr()
+    lines = [json.loads(x) for x in out.splitlines()]
+    assert [x["ok"] for x in lines] == [False, False] and "no such file" in lines[1]["error"]
+    assert len(err.strip().splitlines()) == 2 and "not a readable image" in err
+
+
+def test_pose_files_in_parallel_equal_one_by_one(smoke):
+    from workbench.caltag.layout import load_marker
+    from workbench.camera import load_camera
+    from workbench.pose.image import pose_files
+
+    paths = sorted((smoke / "frames").glob("*.png"))[:3]
+    layout, camera = load_marker(smoke / "marker.json"), load_camera(smoke / "camera.yaml")
+    calls = []
+    two = list(pose_files(paths, layout, camera, refine="off", workers=2, progress=lambda d, t: calls.append(d)))
+    one = list(pose_files(paths, layout, camera, refine="off", workers=1))
+    assert [r.path for r in two] == [str(p) for p in paths] and calls == [0, 1, 2, 3]
+    for a, b in zip(two, one):
+        assert a.result.pose.ok and np.allclose(a.result.pose.t_mm, b.result.pose.t_mm, atol=1e-9)
+
+
 def test_run_command_and_bad_session(smoke, tmp_path, capsys):
     assert main(["run", str(smoke), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

@@ -13,7 +13,9 @@ def register(sub) -> None:
         description="Detect the marker in each image and estimate its pose: EPnP + IPPE starts, "
         "Levenberg-Marquardt on the re-projection error, whole-marker refinement when available. "
         "R, t map board to camera (X_cam = R X_board + t, mm); angles: R = R_ref Rz(roll) Ry(yaw) "
-        "Rx(pitch), R_ref = board facing the camera; depth = z of the board centre (mm).",
+        "Rx(pitch), R_ref = board facing the camera; depth = z of the board centre (mm). Several images "
+        "run on all cores. A bad image is reported in its own line (ok: false) and on stderr; exit 0 "
+        "if any image has a pose, 1 if none has, 2 if no image could be read.",
         example="workbench pose frames/*.png --camera camera.yaml --marker markers/m228.json --json",
         func=cmd_pose)
     p.add_argument("images", nargs="+", metavar="IMAGE")
@@ -23,6 +25,7 @@ def register(sub) -> None:
     p.add_argument("--refine", choices=("auto", "on", "off"), default="auto",
                    help="whole-marker refinement (default: when available)")
     p.add_argument("--json", action="store_true", help="one JSON object per image and line")
+    p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
 
     p = add_command(
         sub, "run", help="detection + pose on every frame of a session (resumable)",
@@ -86,33 +89,41 @@ def _pose_line(name: str, res=None, error: str | None = None) -> dict:
 
 
 def cmd_pose(args) -> int:
+    import sys
+
     from workbench.camera import load_camera
     from workbench.caltag.layout import load_marker
-    from workbench.errors import UserError
-    from workbench.pose.image import pose_from_image_file, whole_marker_refiner
+    from workbench.pose.image import pose_files
 
     camera = load_camera(args.camera)
     layout = load_marker(args.marker)
-    whole_marker_refiner(args.refine)
-    n_ok = 0
-    for name in args.images:
-        try:
-            line = _pose_line(name, pose_from_image_file(name, layout, camera, robust=args.robust,
-                                                         refine=args.refine))
-        except UserError as exc:
-            line = _pose_line(name, error=str(exc))
-        n_ok += bool(line["ok"])
-        if args.json:
-            print_json(line)
-        elif line["ok"]:
-            s = line["sigma"]
-            print(f"{name}: depth {line['depth_mm']:.1f} ± {s['depth_mm']:.1f} mm, pitch "
-                  f"{line['pitch_deg']:.2f} ± {s['pitch_deg']:.2f}°, roll {line['roll_deg']:.2f}°, yaw "
-                  f"{line['yaw_deg']:.2f}°, {line['n_points']} points, rms {line['rms_px']:.3f} px"
-                  + (" (ambiguous)" if line["ambiguous"] else ""))
-        else:
-            print(f"{name}: no pose ({line['error']})")
-    return 0 if n_ok else 1
+    bar = Progress(len(args.images), "pose")
+    n_ok = n_read = 0
+    try:
+        for item in pose_files(args.images, layout, camera, robust=args.robust, refine=args.refine,
+                               workers=args.workers, progress=bar.callback):
+            line = _pose_line(item.path, item.result, item.error)
+            n_ok += bool(line["ok"])
+            n_read += item.readable
+            if item.error:
+                print(f"workbench: error: {item.error}", file=sys.stderr)
+            if args.json:
+                print_json(line)
+            else:
+                print(_pose_text(line))
+    finally:
+        bar.close()
+    return 0 if n_ok else (1 if n_read else 2)
+
+
+def _pose_text(line: dict) -> str:
+    if not line["ok"]:
+        return f"{line['image']}: no pose ({line['error']})"
+    s = line["sigma"]
+    return (f"{line['image']}: depth {line['depth_mm']:.1f} ± {s['depth_mm']:.1f} mm, pitch "
+            f"{line['pitch_deg']:.2f} ± {s['pitch_deg']:.2f}°, roll {line['roll_deg']:.2f}°, yaw "
+            f"{line['yaw_deg']:.2f}°, {line['n_points']} points, rms {line['rms_px']:.3f} px"
+            + (" (ambiguous)" if line["ambiguous"] else ""))
 
 
 def cmd_run(args) -> int:

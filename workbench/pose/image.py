@@ -123,6 +123,11 @@ def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, r
 
 def pose_from_image_file(path, layout: Layout, camera: CameraModel, **kwargs) -> ImagePose:
     """:func:`pose_from_image` of an image file, read as greyscale and checked against the camera size."""
+    return pose_from_image(_read_camera_image(path, camera), layout, camera, **kwargs)
+
+
+def _read_grey(path) -> np.ndarray:
+    """The image file as 8-bit grey; UserError naming the file if it is missing or unreadable."""
     from pathlib import Path
 
     import cv2
@@ -131,11 +136,67 @@ def pose_from_image_file(path, layout: Layout, camera: CameraModel, **kwargs) ->
     image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) if path.is_file() else None
     if image is None:
         raise UserError(f"{path}: {'not a readable image' if path.is_file() else 'no such file'}")
+    return image
+
+
+def _read_camera_image(path, camera: CameraModel) -> np.ndarray:
+    image = _read_grey(path)
+    _check_size(path, image, camera)
+    return image
+
+
+def _check_size(path, image: np.ndarray, camera: CameraModel) -> None:
     h, w = image.shape[:2]
     if (w, h) != camera.size:
         raise UserError(f"{path}: image is {w} x {h} px but the camera is {camera.width} x {camera.height}; "
                         "pass the camera file calibrated for it")
-    return pose_from_image(image, layout, camera, **kwargs)
+
+
+@dataclass(frozen=True)
+class PoseFileJob:
+    """One image file for :func:`pose_file` (picklable for worker processes)."""
+
+    path: str
+    layout: Layout
+    camera: CameraModel
+    robust: bool = False
+    refine: str = "auto"
+
+
+@dataclass
+class PoseFileResult:
+    """``result`` the pose (None when the file failed); ``error`` the one-line reason;
+    ``readable`` whether the file could be read as an image at all."""
+
+    path: str
+    result: ImagePose | None
+    error: str | None = None
+    readable: bool = True
+
+
+def pose_file(job: PoseFileJob) -> PoseFileResult:
+    """Pose of one image file; bad files give ``result=None`` and the error instead of raising."""
+    try:
+        image = _read_grey(job.path)
+    except UserError as exc:
+        return PoseFileResult(job.path, None, str(exc), readable=False)
+    try:
+        _check_size(job.path, image, job.camera)
+        pose = pose_from_image(image, job.layout, job.camera, robust=job.robust, refine=job.refine)
+    except UserError as exc:
+        return PoseFileResult(job.path, None, str(exc))
+    return PoseFileResult(job.path, pose)
+
+
+def pose_files(paths, layout: Layout, camera: CameraModel, *, robust: bool = False, refine: str = "auto",
+               workers: int | None = None, progress=None):
+    """Yield :func:`pose_file` of each path in order, on ``workers`` processes (default: every core),
+    reporting ``progress(done, total)``."""
+    from workbench.parallel import imap_ordered
+
+    whole_marker_refiner(refine)  # a bad mode is one UserError, not one per image
+    jobs = [PoseFileJob(str(p), layout, camera, robust, refine) for p in paths]
+    yield from imap_ordered(pose_file, jobs, workers=workers, progress=progress)
 
 
 def joint_marker_refiner(mode: str = "auto"):
