@@ -227,6 +227,23 @@ def test_capture_from_a_video_file(smoke, tmp_path):
     assert df.loc[1, "timestamp_s"] == pytest.approx(stamps.loc[1, "timestamp_s"], abs=1e-6)
 
 
+def test_missing_ground_truth_message_names_the_file_and_a_plain_rerun_fixes_it(session_copy):
+    from workbench.analysis import analyse_session
+
+    truth = session_copy / "ground_truth.csv"
+    kept = truth.read_text()
+    truth.unlink()
+    run_session(session_copy, workers=1)
+    with pytest.raises(UserError) as exc:
+        analyse_session(session_copy)
+    msg = str(exc.value)
+    assert str(truth.resolve()) in msg and "frames or image" in msg and "frame/image" not in msg
+    assert msg.endswith(f"rerun `workbench run {session_copy}`")
+    truth.write_text(kept)
+    assert run_session(session_copy, workers=1).n_new == 0  # the plain rerun the message asks for
+    assert analyse_session(session_copy).frames["err_depth_mm"].notna().all()
+
+
 # ---- commands ---------------------------------------------------------------------------
 def test_pose_command_json_lines(smoke, capsys):
     img = smoke / "frames" / "00002_mid_p30.png"

@@ -136,7 +136,7 @@ def analyse_frames(results: pd.DataFrame, thresholds: Thresholds = Thresholds(),
     truth = results[["true_depth_mm", "true_pitch_deg"]].astype(float)
     if not truth.notna().any().any():
         raise UserError(f"{source}: no ground truth (true_depth_mm / true_pitch_deg are empty); add "
-                        "ground_truth.csv to the session and rerun `workbench run SESSION --force`")
+                        "ground_truth.csv to the session and rerun `workbench run SESSION`")
     frames = frame_errors(results)
     configs = config_table(frames)
     max_depths = max_detectable_depth(configs, thresholds.rule())
@@ -160,7 +160,7 @@ def analyse_session(session_dir: str | Path, thresholds_path: str | Path | None 
     results = read_results_csv(results_csv)
     has_truth = results[["true_depth_mm", "true_pitch_deg"]].astype(float).notna().any().any()
     if not has_truth and not Path(info["ground_truth"]).is_file():
-        raise UserError(f"{session_dir}: no ground_truth.csv and results.csv holds no truth; add "
-                        "ground_truth.csv (frame/image, config, true_depth_mm, true_pitch_deg) and rerun "
-                        f"`workbench run {session_dir} --force`")
+        raise UserError(f"{session_dir}: no {info['ground_truth']} and results.csv holds no truth; add it "
+                        "(columns config, frames or image, true_depth_mm, true_pitch_deg; docs/sessions.md) "
+                        f"and rerun `workbench run {session_dir}`")
     return analyse_frames(results, thresholds, info, str(results_csv.resolve()), str(results_csv))
