@@ -139,6 +139,16 @@ def test_rerun_resumes_and_force_redoes(smoke):
     assert forced.n_new == 6
 
 
+def test_resume_without_new_frames_leaves_results_byte_identical(session_copy):
+    """A resume recomputes each kept row's errors from the values read back from results.csv;
+    too few digits would change the file on every resume."""
+    run_session(session_copy, workers=2)
+    fresh = (session_copy / "results.csv").read_bytes()
+    for _ in range(2):
+        assert run_session(session_copy, workers=1).n_new == 0
+        assert (session_copy / "results.csv").read_bytes() == fresh
+
+
 def test_cancel_keeps_complete_files_and_resume_finishes(session_copy):
     cancel = threading.Event()
     seen = []

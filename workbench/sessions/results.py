@@ -78,7 +78,9 @@ def write_results_csv(df: pd.DataFrame, path: str | Path, force: bool = True) ->
     """Write results atomically (a crash never leaves a truncated file)."""
     buf = io.StringIO()
     buf.write(HEADER_COMMENT + "\n")
-    df[list(RESULT_COLUMNS)].to_csv(buf, index=False, float_format="%.8g")
+    # 17 significant digits round-trip a float64 exactly: a resume recomputes the errors of kept
+    # rows from the values read back, and must reproduce the file byte for byte
+    df[list(RESULT_COLUMNS)].to_csv(buf, index=False, float_format="%.17g")
     return write_text_atomic(path, buf.getvalue(), force=force)
 
 
