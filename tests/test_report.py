@@ -124,3 +124,22 @@ def test_overrides_mapping_applies_after_file(session, tmp_path):
     with pytest.raises(UserError, match="unknown threshold"):
         write_session_report(session, tmp_path / "p.pdf", overrides={"depth_err": 3})
     assert not (tmp_path / "p.pdf").exists()
+
+
+def test_long_first_failing_configuration_stays_inside_its_cell(tmp_path):
+    """Page 2, max-depth table: the last column spans 14.6-19.0 cm from the page's left edge
+    (2 cm margin + 2.6 + 2.6 + 7.4 cm); every character of a long label must lie inside it
+    (as one line, "range_d5015_p45_yard (5015 mm)" is 134 pt wide, the column 125 pt)."""
+    long = "range_d5015_p45_yard"
+    df = synthetic_results(limits_mm={0.0: 6100, 45.0: 4600}, failure={0.0: "detection", 45.0: "jump"},
+                           frames_per_config=3, seed=11)
+    df["config"] = df["config"].replace({"d5015_p45": long})
+    _, files = write_session_report(write_synthetic_session(tmp_path / "s", df))
+    text = pdfium.PdfDocument(str(files.pdf))[1].get_textpage()
+    full = text.get_text_range()
+    start = full.index(long)
+    end = full.index("mm)", start) + len("mm)")
+    assert " ".join(full[start:end].split()) == f"{long} (5015 mm)"  # wrapped or not
+    cm = 72 / 2.54
+    boxes = [text.get_charbox(i) for i in range(start, end) if not full[i].isspace()]
+    assert min(b[0] for b in boxes) > 14.6 * cm and max(b[2] for b in boxes) < 19.0 * cm

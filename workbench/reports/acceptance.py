@@ -179,9 +179,12 @@ def _criteria_part(a: Analysis, st) -> list:
     rows = [["pitch group", "max depth", "ended by", "first failing configuration"]]
     for m in a.max_depths:
         depth = _fmt(m.depth_mm / 1000 if np.isfinite(m.depth_mm) else float("nan"), 2, "m")
-        rows.append([group_label(m.pitch_group_deg), depth + (" or more" if m.beyond_tested else ""),
-                     Paragraph(m.reason, st["cell"]),
-                     f"{m.first_failing_config} ({m.first_failing_depth_mm:.0f} mm)" if m.first_failing_config else "–"])
+        failing = (f"{m.first_failing_config} ({m.first_failing_depth_mm:.0f} mm)"
+                   if m.first_failing_config else "–")
+        # Paragraphs wrap inside the column; plain strings run past the border
+        rows.append([Paragraph(group_label(m.pitch_group_deg), st["cell"]),
+                     Paragraph(depth + (" or more" if m.beyond_tested else ""), st["cell"]),
+                     Paragraph(m.reason, st["cell"]), Paragraph(failing, st["cell"])])
     out += [_table(rows, [2.6 * cm, 2.6 * cm, 7.4 * cm, 4.4 * cm]), Spacer(1, 0.2 * cm),
             Paragraph(f"Rule: {a.thresholds.rule().describe()} (docs/reports.md).", st["small"]), PageBreak()]
     return out
