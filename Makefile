@@ -18,8 +18,10 @@ $(STAMP): $(BIN)/python pyproject.toml
 
 venv: $(STAMP)
 
+# reports/demo/ holds only the demo's own outputs, so each `make demo` regenerates it
+# (`workbench demo` itself refuses to overwrite without --force).
 demo: $(STAMP)
-	$(BIN)/workbench demo
+	$(BIN)/workbench demo --force $(DEMO_ARGS)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -q
