@@ -3,7 +3,6 @@ results.csv, no overwrite without force, no partial PDF on bad input."""
 
 import json
 
-import numpy as np
 import pandas as pd
 import pypdfium2 as pdfium
 import pytest

@@ -3,13 +3,11 @@ results.csv), as one :class:`Analysis` that reports and the CLI present."""
 
 from __future__ import annotations
 
-import csv
 import datetime as _dt
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from workbench import __version__

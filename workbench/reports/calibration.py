@@ -123,7 +123,7 @@ def fig_maps(result, size):
     fig, axes = plt.subplots(2, 2, figsize=(10, 7.5))
     axes = axes.ravel()
     counts = result.coverage["counts"]
-    im = axes[0].imshow(counts > 0, extent=(-0.5, size[0] - 0.5, size[1] - 0.5, -0.5), cmap="Greens",
+    axes[0].imshow(counts > 0, extent=(-0.5, size[0] - 0.5, size[1] - 0.5, -0.5), cmap="Greens",
                         vmin=0, vmax=1.3)
     for v in result.views:
         axes[0].plot(v.image_px[:, 0], v.image_px[:, 1], ".", ms=1, color="k")

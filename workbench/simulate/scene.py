@@ -949,7 +949,6 @@ def _truth_json(truth: dict) -> str:
 def write_render(render: Render, layout: Layout, image_path, force: bool = False, extra: dict | None = None):
     """Write the image (format from the suffix; PNG keeps it lossless) and its
     truth as ``<image>.json`` beside it, both atomically; returns both paths."""
-    import json
     from pathlib import Path
 
     from workbench.fileio import atomic_output, check_overwrite, write_text_atomic
