@@ -56,6 +56,12 @@ def honesty(err, sigma) -> dict:
             "rms_over_mean_sigma": _f(np.sqrt(np.mean(e ** 2)) / s.mean())}
 
 
+def _honesty_pitch_depth(ok: pd.DataFrame) -> dict:
+    """:func:`honesty` of the pitch and depth sigmas over frames with a pose."""
+    return {"pitch_deg": honesty(ok["true_pitch_deg"] - ok["pitch_deg"], ok["sigma_pitch_deg"]),
+            "depth_mm": honesty(ok["true_depth_mm"] - ok["depth_mm"], ok["sigma_depth_mm"])}
+
+
 def error_stats(df: pd.DataFrame) -> dict:
     ok = df[df["ok"] == 1]
     return {"rotation_deg": _stats(ok["err_rot_deg"]), "pitch_deg": _stats(ok["err_pitch_deg"]),
@@ -186,8 +192,7 @@ def summarize(df: pd.DataFrame, session, points: dict, R_ref, complete: bool = T
             "config": label, "n_frames": len(g), "n_ok": len(gok), "n_ambiguous": int(gok["ambiguous"].sum()),
             **{k: _f(truth[k]) for k in truth if k.startswith("true_")},
             "errors": error_stats(g),
-            "honesty": {"pitch_deg": honesty(gok["true_pitch_deg"] - gok["pitch_deg"], gok["sigma_pitch_deg"]),
-                        "depth_mm": honesty(gok["true_depth_mm"] - gok["depth_mm"], gok["sigma_depth_mm"])},
+            "honesty": _honesty_pitch_depth(gok),
             "joint": joint_estimate(frames, points, session, R_ref, truth),
             "fused": fused_estimate(g, R_ref, truth),
             "joint_marker": marker_joint.get(label),
@@ -206,8 +211,7 @@ def summarize(df: pd.DataFrame, session, points: dict, R_ref, complete: bool = T
         "n_ok": len(ok), "n_ambiguous": int(ok["ambiguous"].sum()), "n_refined": int(ok["refined"].sum()),
         "rms_px": _stats(ok["rms_px"]),
         "errors": errs,
-        "honesty": {"pitch_deg": honesty(ok["true_pitch_deg"] - ok["pitch_deg"], ok["sigma_pitch_deg"]),
-                    "depth_mm": honesty(ok["true_depth_mm"] - ok["depth_mm"], ok["sigma_depth_mm"])},
+        "honesty": _honesty_pitch_depth(ok),
         "acceptance": {"thresholds": acc, "max_orientation_error_deg": max_orient,
                        "max_depth_error_mm": max_depth,
                        "pass": (None if max_orient is None or max_depth is None else
