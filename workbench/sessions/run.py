@@ -287,11 +287,11 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
         decoded.close()
     if not rows:
         raise UserError(f"{folder}: no frames were processed")
+    df = results_frame(list(rows.values()))
     if not n_new:  # resumed rows may carry edited ground truth
-        write_results_csv(results_frame(list(rows.values())), results_path)
+        write_results_csv(df, results_path)
     from workbench.sessions.summary import summarize, write_summary
 
-    df = results_frame(list(rows.values()))
     summary = summarize(df, session, points, R_ref, complete=len(rows) == n, workers=workers)
     summary_path = write_summary(summary, folder / SUMMARY_FILE)
     return RunResult(results_path, summary_path, n, len(rows), n_new, cancelled, summary)
