@@ -2,19 +2,25 @@
 
 Used by the run loop (one call per frame, in a worker) and by ``workbench pose``.
 The whole-marker step is :func:`workbench.pose.marker_refine.refine_pose_to_image`
-(``image, layout, camera, R, t -> (R, t, info)``) when that module provides it.
+(``image, layout, camera, R, t -> (R, t, info)``) unless ``refine = "off"``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
+import cv2
 import numpy as np
 
 from workbench.camera import CameraModel
+from workbench.caltag.detect import detect
 from workbench.caltag.layout import Layout
 from workbench.errors import UserError
-from workbench.pose.estimate import PoseEstimate, estimate_pose, failed_pose, pose_from_rt
+from workbench.parallel import imap_ordered
+from workbench.pose import marker_refine
+from workbench.pose.estimate import (PoseEstimate, estimate_joint_pose, estimate_pose, failed_pose,
+                                     pose_from_rt)
 
 REFINE_MODES = ("auto", "on", "off")
 
@@ -32,33 +38,19 @@ class ImagePose:
 
 
 def whole_marker_refiner(mode: str = "auto"):
-    """``refine_pose_to_image`` of :mod:`workbench.pose.marker_refine`, or None.
+    """``refine_pose_to_image`` of :mod:`workbench.pose.marker_refine`, or None for "off".
 
-    ``mode``: "off" never, "auto" when the module provides it, "on" required (UserError if not).
+    ``mode``: "off", "auto" or "on" ("auto" and "on" both refine); UserError for any other.
     """
     if mode not in REFINE_MODES:
         raise UserError(f"refine must be one of {', '.join(REFINE_MODES)} (got {mode!r})")
-    if mode == "off":
-        return None
-    try:
-        from workbench.pose import marker_refine
-        fn = getattr(marker_refine, "refine_pose_to_image", None)
-    except ImportError:
-        fn = None
-    if fn is None and mode == "on":
-        raise UserError('whole-marker refinement requested (refine = "on") but workbench.pose.marker_refine '
-                        'provides no refine_pose_to_image; use refine "auto" or "off"')
-    return fn
+    return None if mode == "off" else marker_refine.refine_pose_to_image
 
 
 def refine_outcome(info) -> tuple[bool, np.ndarray | None]:
-    """``(converged, cov6 or None)`` from a refiner's info (a RefineInfo-like object or a dict)."""
-    if info is None:
-        return True, None
-    if isinstance(info, dict):
-        ok, cov = info.get("ok", info.get("converged", True)), info.get("cov6", info.get("covariance"))
-    else:
-        ok, cov = getattr(info, "converged", True), getattr(info, "covariance", None)
+    """``(converged, cov6 or None)`` from a refiner's :class:`~workbench.pose.marker_refine.RefineInfo`;
+    a covariance that is not a finite 6 x 6 matrix counts as none."""
+    ok, cov = info.converged, info.covariance
     if cov is not None:
         cov = np.asarray(cov, float)
         if cov.shape != (6, 6) or not np.all(np.isfinite(cov)):
@@ -79,13 +71,18 @@ def honest_sigma(corner: dict, refined: dict | None) -> dict:
     return {k: float(np.fmax(corner.get(k, np.nan), refined.get(k, np.nan))) for k in corner}
 
 
-def detector():
-    """The CALTag detector function ``detect(image, layout)``."""
-    try:
-        from workbench.caltag.detect import detect
-    except ImportError as exc:
-        raise UserError(f"the CALTag detector is not available ({exc}); update workbench")
-    return detect
+def _refined_pose(pose: PoseEstimate, refiner_out, board, img, camera: CameraModel, R_ref,
+                  centre) -> PoseEstimate | None:
+    """The :class:`PoseEstimate` of a refiner's ``(R, t, info)``, keeping ``pose``'s ambiguity
+    and taking :func:`honest_sigma`; None when the refinement did not converge."""
+    R2, t2, info = refiner_out
+    ok, cov6 = refine_outcome(info)
+    if not (ok and np.all(np.isfinite(R2)) and np.all(np.isfinite(t2))):
+        return None
+    better = pose_from_rt(R2, t2, board, img, camera, R_ref=R_ref, centre_mm=centre, cov6=cov6)
+    better.ambiguous, better.alt_rms_px = pose.ambiguous, pose.alt_rms_px
+    better.sigma = honest_sigma(pose.sigma, better.sigma if cov6 is not None else None)
+    return better
 
 
 def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, robust: bool = False,
@@ -97,10 +94,8 @@ def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, r
     covariance replaces the corner one when the refiner reports one. A frame without a
     marker gives ``pose.ok = False`` with the reason, not an exception.
     """
-    det = detector()(image, layout)
-    ids = getattr(det, "ids", None)
-    n_ids = 0 if ids is None else len(ids)
-    n = 0 if det.image_px is None else len(det.image_px)
+    det = detect(image, layout)
+    n_ids, n = len(det.ids), len(det.image_px)
     if not det.ok or n < 4:
         return ImagePose(failed_pose("no marker found" if not det.ok else f"only {n} points found", n), n_ids)
     rows, cols = np.asarray(det.rows, int), np.asarray(det.cols, int)
@@ -111,12 +106,9 @@ def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, r
     refined = False
     fn = whole_marker_refiner(refine)
     if pose.ok and fn is not None:
-        R2, t2, info = fn(image, layout, camera, pose.R, pose.t_mm)
-        ok, cov6 = refine_outcome(info)
-        if ok and np.all(np.isfinite(R2)) and np.all(np.isfinite(t2)):
-            better = pose_from_rt(R2, t2, board, img, camera, R_ref=R_ref, centre_mm=centre, cov6=cov6)
-            better.ambiguous, better.alt_rms_px = pose.ambiguous, pose.alt_rms_px
-            better.sigma = honest_sigma(pose.sigma, better.sigma if cov6 is not None else None)
+        better = _refined_pose(pose, fn(image, layout, camera, pose.R, pose.t_mm), board, img, camera,
+                               R_ref, centre)
+        if better is not None:
             pose, refined = better, True
     return ImagePose(pose, n_ids, refined, rows, cols, img)
 
@@ -128,10 +120,6 @@ def pose_from_image_file(path, layout: Layout, camera: CameraModel, **kwargs) ->
 
 def _read_grey(path) -> np.ndarray:
     """The image file as 8-bit grey; UserError naming the file if it is missing or unreadable."""
-    from pathlib import Path
-
-    import cv2
-
     path = Path(path)
     image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) if path.is_file() else None
     if image is None:
@@ -192,19 +180,15 @@ def pose_files(paths, layout: Layout, camera: CameraModel, *, robust: bool = Fal
                workers: int | None = None, progress=None):
     """Yield :func:`pose_file` of each path in order, on ``workers`` processes (default: every core),
     reporting ``progress(done, total)``."""
-    from workbench.parallel import imap_ordered
-
     whole_marker_refiner(refine)  # a bad mode is one UserError, not one per image
     jobs = [PoseFileJob(str(p), layout, camera, robust, refine) for p in paths]
     yield from imap_ordered(pose_file, jobs, workers=workers, progress=progress)
 
 
 def joint_marker_refiner(mode: str = "auto"):
-    """``refine_poses_jointly(images, layout, camera, R, t)`` of the whole-marker module, or None."""
-    if whole_marker_refiner(mode) is None:
-        return None
-    from workbench.pose import marker_refine
-    return getattr(marker_refine, "refine_poses_jointly", None)
+    """``refine_poses_jointly(images, layout, camera, R, t)`` of the whole-marker module, or None
+    for "off" (modes as :func:`whole_marker_refiner`)."""
+    return None if whole_marker_refiner(mode) is None else marker_refine.refine_poses_jointly
 
 
 def joint_pose_from_images(images, views, layout: Layout, camera: CameraModel, *, robust: bool = False,
@@ -214,20 +198,13 @@ def joint_pose_from_images(images, views, layout: Layout, camera: CameraModel, *
     all ``images`` together when available. Returns ``(pose, refined)``; sigmas as
     :func:`honest_sigma`.
     """
-    from workbench.pose.estimate import estimate_joint_pose
-
     centre = layout.centre_mm()
     pose = estimate_joint_pose(views, camera, robust=robust, R_ref=R_ref, centre_mm=centre)
     fn = joint_marker_refiner(refine)
     if not pose.ok or fn is None or not len(images):
         return pose, False
-    R2, t2, info = fn(list(images), layout, camera, pose.R, pose.t_mm)
-    ok, cov6 = refine_outcome(info)
-    if not (ok and np.all(np.isfinite(R2)) and np.all(np.isfinite(t2))):
-        return pose, False
     board = np.vstack([b for b, _ in views])
     img = np.vstack([i for _, i in views])
-    better = pose_from_rt(R2, t2, board, img, camera, R_ref=R_ref, centre_mm=centre, cov6=cov6)
-    better.ambiguous, better.alt_rms_px = pose.ambiguous, pose.alt_rms_px
-    better.sigma = honest_sigma(pose.sigma, better.sigma if cov6 is not None else None)
-    return better, True
+    better = _refined_pose(pose, fn(list(images), layout, camera, pose.R, pose.t_mm), board, img, camera,
+                           R_ref, centre)
+    return (pose, False) if better is None else (better, True)
