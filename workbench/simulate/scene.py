@@ -251,7 +251,16 @@ def _node_grid(K_bytes: bytes, dist_bytes: bytes, width: int, height: int) -> np
 
 
 def camera_nodes(camera: CameraModel) -> np.ndarray:
+    """The camera's node grid (see :func:`_node_grid`), cached per camera."""
     return _node_grid(camera.K.tobytes(), camera.dist.tobytes(), int(camera.width), int(camera.height))
+
+
+def _node_cell(px, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index of the node cell holding pixel coordinates ``px`` (clipped to the grid of
+    ``n_nodes`` nodes) and the fraction of the way across it."""
+    f = (np.asarray(px, float) + 0.5 + 2 * _NODE_STEP_PX) / _NODE_STEP_PX
+    i = np.clip(np.floor(f).astype(np.intp), 0, n_nodes - 2)
+    return i, f - i
 
 
 def normalized_rays(camera: CameraModel, x_px, y_px) -> tuple[np.ndarray, np.ndarray]:
@@ -260,12 +269,8 @@ def normalized_rays(camera: CameraModel, x_px, y_px) -> tuple[np.ndarray, np.nda
     bilinear interpolation of the exactly undistorted node grid. Positions must
     lie within 2 nodes of the image."""
     nodes = camera_nodes(camera)
-    g = _NODE_STEP_PX
-    fx = (np.asarray(x_px, float) + 0.5 + 2 * g) / g
-    fy = (np.asarray(y_px, float) + 0.5 + 2 * g) / g
-    ix = np.clip(np.floor(fx).astype(np.intp), 0, nodes.shape[1] - 2)
-    iy = np.clip(np.floor(fy).astype(np.intp), 0, nodes.shape[0] - 2)
-    wx, wy = fx - ix, fy - iy
+    ix, wx = _node_cell(x_px, nodes.shape[1])
+    iy, wy = _node_cell(y_px, nodes.shape[0])
     flat = nodes.reshape(-1, 2)
     k = iy * nodes.shape[1] + ix
     out = []
@@ -281,13 +286,9 @@ def grid_rays(camera: CameraModel, x_px, y_px) -> tuple[np.ndarray, np.ndarray]:
     """:func:`normalized_rays` on the grid ``x_px`` (1-D, columns) x ``y_px`` (1-D,
     rows): arrays ``(len(y_px), len(x_px))``, computed separably (x first)."""
     nodes = camera_nodes(camera)
-    g = _NODE_STEP_PX
-    fx = (np.asarray(x_px, float) + 0.5 + 2 * g) / g
-    fy = (np.asarray(y_px, float) + 0.5 + 2 * g) / g
-    ix = np.clip(np.floor(fx).astype(np.intp), 0, nodes.shape[1] - 2)
-    iy = np.clip(np.floor(fy).astype(np.intp), 0, nodes.shape[0] - 2)
-    wx = (fx - ix)[None, :, None]
-    wy = (fy - iy)[:, None, None]
+    ix, wx = _node_cell(x_px, nodes.shape[1])
+    iy, wy = _node_cell(y_px, nodes.shape[0])
+    wx, wy = wx[None, :, None], wy[:, None, None]
     along_x = nodes[:, ix] + wx * (nodes[:, ix + 1] - nodes[:, ix])
     out = along_x[iy] + wy * (along_x[iy + 1] - along_x[iy])
     return out[..., 0], out[..., 1]
