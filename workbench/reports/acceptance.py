@@ -36,6 +36,7 @@ from workbench.errors import UserError
 from workbench.fileio import atomic_output, check_overwrite, write_bytes_atomic, write_text_atomic
 from workbench.parallel import ProgressCallback
 from workbench.reports import figures
+from workbench.sessions.summary import jsonable
 
 HEADINGS = ("Site-acceptance report", "2 Acceptance criteria", "3 Accuracy by configuration",
             "4 Working range", "5 Measured error against predicted uncertainty", "6 Camera calibration",
@@ -72,20 +73,6 @@ def output_paths(pdf: str | Path) -> ReportFiles:
 
 
 # ---- helpers -----------------------------------------------------------------------
-def _json_safe(obj):
-    if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating, float)):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    return obj
-
-
 def _fmt(value, digits: int = 2, unit: str = "") -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "–"
@@ -322,7 +309,7 @@ def build_acceptance_report(a: Analysis, out_pdf: str | Path, force: bool = Fals
     summary["files"] = files.to_dict()
     summary["camera"] = ({"file": camera_text, "rms_px": camera.rms_px, "params": camera.params(),
                           "std": camera.std} if camera is not None else {"file": camera_text})
-    json_text = json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n"
+    json_text = json.dumps(jsonable(summary), indent=2, allow_nan=False) + "\n"
     csv_text = a.configs.to_csv(index=False, float_format="%.6g")
     step(3)
     for name, png in pngs.items():

@@ -221,12 +221,12 @@ def summarize(df: pd.DataFrame, session, points: dict, R_ref, complete: bool = T
     }
 
 
-def _plain(obj):
-    """JSON-able copy: numpy scalars to Python, NaN/inf to None."""
+def jsonable(obj):
+    """JSON-able copy: numpy scalars and arrays to Python, tuples to lists, NaN/inf to None."""
     if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple, np.ndarray)):
-        return [_plain(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, (bool, np.bool_)):
         return bool(obj)
     if isinstance(obj, (int, np.integer)):
@@ -238,4 +238,4 @@ def _plain(obj):
 
 def write_summary(summary: dict, path: Path) -> Path:
     """Write ``summary.json`` atomically (it is rewritten by every run)."""
-    return write_text_atomic(path, json.dumps(_plain(summary), indent=1) + "\n", force=True)
+    return write_text_atomic(path, json.dumps(jsonable(summary), indent=1) + "\n", force=True)

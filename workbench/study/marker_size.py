@@ -30,6 +30,7 @@ from workbench.errors import UserError
 from workbench.fileio import check_overwrite, write_bytes_atomic, write_text_atomic
 from workbench.parallel import ProgressCallback, imap_ordered
 from workbench.sessions.results import RESULT_COLUMNS, results_frame
+from workbench.sessions.summary import jsonable
 from workbench.simulate.scene import BENCHMARK_OPTIONS, SceneOptions
 from workbench.study.candidates import Candidate, candidates
 from workbench.study.frames import FrameJob, run_frame
@@ -224,18 +225,5 @@ def _write(result: StudyResult, out: Path, force: bool) -> None:
     write_text_atomic(files["frames_csv"], result.frames.to_csv(index=False, float_format="%.6g"), force)
     write_bytes_atomic(files["plot_png"], png, force)
     write_bytes_atomic(files["pdf"], pdf, force)
-    write_text_atomic(files["json"], json.dumps(_json(result.to_dict()), indent=2) + "\n", force)
+    write_text_atomic(files["json"], json.dumps(jsonable(result.to_dict()), indent=2) + "\n", force)
 
-
-def _json(obj):
-    if isinstance(obj, dict):
-        return {str(k): _json(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json(v) for v in obj]
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating, float)):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
