@@ -113,23 +113,12 @@ def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, r
     return ImagePose(pose, n_ids, refined, rows, cols, img)
 
 
-def pose_from_image_file(path, layout: Layout, camera: CameraModel, **kwargs) -> ImagePose:
-    """:func:`pose_from_image` of an image file, read as greyscale and checked against the camera size."""
-    return pose_from_image(_read_camera_image(path, camera), layout, camera, **kwargs)
-
-
 def _read_grey(path) -> np.ndarray:
     """The image file as 8-bit grey; UserError naming the file if it is missing or unreadable."""
     path = Path(path)
     image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) if path.is_file() else None
     if image is None:
         raise UserError(f"{path}: {'not a readable image' if path.is_file() else 'no such file'}")
-    return image
-
-
-def _read_camera_image(path, camera: CameraModel) -> np.ndarray:
-    image = _read_grey(path)
-    _check_size(path, image, camera)
     return image
 
 
