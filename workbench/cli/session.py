@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import threading
-
 from workbench.cli.common import Progress, add_command, add_group, print_json
 
 
@@ -130,10 +128,8 @@ def cmd_run(args) -> int:
     from workbench.sessions.run import run_session
 
     bar = Progress(0, "run")
-    cancel = threading.Event()
     try:
-        result = run_session(args.session, workers=args.workers, force=args.force, progress=bar.callback,
-                             cancel=cancel)
+        result = run_session(args.session, workers=args.workers, force=args.force, progress=bar.callback)
     finally:
         bar.close()
     s = result.summary
