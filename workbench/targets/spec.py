@@ -88,7 +88,7 @@ class Target:
         return TargetPoints(corners.reshape(-1, 2).astype(float), self.object_points()[ids], ids)
 
     def _find_caltag(self, gray):
-        from workbench.caltag.detect import detect  # written by the detector's issue
+        from workbench.caltag.detect import detect
         det = detect(gray, self.layout)
         if det is None or len(np.asarray(det.image_px)) == 0:
             return None
