@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -381,7 +382,6 @@ def _rotation(H) -> int | None:
 # ---- files ------------------------------------------------------------------------
 def read_image(path) -> np.ndarray:
     """An image file as stored (grey/colour, 8- or 16-bit), or :class:`UserError`."""
-    from pathlib import Path
     if not Path(path).is_file():
         raise UserError(f"{path}: no such image file; check the path")
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)

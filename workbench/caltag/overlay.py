@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 
 from workbench.caltag.detect import Detection
+from workbench.caltag.grid import project
 from workbench.caltag.layout import Layout
 from workbench.caltag.quads import to_grey, to_uint8
 from workbench.fileio import atomic_output
@@ -35,7 +36,6 @@ def draw_detection(image: np.ndarray, det: Detection, layout: Layout) -> np.ndar
 
 
 def _label_ids(canvas: np.ndarray, det: Detection, layout: Layout, size: int) -> None:
-    from workbench.caltag.grid import project
     decoded = set(det.ids)
     for (r, c), marker_id in np.ndenumerate(layout.ids):
         if int(marker_id) not in decoded:
