@@ -154,7 +154,7 @@ def match_board(lattice: Lattice, bits: CellBits, layout: Layout, *, max_error_r
         cell_err = np.where(inside, np.where(colour_ok, dot_err, nbits), nbits / 2)
         exact = inside & colour_ok & (agree > 0).all(axis=(2, 3))
         per_q.append((q, OX, OY, cell_err.sum(axis=1), exact, rc, cc))
-    errs = np.concatenate([e for *_, e, _x, _r, _c in per_q]) if per_q else np.zeros(0)
+    errs = np.concatenate([err for _q, _ox, _oy, err, *_ in per_q])
     if not len(errs):
         return None
     order = np.argsort(errs)
