@@ -49,8 +49,9 @@ def covariance(fit: Fit, options: CalibrationOptions) -> tuple[np.ndarray, list[
     n_free = M.shape[1]
     A = np.zeros((n_free, n_free))
     sq, n_obs = 0.0, 0
-    for v, r, t, res in zip(fit.views, fit.rvecs, fit.tvecs, residuals(fit)):
-        _, jac = cv2.projectPoints(v.object_mm, r, t, fit.K, fit.dist)
+    for v, r, t in zip(fit.views, fit.rvecs, fit.tvecs):
+        px, jac = cv2.projectPoints(v.object_mm, r, t, fit.K, fit.dist)
+        res = v.image_px - px.reshape(-1, 2)
         Ji, Jv = jac[:, 6:6 + M.shape[0]] @ M, jac[:, :6]
         B, C = Ji.T @ Jv, Jv.T @ Jv
         A += Ji.T @ Ji - B @ np.linalg.solve(C, B.T)
