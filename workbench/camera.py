@@ -163,8 +163,7 @@ def _read_node(node):
     if node.isReal():
         return float(node.real())
     if node.isMap() or node.isSeq():
-        mat = node.mat()
-        return mat if mat is not None else None
+        return node.mat()
     return None
 
 
