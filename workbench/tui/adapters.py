@@ -171,7 +171,8 @@ def run_session(folder: Path, force: bool, progress, cancel, on_row):
     return run.run_session(folder, force=force, progress=progress, cancel=cancel, on_row=on_row)
 
 
-def run_message(folder: Path, outcome, cancelled: bool) -> str:
+def run_message(outcome) -> str:
+    """One line on a finished or cancelled run (a ``RunResult``) for the status bar and log."""
     s = outcome.summary
     head = (f"cancelled: {outcome.n_done}/{outcome.n_frames} frames kept in {outcome.results_path}; "
             "Run again to resume" if outcome.cancelled else

@@ -93,7 +93,7 @@ class CalibrationPane(VerticalScroll):
                 adapters.parse_target(spec)
             status.update(f"{n} images" + ("" if spec else "; enter a target spec"))
             status.set_class(False, "error")
-        except (UserError) as exc:
+        except UserError as exc:
             status.update(str(exc))
             status.set_class(True, "error")
 
@@ -169,7 +169,7 @@ class CalibrationPane(VerticalScroll):
     def _save(self, path: Path, force: bool) -> None:
         try:
             out = adapters.save_calibration(self.result, path, force)
-        except (UserError) as exc:
+        except UserError as exc:
             self.app.show_error(exc, "calibrate")
             return
         self.app.log_action(f"calibrate: wrote camera file {out}")

@@ -123,7 +123,7 @@ class MarkersPane(VerticalScroll):
         try:
             self.marker_layout = self.layout_from_form()
             self.page_mm = adapters.parse_page(self.value("page"))
-        except (UserError) as exc:
+        except UserError as exc:
             self.marker_layout = None
             self.status_message = str(exc)
             status.update(self.status_message)
@@ -153,7 +153,7 @@ class MarkersPane(VerticalScroll):
             depth = _number(self.value("fit-depth"), "max-depth-m") if self.value("fit-depth") else None
             result = adapters.fit_marker(width, margin, self.value("fit-camera") or None, depth,
                                          self.query_one("#kind", Select).value)
-        except (UserError) as exc:
+        except UserError as exc:
             self.app.show_error(exc, "marker fit")
             return
         self.show_candidates(result)
@@ -190,7 +190,7 @@ class MarkersPane(VerticalScroll):
             if self.marker_layout is None:
                 raise UserError(self.status_message)
             paths = adapters.marker_paths(self.prefix())
-        except (UserError) as exc:
+        except UserError as exc:
             self.app.show_error(exc, "marker create")
             return
         layout, page, prefix = self.marker_layout, self.value("page"), self.prefix()

@@ -88,7 +88,7 @@ class ReportsPane(VerticalScroll):
             out = self.optional_path("report-out") or adapters.default_report_path(session)
             thresholds_file = self.optional_path("report-thresholds")
             thresholds = self.thresholds()
-        except (UserError) as exc:
+        except UserError as exc:
             self.app.show_error(exc, "report")
             return
         self.app.confirm_overwrite(adapters.report_outputs(out),

@@ -87,7 +87,7 @@ class SessionsPane(VerticalScroll):
         folder = self.resolve(self.value("sessions-folder"))
         try:
             rows = adapters.list_sessions(folder)
-        except (UserError) as exc:
+        except UserError as exc:
             if not quiet:
                 self.app.show_error(exc, "sessions")
             return
@@ -120,7 +120,7 @@ class SessionsPane(VerticalScroll):
                                      for f in ("new-camera", "new-marker", "new-truth"))
             out = adapters.create_session(folder, camera=camera, marker=marker, frames=self.value("new-frames"),
                                           truth=truth or None)
-        except (UserError) as exc:
+        except UserError as exc:
             self.app.show_error(exc, "session new")
             return
         self.app.log_action(f"session new: wrote {out}")
@@ -140,7 +140,7 @@ class SessionsPane(VerticalScroll):
         except ValueError:
             self.app.show_error(UserError("--frames-per-config and --seed must be whole numbers"), "simulate")
             return
-        except (UserError) as exc:
+        except UserError as exc:
             self.app.show_error(exc, "simulate session")
             return
         self.app.confirm_overwrite([out / "session.toml"],
@@ -214,7 +214,7 @@ class SessionsPane(VerticalScroll):
             self.app.show_error(exc, "run")
             self.app.ui(self._busy, False, "")
             return
-        message = adapters.run_message(folder, outcome, cancel.is_set())
+        message = adapters.run_message(outcome)
         self.app.log_action(f"run: {message}")
         self.app.ui(self._busy, False, message)
         self.app.ui(self.action_refresh, True)
