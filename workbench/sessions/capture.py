@@ -1,9 +1,9 @@
 """Record frames into a session folder through ``cv2.VideoCapture`` (camera, stream or video file).
 
-Frames go to ``SESSION/frames/NNNNN.png`` (lossless, greyscale as read), their timestamps to
-``SESSION/frames/timestamps.csv`` (``image,timestamp_s``): for a video file its own position
-(``CAP_PROP_POS_MSEC``), for a live camera or stream seconds since the first frame. A session
-folder without ``session.toml`` gets one (images ``frames/*.png``).
+Frames go to ``SESSION/frames/NNNNN.png`` (lossless, as the source delivers them; a run reads
+them as greyscale), their timestamps to ``SESSION/frames/timestamps.csv`` (``image,timestamp_s``):
+for a video file its own position (``CAP_PROP_POS_MSEC``), for a live camera or stream seconds
+since the first frame. A session folder without ``session.toml`` gets one (images ``frames/*.png``).
 """
 
 from __future__ import annotations

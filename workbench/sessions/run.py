@@ -230,7 +230,7 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
     Resumes: frames already in ``results.csv`` are kept unless ``force``. ``progress(done, total)``
     counts frames (including resumed ones); ``cancel`` (a :class:`threading.Event`) stops after
     the frames in flight, keeping everything done; ``on_row(row)`` sees each new row.
-    Results are checkpointed every ``checkpoint_every`` frames (default 4 per worker).
+    Results are checkpointed every ``checkpoint_every`` frames (default 4 per worker, at least 8).
     """
     session = load_session(session_dir)
     cfg = session.config
