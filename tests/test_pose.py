@@ -137,3 +137,12 @@ def test_pose_from_rt_uses_a_given_covariance_and_undistorted_camera():
     q = pose_from_rt(R, t, LAY.points_mm(), px, cam, centre_mm=CENTRE)
     J_scale = q.sigma["depth_mm"] / SIGMA_FLOOR_PX
     assert 0 < J_scale < 100
+
+
+def test_angle_error_folds_across_180():
+    import numpy as np
+    from workbench.pose.angles import angle_error_deg
+    assert angle_error_deg(179.0, -179.0) == pytest.approx(2.0)
+    assert angle_error_deg(10.0, 4.0) == pytest.approx(6.0)
+    assert np.allclose(angle_error_deg(np.array([170.0, np.nan]), np.array([-170.0, 0.0])), [20.0, np.nan],
+                       equal_nan=True)

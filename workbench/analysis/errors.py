@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from workbench.pose.angles import angle_error_deg
+
 #: quantity -> (estimate column, truth column, error column, sigma column or None, unit)
 ERROR_QUANTITIES: dict[str, tuple[str, str, str, str | None, str]] = {
     "roll": ("roll_deg", "true_roll_deg", "err_roll_deg", "sigma_roll_deg", "deg"),
@@ -15,11 +17,6 @@ ERROR_QUANTITIES: dict[str, tuple[str, str, str, str | None, str]] = {
     "y": ("y_mm", "true_y_mm", "err_y_mm", "sigma_y_mm", "mm"),
     "depth": ("depth_mm", "true_depth_mm", "err_depth_mm", "sigma_depth_mm", "mm"),
 }
-
-
-def _wrap_deg(a):
-    """Angle differences folded into [-180, 180) deg."""
-    return (np.asarray(a, float) + 180.0) % 360.0 - 180.0
 
 
 def frame_errors(results: pd.DataFrame) -> pd.DataFrame:
@@ -33,10 +30,10 @@ def frame_errors(results: pd.DataFrame) -> pd.DataFrame:
     df = results.copy()
     ok = df["ok"].astype(int) == 1
     for est, true, err, _, unit in ERROR_QUANTITIES.values():
-        diff = df[true].astype(float) - df[est].astype(float)
         if unit == "deg":
-            diff = pd.Series(_wrap_deg(diff), index=df.index)
-        computed = diff.abs()
+            computed = pd.Series(angle_error_deg(df[true], df[est]), index=df.index)
+        else:
+            computed = (df[true].astype(float) - df[est].astype(float)).abs()
         df[err] = computed.where(computed.notna(), df[err].astype(float))
         df.loc[~ok, err] = np.nan
     df.loc[~ok, "err_rot_deg"] = np.nan

@@ -60,6 +60,13 @@ def euler_from_rotation(R: np.ndarray, R_ref: np.ndarray = R_FACING_CAMERA) -> t
     return tuple(float(v) for v in np.degrees([roll, pitch, yaw]))
 
 
+def angle_error_deg(true_deg, est_deg):
+    """Eq. 4 absolute error ``|true - est|`` of angles, folded into [0, 180] deg
+    (so 179 vs -179 is 2, not 358). Works on scalars and arrays; NaN stays NaN."""
+    diff = (np.asarray(true_deg, dtype=float) - np.asarray(est_deg, dtype=float) + 180.0) % 360.0 - 180.0
+    return np.abs(diff) if np.ndim(diff) else float(abs(diff))
+
+
 def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
     """Geodesic angle between two rotations, degrees."""
     M = np.asarray(R_a).T @ np.asarray(R_b)

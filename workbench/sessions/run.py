@@ -31,7 +31,7 @@ from workbench.caltag.layout import Layout
 from workbench.errors import UserError
 from workbench.fileio import write_text_atomic
 from workbench.parallel import default_workers, imap_ordered
-from workbench.pose.angles import R_FACING_CAMERA, rotation_angle_deg, rotation_from_euler
+from workbench.pose.angles import R_FACING_CAMERA, angle_error_deg, rotation_angle_deg, rotation_from_euler
 from workbench.pose.estimate import PoseEstimate
 from workbench.pose.image import pose_from_image, whole_marker_refiner
 from workbench.sessions.results import (RESULT_COLUMNS, empty_row, read_results_csv, results_frame,
@@ -96,10 +96,6 @@ def process_frame(job: FrameJob) -> FrameResult:
 
 
 # ---- rows ----------------------------------------------------------------------------
-def _angle_err(true, est) -> float:
-    return abs((true - est + 180.0) % 360.0 - 180.0) if math.isfinite(true) else math.nan
-
-
 TRUTH_KEYS = ("true_roll_deg", "true_pitch_deg", "true_yaw_deg", "true_x_mm", "true_y_mm", "true_depth_mm")
 
 
@@ -131,7 +127,7 @@ def apply_truth(row: dict, truth: dict | None, R_ref: np.ndarray) -> dict:
     for k in TRUTH_KEYS:
         row[k] = truth.get(k, math.nan) if truth else math.nan
     for k in ("roll", "pitch", "yaw"):
-        row[f"err_{k}_deg"] = _angle_err(row[f"true_{k}_deg"], row[f"{k}_deg"]) if row["ok"] else math.nan
+        row[f"err_{k}_deg"] = angle_error_deg(row[f"true_{k}_deg"], row[f"{k}_deg"]) if row["ok"] else math.nan
     for k in ("x", "y", "depth"):
         row[f"err_{k}_mm"] = abs(row[f"true_{k}_mm"] - row[f"{k}_mm"]) if row["ok"] else math.nan
     row["err_rot_deg"] = math.nan

@@ -20,7 +20,7 @@ import pandas as pd
 
 from workbench import __version__
 from workbench.fileio import write_text_atomic
-from workbench.pose.angles import CONVENTION, rotation_angle_deg, rotation_from_euler
+from workbench.pose.angles import CONVENTION, angle_error_deg, rotation_angle_deg, rotation_from_euler
 from workbench.pose.estimate import estimate_joint_pose
 
 SUMMARY_FORMAT = 1
@@ -77,7 +77,7 @@ def pose_errors(p, truth: dict, R_ref) -> dict:
            "sigma": {k: _f(v) for k, v in p.sigma.items()}, "ambiguous": bool(p.ambiguous)}
     t = truth
     out["err_depth_mm"] = _f(abs(t["true_depth_mm"] - p.depth_mm))
-    out["err_pitch_deg"] = _f(abs((t["true_pitch_deg"] - p.pitch_deg + 180) % 360 - 180))
+    out["err_pitch_deg"] = _f(angle_error_deg(t["true_pitch_deg"], p.pitch_deg))
     if all(math.isfinite(t.get(f"true_{k}_deg", math.nan)) for k in ("roll", "pitch", "yaw")):
         R_true = rotation_from_euler(t["true_roll_deg"], t["true_pitch_deg"], t["true_yaw_deg"], R_ref)
         out["err_rot_deg"] = rotation_angle_deg(R_true, p.R)
@@ -169,7 +169,7 @@ def fused_estimate(g: pd.DataFrame, R_ref, truth: dict) -> dict:
     if out["depth_mm"] is not None:
         out["err_depth_mm"] = _f(abs(truth["true_depth_mm"] - out["depth_mm"]))
     if out["pitch_deg"] is not None:
-        out["err_pitch_deg"] = _f(abs(truth["true_pitch_deg"] - out["pitch_deg"]))
+        out["err_pitch_deg"] = _f(angle_error_deg(truth["true_pitch_deg"], out["pitch_deg"]))
     angles = [out.get(k) for k in ("roll_deg", "pitch_deg", "yaw_deg")]
     if all(a is not None for a in angles) and all(math.isfinite(truth.get(f"true_{k}_deg", math.nan))
                                                   for k in ("roll", "pitch", "yaw")):
