@@ -32,7 +32,7 @@ import numpy as np
 
 from workbench import __version__, lens
 from workbench.errors import UserError
-from workbench.fileio import atomic_output, write_text_atomic
+from workbench.fileio import write_text_atomic
 
 DIST_NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
 FISHEYE_DIST_NAMES = ("k1", "k2", "k3", "k4")
@@ -322,38 +322,38 @@ def save_camera(cam: CameraModel, path: str | Path, force: bool = False) -> Path
     texts.update({k: str(v) for k, v in cam.extra.items() if isinstance(v, str)})
     for key, value in texts.items():
         check_text(value, f"{path}: {key}")
-    with atomic_output(path, force) as tmp:
-        fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
-        fs.write("image_width", int(cam.width))
-        fs.write("image_height", int(cam.height))
-        fs.write("camera_matrix", cam.K)
-        fs.write("distortion_coefficients", cam.dist.reshape(1, -1))
-        fs.write("distortion_model", cam.file_model_name())
-        fs.write("avg_reprojection_error", float(cam.rms_px) if cam.rms_px is not None else -1.0)
-        if cam.per_view_rms_px is not None and len(cam.per_view_rms_px):
-            fs.write("per_view_reprojection_errors", np.asarray(cam.per_view_rms_px, float).reshape(-1, 1))
-        fs.write("calibration_flags", int(cam.flags))
-        if cam.std:
-            names = list(cam.std)
-            fs.write("std_names", " ".join(names))
-            fs.write("std_values", np.array([cam.std[n] for n in names], float).reshape(1, -1))
-        for key, value in texts.items():
-            if key not in cam.extra:
-                fs.write(key, value)
-        if cam.covariance is not None:
-            fs.write("intrinsics_covariance_names", " ".join(cam.covariance_names))
-            fs.write("intrinsics_covariance", np.asarray(cam.covariance, float))
-        for key, item in cam.extra.items():
-            if isinstance(item, str):
-                fs.write(key, item)
-            elif isinstance(item, (int, np.integer)) and not isinstance(item, bool):
-                fs.write(key, int(item))
-            elif isinstance(item, (float, np.floating)):
-                fs.write(key, float(item))
-            else:
-                fs.write(key, np.asarray(item, float))
-        fs.release()
-    return Path(path)
+    # FileStorage reports no write error (a full disk leaves an empty file): build the text in
+    # memory and write it through the one atomic writer
+    fs = cv2.FileStorage("camera.yaml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY | cv2.FILE_STORAGE_FORMAT_YAML)
+    fs.write("image_width", int(cam.width))
+    fs.write("image_height", int(cam.height))
+    fs.write("camera_matrix", cam.K)
+    fs.write("distortion_coefficients", cam.dist.reshape(1, -1))
+    fs.write("distortion_model", cam.file_model_name())
+    fs.write("avg_reprojection_error", float(cam.rms_px) if cam.rms_px is not None else -1.0)
+    if cam.per_view_rms_px is not None and len(cam.per_view_rms_px):
+        fs.write("per_view_reprojection_errors", np.asarray(cam.per_view_rms_px, float).reshape(-1, 1))
+    fs.write("calibration_flags", int(cam.flags))
+    if cam.std:
+        names = list(cam.std)
+        fs.write("std_names", " ".join(names))
+        fs.write("std_values", np.array([cam.std[n] for n in names], float).reshape(1, -1))
+    for key, value in texts.items():
+        if key not in cam.extra:
+            fs.write(key, value)
+    if cam.covariance is not None:
+        fs.write("intrinsics_covariance_names", " ".join(cam.covariance_names))
+        fs.write("intrinsics_covariance", np.asarray(cam.covariance, float))
+    for key, item in cam.extra.items():
+        if isinstance(item, str):
+            fs.write(key, item)
+        elif isinstance(item, (int, np.integer)) and not isinstance(item, bool):
+            fs.write(key, int(item))
+        elif isinstance(item, (float, np.floating)):
+            fs.write(key, float(item))
+        else:
+            fs.write(key, np.asarray(item, float))
+    return write_text_atomic(path, fs.releaseAndGetString(), force)
 
 
 _KNOWN_KEYS = ("image_width", "image_height", "camera_matrix", "distortion_coefficients", "distortion_model",

@@ -5,7 +5,9 @@ written to a temporary file in the target's folder and renamed over the target
 only when complete, so a crash or Ctrl-C leaves the old file (or none). Any
 operating-system failure while doing so (read-only folder, full disk, a path
 that is a folder or lies under a file) becomes one :class:`UserError` naming the
-path and the fix. :func:`check_output_path` runs the same checks before any work,
+path and the fix, and folders made for the output are removed again. Writers of a
+folder of files create it with :func:`creating_folder`, which removes it again when
+the writer fails. :func:`check_output_path` runs the same checks before any work,
 so a long job does not fail at its last step.
 """
 
@@ -78,17 +80,21 @@ def atomic_output(path: str | os.PathLike, force: bool = False) -> Iterator[Path
     file, renaming it) is raised as :func:`output_error`.
     """
     path = check_overwrite(path, force)
+    made = _missing_top(path.parent)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.stem[:64]}.", suffix=f".part{path.suffix}", dir=path.parent)
         os.close(fd)
     except OSError as exc:
+        _remove_empty(path.parent, made)
         raise output_error(path, exc)
     tmp_path = Path(tmp)
+    done = False
     try:
         os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; outputs are ordinary files
         yield tmp_path
         os.replace(tmp_path, path)
+        done = True
     except OSError as exc:
         if exc.filename not in (None, str(tmp_path), str(path)):
             raise  # about some other file (an input read inside the block): not ours to relabel
@@ -96,6 +102,67 @@ def atomic_output(path: str | os.PathLike, force: bool = False) -> Iterator[Path
     finally:
         with contextlib.suppress(OSError):
             tmp_path.unlink()
+        if not done:
+            _remove_empty(path.parent, made)
+
+
+def _missing_top(folder: Path) -> Path | None:
+    """The outermost missing folder on the way to ``folder`` (``folder`` itself if only it is
+    missing), or None if ``folder`` exists: what a ``mkdir(parents=True)`` would create."""
+    top = None
+    while not folder.exists() and folder != folder.parent:
+        top, folder = folder, folder.parent
+    return top
+
+
+def _remove_empty(folder: Path, top: Path | None) -> None:
+    """Remove ``folder`` and its parents up to ``top`` (the folders a writer created) while empty."""
+    if top is None:
+        return
+    while True:
+        try:
+            folder.rmdir()
+        except OSError:
+            return
+        if folder == top or folder == folder.parent:
+            return
+        folder = folder.parent
+
+
+@contextlib.contextmanager
+def creating_folder(path: str | os.PathLike, keep_if: str = "") -> Iterator[Path]:
+    """Create the output folder ``path`` (and missing parents) for a writer of several files.
+
+    If the block fails (a full disk, Ctrl-C, any exception), the folders it created are removed
+    with everything in them, so a failed writer leaves nothing half-written; with ``keep_if`` (a
+    glob relative to the outermost created folder, e.g. ``"frames/*.png"``) they are kept when it
+    matches a file: data that cannot be made again, such as captured frames. A folder that
+    existed before is never removed. Creating it raises :func:`output_error` on an ``OSError``.
+    """
+    path = Path(path)
+    made = _missing_top(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        if made is not None:
+            shutil.rmtree(made, ignore_errors=True)
+        raise output_error(path, exc) from None
+    try:
+        yield path
+    except OSError as exc:
+        _discard(made, keep_if)
+        target = Path(os.fsdecode(exc.filename)) if isinstance(exc.filename, (str, bytes)) else None
+        if target is None or not target.is_relative_to(path):
+            raise  # about some other file (an input): not ours to relabel
+        raise output_error(target, exc) from None
+    except BaseException:
+        _discard(made, keep_if)
+        raise
+
+
+def _discard(made: Path | None, keep_if: str) -> None:
+    if made is not None and not (keep_if and any(made.glob(keep_if))):
+        shutil.rmtree(made, ignore_errors=True)
 
 
 def _umask() -> int:
@@ -126,10 +193,12 @@ def write_files_atomic(contents: dict[Path, bytes]) -> None:
     if not contents:
         return
     first = next(iter(contents))
+    made = _missing_top(first.parent)
     try:
         first.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{first.stem}.", suffix=".part", dir=first.parent))
     except OSError as exc:
+        _remove_empty(first.parent, made)
         raise output_error(first, exc) from None
     target = first
     try:
@@ -145,6 +214,8 @@ def write_files_atomic(contents: dict[Path, bytes]) -> None:
             path.parent.mkdir(parents=True, exist_ok=True)
             os.replace(part, path)
     except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        _remove_empty(first.parent, made)
         raise output_error(target, exc) from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -1,4 +1,4 @@
-"""The one image reader and the one grey conversion of the package.
+"""The one image reader, the one image writer and the one grey conversion of the package.
 
 Every image file workbench reads goes through :func:`read_image`: the bytes are read with
 :func:`numpy.fromfile` and decoded with :func:`cv2.imdecode`, so any file name the operating
@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from workbench.errors import UserError
+from workbench.fileio import write_bytes_atomic
 
 ImageMode = Literal["grey", "stored"]
 
@@ -50,6 +51,23 @@ def read_image(path: str | os.PathLike, mode: ImageMode = "grey", *,
         raise UserError(f"{shown}: not a readable image (empty, corrupt or not an image file); "
                         f"give a {READABLE} file")
     return img
+
+
+def write_image(path: str | os.PathLike, image: np.ndarray, force: bool = False) -> Path:
+    """Write ``image`` (format from the suffix of ``path``: .png, .tif, .jpg, .bmp) atomically.
+
+    The image is encoded in memory and written through :func:`~workbench.fileio.write_bytes_atomic`:
+    ``cv2.imwrite`` reports a full disk only by a libpng message on stderr and may leave a
+    truncated file; here a failed write is one :class:`UserError` naming the file, and nothing.
+    """
+    suffix = Path(os.fsdecode(path)).suffix
+    try:
+        ok, buf = cv2.imencode(suffix, image)
+    except cv2.error:  # imencode raises on an unknown suffix
+        ok, buf = False, None
+    if not ok or buf is None:
+        raise UserError(f"{_shown(path)}: OpenCV cannot write '{suffix}' images of this kind; use .png or .tif")
+    return write_bytes_atomic(path, buf.tobytes(), force)
 
 
 def to_grey(image: np.ndarray) -> np.ndarray:

@@ -30,10 +30,12 @@ class FileJob:
 
 @dataclass(frozen=True)
 class FileResult:
-    """``json``: the image's JSON object; ``readable``: whether the image could be read."""
+    """``json``: the image's JSON object; ``readable``: whether the image could be read;
+    ``write_error``: why the overlay PNG could not be written (full disk...), or None."""
 
     json: dict
     readable: bool
+    write_error: str | None = None
 
 
 def detect_file(job: FileJob) -> FileResult:
@@ -59,5 +61,5 @@ def detect_file(job: FileJob) -> FileResult:
         try:
             write_overlay(job.draw_path, image, det, job.layout, force=job.force)
         except UserError as exc:
-            obj["error"] = str(exc)
+            return FileResult(obj, True, str(exc))
     return FileResult(obj, True)

@@ -10,7 +10,7 @@ from workbench.caltag.grid import project
 from workbench.caltag.layout import Layout
 from workbench.caltag.quads import to_uint8
 from workbench.imageio import to_grey
-from workbench.fileio import atomic_output
+from workbench.imageio import write_image
 
 
 def draw_detection(image: np.ndarray, det: Detection, layout: Layout) -> np.ndarray:
@@ -51,6 +51,4 @@ def _label_ids(canvas: np.ndarray, det: Detection, layout: Layout, size: int) ->
 
 def write_overlay(path, image: np.ndarray, det: Detection, layout: Layout, force: bool = False):
     """Write :func:`draw_detection` as a PNG, atomically."""
-    with atomic_output(path, force) as tmp:
-        cv2.imwrite(str(tmp), draw_detection(image, det, layout))
-    return path
+    return write_image(path, draw_detection(image, det, layout), force)

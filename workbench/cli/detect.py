@@ -39,7 +39,8 @@ def run(args) -> int:
     from workbench.caltag.detect import MIRRORED_FIX
     from workbench.caltag.files import FileJob, detect_file
     from workbench.caltag.matfile import load_marker
-    from workbench.fileio import check_overwrite
+    from workbench.errors import UserError
+    from workbench.fileio import check_output_path
     from workbench.parallel import imap_ordered
 
     layout = load_marker(args.marker, square_mm=args.square_mm, scale_unit=args.scale_unit)
@@ -50,12 +51,14 @@ def run(args) -> int:
     if args.draw:
         paths = overlay_paths(args.images, Path(args.draw))
         for path in paths:
-            check_overwrite(path, args.force)
+            check_output_path(path, args.force)
         draw = list(paths)
     jobs = [FileJob(str(p), layout, None, d, args.force, args.unmirror) for p, d in zip(args.images, draw)]
     bar = Progress(len(jobs), "detect")
     n_read = 0
     for result in imap_ordered(detect_file, jobs, workers=args.workers, progress=bar.callback):
+        if result.write_error:  # a full disk: stop at the first overlay that cannot be written
+            raise UserError(result.write_error)
         obj = result.json
         n_read += result.readable
         if not result.readable:

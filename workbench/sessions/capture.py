@@ -17,7 +17,8 @@ from typing import Callable
 import cv2
 
 from workbench.errors import UserError
-from workbench.fileio import atomic_output, write_text_atomic
+from workbench.fileio import creating_folder, write_text_atomic
+from workbench.imageio import write_image
 from workbench.sessions.config import SESSION_FILE, new_session_config, save_session_config
 from workbench.sessions.frames import TIMESTAMPS_FILE
 from workbench.sessions.lock import session_lock
@@ -53,8 +54,8 @@ def capture(source: str, out: str | Path, *, every: int = 1, count: int | None =
         raise UserError(f"{frames_dir} already holds frames; pass --force to replace them")
     cap, is_file = open_source(source)  # a bad source is refused before anything is written
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        with session_lock(out, "capture"):
+        # a failed capture leaves no new folder, unless it saved frames (which cannot be taken again)
+        with creating_folder(out, keep_if="frames/*.png"), session_lock(out, "capture"):
             return _capture_locked(cap, is_file, source, out, every, count, progress, cancel, camera, marker)
     except OSError as exc:
         raise UserError(f"{out}: cannot write the session folder ({exc.strerror or exc})") from None
@@ -86,8 +87,7 @@ def _capture_locked(cap, is_file, source, out: Path, every, count, progress, can
             if i % every == 0:
                 ts = cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0 if is_file else now - t0
                 name = f"{len(stamps):05d}.png"
-                with atomic_output(frames_dir / name, force=True) as tmp:
-                    cv2.imwrite(str(tmp), frame)
+                write_image(frames_dir / name, frame, force=True)
                 stamps.append((name, ts))
                 if progress:
                     progress(len(stamps), max(total, len(stamps)))

@@ -78,16 +78,16 @@ def new_session(folder: str | Path, camera_file: str | Path, marker_file: str | 
     """
     from workbench.camera import save_camera
     from workbench.caltag.layout import save_layout
-    from workbench.fileio import check_overwrite
+    from workbench.fileio import check_overwrite, creating_folder
     from workbench.sessions.config import SESSION_FILE, new_session_config, save_session_config
 
     folder = Path(folder)
     check_overwrite(folder / SESSION_FILE, force)
     camera = load_camera(camera_file)
     layout = load_marker(marker_file)
-    folder.mkdir(parents=True, exist_ok=True)
-    save_camera(camera, folder / "camera.yaml", force=True)
-    save_layout(layout, folder / "marker.json", force=True)
-    cfg = new_session_config(folder, images=images, video=video,
-                             **{k: v for k, v in meta.items() if v is not None})
-    return save_session_config(cfg, force=force)
+    with creating_folder(folder):  # a failed write leaves no half session
+        save_camera(camera, folder / "camera.yaml", force=True)
+        save_layout(layout, folder / "marker.json", force=True)
+        cfg = new_session_config(folder, images=images, video=video,
+                                 **{k: v for k, v in meta.items() if v is not None})
+        return save_session_config(cfg, force=force)

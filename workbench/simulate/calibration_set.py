@@ -28,7 +28,8 @@ import numpy as np
 from workbench.camera import CameraModel, save_camera
 from workbench.caltag.layout import Layout, save_layout
 from workbench.errors import UserError
-from workbench.fileio import atomic_output, check_overwrite
+from workbench.fileio import check_overwrite, creating_folder
+from workbench.imageio import write_image
 from workbench.jsonio import write_json
 from workbench.parallel import imap_ordered
 from workbench.pose.angles import R_FACING_CAMERA, rotation_from_euler
@@ -121,9 +122,7 @@ class _Job:
 
 def _render_view(job: _Job) -> int:
     render = render_scene(job.layout, job.camera, job.R, job.t, job.options, job.seed)
-    with atomic_output(job.path, force=True) as tmp:
-        if not cv2.imwrite(str(tmp), render.image):
-            raise UserError(f"{job.path}: cannot write the view")
+    write_image(job.path, render.image, force=True)
     return int(render.visible.sum())
 
 
@@ -138,20 +137,20 @@ def write_calibration_set(camera: CameraModel, layout: Layout, n_views: int, out
         raise UserError(f"{out} is a file; give a folder for --out")
     check_overwrite(out / TRUTH_FILE, force)
     views = plan_views(camera, layout, n_views, seed)
-    out.mkdir(parents=True, exist_ok=True)
-    if force:
-        for old in out.glob("view_*.png"):
-            old.unlink()
-    opts = options or SceneOptions()
-    jobs = [_Job(str(out / f"view_{i:03d}.png"), layout, camera, v.R, v.t, opts, seed + i)
-            for i, v in enumerate(views)]
-    visible = list(imap_ordered(_render_view, jobs, workers=workers, progress=progress))
-    save_camera(camera, out / TRUE_CAMERA_FILE, force=True)
-    save_layout(layout, out / "marker.json", force=True)
-    truth = {"camera": TRUE_CAMERA_FILE, "marker": "marker.json", "seed": seed,
-             "convention": "X_cam = R X_board + t; rvec Rodrigues rad, tvec mm; board frame of the layout",
-             "views": [{"image": Path(j.path).name, "rvec": cv2.Rodrigues(v.R)[0].ravel().tolist(),
-                        "tvec_mm": v.t.tolist(), "tilt_deg": v.tilt_deg, "visible_points": n}
-                       for j, v, n in zip(jobs, views, visible)]}
-    write_json(out / TRUTH_FILE, truth, force=True)  # last: marks complete
+    with creating_folder(out):  # a failed render leaves no half set
+        if force:
+            for old in out.glob("view_*.png"):
+                old.unlink()
+        opts = options or SceneOptions()
+        jobs = [_Job(str(out / f"view_{i:03d}.png"), layout, camera, v.R, v.t, opts, seed + i)
+                for i, v in enumerate(views)]
+        visible = list(imap_ordered(_render_view, jobs, workers=workers, progress=progress))
+        save_camera(camera, out / TRUE_CAMERA_FILE, force=True)
+        save_layout(layout, out / "marker.json", force=True)
+        truth = {"camera": TRUE_CAMERA_FILE, "marker": "marker.json", "seed": seed,
+                 "convention": "X_cam = R X_board + t; rvec Rodrigues rad, tvec mm; board frame of the layout",
+                 "views": [{"image": Path(j.path).name, "rvec": cv2.Rodrigues(v.R)[0].ravel().tolist(),
+                            "tvec_mm": v.t.tolist(), "tilt_deg": v.tilt_deg, "visible_points": n}
+                           for j, v, n in zip(jobs, views, visible)]}
+        write_json(out / TRUTH_FILE, truth, force=True)  # last: marks complete
     return out

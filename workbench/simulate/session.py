@@ -17,7 +17,8 @@ import cv2
 from workbench.camera import CameraModel, save_camera
 from workbench.caltag.layout import Layout, save_layout
 from workbench.errors import UserError
-from workbench.fileio import atomic_output, check_overwrite
+from workbench.fileio import check_overwrite, creating_folder
+from workbench.imageio import write_image
 from workbench.parallel import imap_ordered
 from workbench.pose.angles import pose_looking_at_centre
 from workbench.sessions.config import SESSION_FILE, new_session_config, save_session_config
@@ -45,9 +46,7 @@ def _render_frame(job: _FrameJob) -> str:
     if not cv2.haveImageWriter(job.path):  # imwrite raises (not returns False) on an unknown suffix
         raise UserError(f"{job.path}: OpenCV cannot write this image type; use .png")
     render = render_scene(job.layout, job.camera, R, t, job.options, job.seed)
-    with atomic_output(job.path, force=True) as tmp:
-        if not cv2.imwrite(str(tmp), render.image):
-            raise UserError(f"{job.path}: cannot write the frame")
+    write_image(job.path, render.image, force=True)
     return job.path
 
 
@@ -68,27 +67,27 @@ def simulate_session(spec: SessionSpec, out: str | Path, *, frames_per_config: i
         for old in frames_dir.glob("*.png"):
             old.unlink()
         clear_run_outputs(out)  # no result of the old frames may survive them
-    frames_dir.mkdir(parents=True, exist_ok=True)
-    jobs: list = []
-    truth: list = []
-    for j, c in enumerate(spec.configs):
-        first = len(jobs)
-        for k in range(fpc):
-            name = frames_dir / f"{len(jobs):05d}_{c.label}.png"
-            jobs.append(_FrameJob(str(name), spec.layout, spec.camera, c, spec.options, seed + 1000 * j + k))
-        truth.append({"config": c.label, "frames": f"{first}-{len(jobs) - 1}", "true_depth_mm": c.depth_mm,
-                      "true_pitch_deg": c.pitch_deg, "true_roll_deg": c.roll_deg, "true_yaw_deg": c.yaw_deg,
-                      "true_x_mm": c.x_mm, "true_y_mm": c.y_mm})
-    for _ in imap_ordered(_render_frame, jobs, workers=workers, progress=progress):
-        pass
-    save_camera(spec.camera, out / "camera.yaml", force=True)
-    save_layout(spec.layout, out / "marker.json", force=True)
-    write_ground_truth(out / "ground_truth.csv", truth, force=True)
-    opts = spec.options
-    notes = (f"synthetic: {spec.name}; {fpc} frames per configuration; seed {seed}; noise blur_px "
-             f"{opts.blur_px}, noise {opts.noise}, jpeg {opts.jpeg_quality}, lighting {opts.lighting}, supersample {opts.supersample}, "
-             f"clutter {opts.clutter}. {spec.notes}").strip()
-    cfg = new_session_config(out, name=out.name, images="frames/*.png", site="simulated",
-                             machine="digital twin", operator="workbench simulate", notes=notes)
-    save_session_config(cfg, force=True)  # last: a session exists only once complete
+    with creating_folder(frames_dir):  # a failed render leaves no half session
+        jobs: list = []
+        truth: list = []
+        for j, c in enumerate(spec.configs):
+            first = len(jobs)
+            for k in range(fpc):
+                name = frames_dir / f"{len(jobs):05d}_{c.label}.png"
+                jobs.append(_FrameJob(str(name), spec.layout, spec.camera, c, spec.options, seed + 1000 * j + k))
+            truth.append({"config": c.label, "frames": f"{first}-{len(jobs) - 1}", "true_depth_mm": c.depth_mm,
+                          "true_pitch_deg": c.pitch_deg, "true_roll_deg": c.roll_deg, "true_yaw_deg": c.yaw_deg,
+                          "true_x_mm": c.x_mm, "true_y_mm": c.y_mm})
+        for _ in imap_ordered(_render_frame, jobs, workers=workers, progress=progress):
+            pass
+        save_camera(spec.camera, out / "camera.yaml", force=True)
+        save_layout(spec.layout, out / "marker.json", force=True)
+        write_ground_truth(out / "ground_truth.csv", truth, force=True)
+        opts = spec.options
+        notes = (f"synthetic: {spec.name}; {fpc} frames per configuration; seed {seed}; noise blur_px "
+                 f"{opts.blur_px}, noise {opts.noise}, jpeg {opts.jpeg_quality}, lighting {opts.lighting}, supersample {opts.supersample}, "
+                 f"clutter {opts.clutter}. {spec.notes}").strip()
+        cfg = new_session_config(out, name=out.name, images="frames/*.png", site="simulated",
+                                 machine="digital twin", operator="workbench simulate", notes=notes)
+        save_session_config(cfg, force=True)  # last: a session exists only once complete
     return out

@@ -13,7 +13,8 @@ from workbench.camera import CameraModel
 from workbench.caltag.layout import Layout
 from workbench.errors import UserError
 from workbench import jsonio
-from workbench.fileio import atomic_output, check_overwrite, write_text_atomic
+from workbench.fileio import check_overwrite, write_text_atomic
+from workbench.imageio import write_image
 from workbench.pose.angles import CONVENTION, euler_from_rotation
 from workbench.simulate.scene import Render
 
@@ -80,8 +81,6 @@ def write_render(render: Render, layout: Layout, image_path, force: bool = False
     check_overwrite(json_path, force)
     truth = {"image": image_path.name, **truth_dict(render, layout), **(extra or {})}
     text = _truth_json(truth)  # before the image: a truth that cannot be written leaves neither
-    with atomic_output(image_path, force) as tmp:
-        if not cv2.imwrite(str(tmp), render.image):
-            raise UserError(f"{image_path}: OpenCV cannot write this image type; use .png or .tif")
+    write_image(image_path, render.image, force)
     write_text_atomic(json_path, text, force)
     return image_path, json_path
