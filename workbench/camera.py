@@ -280,7 +280,7 @@ def from_values(fx: float, fy: float, cx: float, cy: float, width: int, height: 
     """A camera from plain numbers; ``one_based`` converts MATLAB's principal point (−1 px).
     ``model="fisheye"`` takes k1 k2 k3 k4 (Kannala-Brandt); p1, p2 must then be 0."""
     for name, size in (("--width", width), ("--height", height)):
-        if not np.isfinite(float(size)) or int(size) != size or not 0 < size <= MAX_SIZE_PX:
+        if not 0 < size <= MAX_SIZE_PX or int(size) != size:  # in this order: NaN and 10**30 fail the first
             raise UserError(f"{name} must be a whole number of pixels, 1 to {MAX_SIZE_PX} (got {size})")
     for name, focal in (("--fx", fx), ("--fy", fy)):
         if not 0 < focal <= MAX_FOCAL_PX:
@@ -371,8 +371,8 @@ def _read_node(node):
         return int(node.real())
     if node.isReal():
         return float(node.real())
-    if node.isMap() or node.isSeq():
-        return node.mat()
+    if node.isMap():
+        return _opencv_matrix(node)
     return None
 
 
@@ -405,8 +405,8 @@ class _FileReader:
                 raise self.fail(key, "is missing (an !!opencv-matrix is needed)")
             return None
         try:
-            mat = node.mat() if node.isMap() else None
-        except (cv2.error, SystemError):
+            mat = _opencv_matrix(node)
+        except (cv2.error, SystemError, UnicodeDecodeError):
             mat = None
         if mat is None:
             raise self.fail(key, "is not an !!opencv-matrix with rows, cols, dt and data")
@@ -456,6 +456,33 @@ class _FileReader:
             return node.string()
         except (cv2.error, SystemError, UnicodeDecodeError):
             raise self.fail(key, "is not UTF-8 text") from None
+
+
+MAX_MATRIX_ITEMS = 10_000  # far above any camera file's matrix (a covariance is at most 18 x 18)
+
+
+def _opencv_matrix(node) -> np.ndarray | None:
+    """An ``!!opencv-matrix`` node as a 2-D float array, read element by element; None unless it is
+    a map of whole ``rows`` and ``cols``, a one-channel ``dt`` and ``rows x cols`` numbers of ``data``.
+
+    Not ``FileNode.mat()``: on a matrix whose data count does not match rows x cols (a damaged
+    file) it writes past its buffer and corrupts the heap (OpenCV 5.1; the process aborts later,
+    found by benchmarks/bench_fuzz.py)."""
+    if not node.isMap():
+        return None
+    rows, cols, dt, data = (node.getNode(k) for k in ("rows", "cols", "dt", "data"))
+    if not (rows.isInt() and cols.isInt() and dt.isString() and data.isSeq()):
+        return None
+    n_rows, n_cols, n_items = int(rows.real()), int(cols.real()), data.size()
+    if dt.string().strip() not in ("d", "f", "i", "1d", "1f", "1i"):
+        return None
+    if not (0 <= n_rows <= MAX_MATRIX_ITEMS and 0 <= n_cols <= MAX_MATRIX_ITEMS and n_rows * n_cols == n_items
+            and n_items <= MAX_MATRIX_ITEMS):
+        return None
+    items = [data.at(i) for i in range(n_items)]
+    if not all(item.isInt() or item.isReal() for item in items):
+        return None
+    return np.array([item.real() for item in items], float).reshape(n_rows, n_cols)
 
 
 def _check_utf8(path: Path, data: bytes) -> None:

@@ -46,7 +46,11 @@ def read_image(path: str | os.PathLike, mode: ImageMode = "grey", *,
         data = np.fromfile(p, dtype=np.uint8)
     except OSError as exc:
         raise UserError(f"{shown}: cannot read the file ({exc.strerror or exc}); check its permissions")
-    img = cv2.imdecode(data, _FLAGS[mode]) if data.size else None
+    try:
+        img = cv2.imdecode(data, _FLAGS[mode]) if data.size else None
+    except cv2.error:  # e.g. a header claiming more pixels than OpenCV's limit (CV_IO_MAX_IMAGE_PIXELS)
+        raise UserError(f"{shown}: not a readable image (its header claims a size OpenCV refuses to decode); "
+                        f"give a {READABLE} file") from None
     if img is None or img.size == 0:
         raise UserError(f"{shown}: not a readable image (empty, corrupt or not an image file); "
                         f"give a {READABLE} file")

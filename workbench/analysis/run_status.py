@@ -62,7 +62,7 @@ def read_run_record(session_dir: Path) -> dict | None:
     """The session's ``summary.json`` as a dict, or None when it is missing or unreadable."""
     try:
         data = json.loads((Path(session_dir) / RUN_RECORD).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):  # RecursionError: nested too deep
         return None
     return data if isinstance(data, dict) and data.get("type") == "workbench-session-summary" else None
 
@@ -125,7 +125,7 @@ def report_staleness(report_record: str | Path, session_dir: str | Path) -> str:
     results ('' when it still does, or when the file is not a workbench report record)."""
     try:
         data = json.loads(Path(report_record).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):  # RecursionError: nested too deep
         return ""
     if not isinstance(data, dict) or data.get("type") != "workbench-acceptance-summary":
         return ""

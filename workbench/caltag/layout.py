@@ -164,6 +164,8 @@ def _whole(value) -> bool:
     """An integer-valued number (3 or 3.0; not 4.5, True, NaN or a string)."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         return False
+    if isinstance(value, (int, np.integer)):
+        return True  # np.isfinite refuses a Python int beyond 64 bits
     return bool(np.isfinite(value)) and float(value) == int(value)
 
 
@@ -191,9 +193,16 @@ def layout_from_dict(data: dict, source: str = "layout") -> Layout:
         spec = CodeSpec(int(code["bits"]), int(code["crc_bits"]), int(code["min_hamming"]))
         ids = np.asarray(data["ids"], dtype=np.int64)
         codes = np.asarray(data["codes"], dtype=np.int64)
+        offset = code.get("offset", 0)
+        if not (_whole(offset) and offset >= 0):
+            raise UserError(f"code offset must be a whole number >= 0 (got {offset!r})")
+        black, white = float(data.get("black_level", 0.0)), float(data.get("white_level", 1.0))
+        if not 0.0 <= black < white <= 1.0:
+            raise UserError(f"black_level and white_level must be grey levels 0 <= black < white <= 1 "
+                            f"(got {black}, {white})")
     except UserError as exc:
         raise UserError(f"{source}: {exc}") if not str(exc).startswith(source) else exc
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise UserError(f"{source}: invalid layout file ({exc.__class__.__name__}: {exc}); "
                         "regenerate it with `workbench marker create`")
     if ids.shape != (rows, cols) or codes.shape != (rows, cols):
@@ -202,8 +211,7 @@ def layout_from_dict(data: dict, source: str = "layout") -> Layout:
     for i, c in zip(ids.ravel().tolist(), codes.ravel().tolist()):
         if valid.get(i) != c:
             raise UserError(f"{source}: marker ID {i} with code {c} is not in the {spec.bits}-bit code set")
-    return Layout(kind, rows, cols, square_mm, spec, int(data["code"].get("offset", 0)), ids, codes,
-                  float(data.get("black_level", 0.0)), float(data.get("white_level", 1.0)))
+    return Layout(kind, rows, cols, square_mm, spec, int(offset), ids, codes, black, white)
 
 
 def load_layout(path: str | Path) -> Layout:
@@ -213,7 +221,7 @@ def load_layout(path: str | Path) -> Layout:
         data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise UserError(f"{path}: no such layout file; create one with `workbench marker create`")
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise UserError(f"{path}: not valid JSON ({exc}); pass a layout .json from `workbench marker create`")
     if not isinstance(data, dict):
         raise UserError(f"{path}: not a workbench CALTag layout file")

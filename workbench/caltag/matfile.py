@@ -9,12 +9,14 @@ in mm or that unit.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
 
 from workbench.caltag.codes import CodeSpec, code_set
 from workbench.caltag.layout import Layout, check_grid, load_layout
+from workbench.caltag.mat5 import check_mat5
 from workbench.errors import UserError
 from workbench.fileio import atomic_output
 
@@ -27,7 +29,12 @@ def _scalar(mat: dict, name: str, path: Path) -> float:
     value = np.asarray(mat[name])
     if value.size != 1 or not np.issubdtype(value.dtype, np.number):
         raise UserError(f"{path}: field {name!r} must be a number; is this an original CALTag pattern file?")
-    return float(value.ravel()[0])
+    number = float(value.ravel()[0])
+    if not np.isfinite(number):
+        fix = "give the printed square size with --square-mm" if name == "scale" else \
+            "is this an original CALTag pattern file?"
+        raise UserError(f"{path}: field {name!r} is {number}, not a finite number; {fix}")
+    return number
 
 
 def import_mat(path: str | Path, *, square_mm: float | None = None, scale_unit: str | None = None) -> Layout:
@@ -41,10 +48,15 @@ def import_mat(path: str | Path, *, square_mm: float | None = None, scale_unit: 
 
     path = Path(path)
     try:
-        import scipy.io  # here, not at module level: scipy.io costs 0.2 s of every CLI start
-        mat = scipy.io.loadmat(path)
+        data = path.read_bytes()
     except FileNotFoundError:
         raise UserError(f"{path}: no such file")
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read the file ({exc.strerror or exc}); check the path and its permissions")
+    check_mat5(path, data)  # scipy crashes the process on some damaged files
+    try:
+        import scipy.io  # here, not at module level: scipy.io costs 0.2 s of every CLI start
+        mat = scipy.io.loadmat(io.BytesIO(data))
     except Exception as exc:  # noqa: BLE001  (scipy raises several types for non-MAT input)
         raise UserError(f"{path}: not a MATLAB .mat file ({exc.__class__.__name__}); "
                         "pass a pattern file written by the original CALTag generator")
@@ -55,7 +67,14 @@ def import_mat(path: str | Path, *, square_mm: float | None = None, scale_unit: 
     if kind_number not in LAYOUT_NUMBERS:
         raise UserError(f"{path}: layout {kind_number} is unknown (1 = checker, 2 = rotated)")
     id_bits, crc_bits = int(_scalar(mat, "idBits", path)), int(_scalar(mat, "crcBits", path))
-    spec = CodeSpec(id_bits + crc_bits, crc_bits, int(_scalar(mat, "minHamming", path)))
+    try:
+        spec = CodeSpec(id_bits + crc_bits, crc_bits, int(_scalar(mat, "minHamming", path)))
+    except UserError as exc:
+        raise UserError(f"{path}: {exc}; is this an original CALTag pattern file?") from None
+    for name in ("ID", "CODE"):
+        if not np.issubdtype(np.asarray(mat[name]).dtype, np.number):
+            raise UserError(f"{path}: field {name!r} must be a matrix of numbers; is this an original CALTag "
+                            "pattern file?")
     ids = np.asarray(mat["ID"], dtype=np.int64)[::-1].copy()
     codes = np.asarray(mat["CODE"], dtype=np.int64)[::-1].copy()
     if ids.ndim != 2 or ids.shape != codes.shape or ids.size == 0:

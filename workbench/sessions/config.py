@@ -128,6 +128,16 @@ def _line_of(text: str, key: str) -> int:
     return 0
 
 
+def _positive_number(v) -> bool:
+    """A finite number > 0 that is a float's worth (TOML's integers are unbounded: 10**400 is not)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(v)) and v > 0
+    except OverflowError:
+        return False
+
+
 def load_session_config(folder: str | Path) -> SessionConfig:
     """Read and validate ``FOLDER/session.toml``; errors name the file and line."""
     folder = Path(folder)
@@ -182,7 +192,7 @@ def load_session_config(folder: str | Path) -> SessionConfig:
             raise bad("images", str(exc)) from None
     if "frame_rate_hz" in frames:
         v = frames["frame_rate_hz"]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 or not math.isfinite(v):
+        if not _positive_number(v):
             raise bad("frame_rate_hz", "must be a positive number (frames per second)")
         cfg.frame_rate_hz = float(v)
     acc = data.get("acceptance", {})
@@ -192,7 +202,7 @@ def load_session_config(folder: str | Path) -> SessionConfig:
         if v is False:  # a criterion turned off
             cfg.acceptance[key] = v
             continue
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        if not _positive_number(v):
             raise bad(key, "must be a positive number (or false to turn the criterion off)")
         cfg.acceptance[key] = float(v)
     pose = data.get("pose", {})

@@ -57,6 +57,13 @@ def read_points_csv(path: Path) -> dict[int, FramePoints]:
     path = Path(path)
     if not path.is_file():
         return {}
+    try:
+        return _read_points(path)
+    except csv.Error:  # a line csv cannot parse (a field beyond its size limit): which frame's is unknown
+        return {}
+
+
+def _read_points(path: Path) -> dict[int, FramePoints]:
     with path.open(newline="", encoding="utf-8", errors="replace") as fh:
         reader = csv.reader(fh)
         if tuple(next(reader, [])) != POINT_COLUMNS:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import io
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 import pandas as pd
@@ -203,13 +204,16 @@ def read_checkpoint_rows(path: str | Path) -> tuple[dict[int, dict], int]:
         return {}, 0
     with path.open(newline="", encoding="utf-8", errors="replace") as fh:
         lines = [ln for ln in fh if not ln.startswith("#")]
-    reader = csv.reader(lines)
-    header = next(reader, [])
+    reader = _csv_records(csv.reader(lines))
+    header = next(reader, []) or []
     if "frame" not in header:
         return {}, max(0, len(lines) - 1)
     rows: dict[int, dict] = {}
     damaged = 0
     for fields in reader:
+        if fields is None:
+            damaged += 1
+            continue
         if not fields:
             continue
         row = parse_row(dict(zip(header, fields))) if len(fields) == len(header) else None
@@ -219,6 +223,17 @@ def read_checkpoint_rows(path: str | Path) -> tuple[dict[int, dict], int]:
             continue
         rows[row["frame"]] = row
     return rows, damaged
+
+
+def _csv_records(reader) -> Iterator[list[str] | None]:
+    """The records of a csv reader; None for a line it cannot parse (a field beyond its size limit)."""
+    while True:
+        try:
+            yield next(reader)
+        except StopIteration:
+            return
+        except csv.Error:
+            yield None
 
 
 def results_header() -> str:

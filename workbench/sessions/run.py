@@ -202,7 +202,7 @@ def _recorded(summary_path: Path) -> dict:
 
     try:
         data = json.loads(summary_path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):  # RecursionError: nested too deep
         return {}
     return data if isinstance(data, dict) else {}
 

@@ -126,7 +126,10 @@ def load_ground_truth(path: str | Path, frame_names: list[str]) -> dict[int, Tru
     numbered = [(i, ln) for i, ln in enumerate(lines, 1) if ln.strip() and not ln.lstrip().startswith("#")]
     if not numbered:
         raise UserError(f"{path}: empty; needs a header line config,frames,true_depth_mm,true_pitch_deg")
-    reader = csv.reader([ln for _, ln in numbered])
+    try:
+        reader = iter(list(csv.reader([ln for _, ln in numbered])))
+    except csv.Error as exc:  # e.g. a field beyond csv's size limit
+        raise UserError(f"{path}: not a readable CSV table ({exc}); fix the file") from None
     header = [h.strip() for h in next(reader)]
     hline = numbered[0][0]
     missing = [c for c in ("config",) + REQUIRED if c not in header]
