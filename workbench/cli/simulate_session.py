@@ -33,7 +33,9 @@ def run(args) -> int:
     from workbench.simulate.presets import load_spec, preset
     from workbench.simulate.session import simulate_session
 
-    parts = [s.strip() for s in args.parts.split(",") if s.strip()] if args.parts else None
+    parts = [s.strip() for s in args.parts.split(",") if s.strip()] if args.parts is not None else None
+    if parts == []:  # `--parts ''` rendered the whole preset (issue 10)
+        raise UserError(f"--parts {args.parts!r} names no part; choose from depth,pitch,range")
     spec = load_spec(args.spec) if args.spec else preset(args.preset or "paper-2021", parts)
     fpc = spec.frames_per_config if args.frames_per_config is None else args.frames_per_config
     if fpc < 1:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -103,6 +104,13 @@ def image_source(folder: Path, pattern: str, frame_rate_hz: float = math.nan) ->
         raise UserError(f"{folder / pattern}: no images match; fix images = ... in session.toml "
                         "or record frames with `workbench capture`")
     names = [p.relative_to(folder).as_posix() for p in paths]
+    for name in names:  # results.csv and the report hold frame names as UTF-8 text
+        try:
+            name.encode("utf-8")
+        except UnicodeEncodeError:
+            shown = os.fsencode(folder / name).decode("utf-8", "backslashreplace")
+            raise UserError(f"{shown}: the file name is not UTF-8 text; rename the frame (e.g. with "
+                            "plain letters and digits)") from None
     stamps = {}
     for parent in {p.parent for p in paths}:
         stamps.update({(parent / k).relative_to(folder).as_posix(): v

@@ -59,6 +59,14 @@ class StudyOptions:
     options: SceneOptions = BENCHMARK_OPTIONS
     depths: tuple = ()  # explicit sweep depths, mm (overrides the default and ``full``)
 
+    def __post_init__(self) -> None:
+        for option, value in (("--required-depth-mm", self.required_depth_mm),
+                              ("--manipulator-width-mm", self.manipulator_width_mm)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise UserError(f"{option} must be a positive length in mm (got {value})")
+        if self.frames is not None and not (isinstance(self.frames, int) and self.frames >= 1):
+            raise UserError(f"--frames must be a whole number >= 1 (got {self.frames})")
+
     def depths_mm(self) -> list[float]:
         if self.depths:
             return sorted(float(d) for d in self.depths)
