@@ -131,11 +131,8 @@ def _argv(w: Writer, inputs: Path, out: Path, scratch: Path) -> list[str]:
 CASES = [(w, c) for w in WRITERS for c in CONDITIONS if not (c == "full-disk" and w in SLOW_ON_FULL_DISK)]
 
 
-@pytest.mark.parametrize("writer, condition", CASES)
-def test_writer_is_one_line_exit_2_and_writes_nothing(writer, condition, inputs, tmp_path, tmpfs, capsys):
-    w = WRITERS[writer]
-    scratch = tmp_path / "scratch"
-    scratch.mkdir()
+def _setup(w: Writer, condition: str, inputs: Path, tmp_path: Path, tmpfs, scratch: Path, capsys):
+    """(the folder whose contents must not change, the output path) for ``condition``."""
     if condition in ("read-only", "full-disk"):
         base = tmpfs("24m")
         if w.inplace:
@@ -144,20 +141,16 @@ def test_writer_is_one_line_exit_2_and_writes_nothing(writer, condition, inputs,
             subprocess.run(["mount", "-o", "remount,ro", str(base)], check=True)
         else:
             _fill(base)
-        out = base / w.name
-    elif condition == "under-a-file":
-        base = tmp_path / "area"
-        base.mkdir()
+        return base, base / w.name
+    if w.inplace:
+        pytest.skip("writes into its own input folder (which cannot lie under a file; a rerun resumes it)")
+    base = tmp_path / "area"
+    base.mkdir()
+    out = base / w.name
+    if condition == "under-a-file":
         (base / "clip.avi").write_bytes(b"a file, not a folder")
         out = base / "clip.avi" / w.name
-        if w.inplace:
-            pytest.skip("the input session folder cannot lie under a file")
     elif condition == "exists-without-force":
-        base = tmp_path / "area"
-        base.mkdir()
-        out = base / w.name
-        if w.inplace:
-            pytest.skip("runs in its own input folder (a rerun resumes it)")
         if w.earlier:
             out.mkdir()
             (out / w.earlier).write_bytes(b"the user's earlier file")
@@ -166,16 +159,19 @@ def test_writer_is_one_line_exit_2_and_writes_nothing(writer, condition, inputs,
             capsys.readouterr()
         else:
             out.write_bytes(b"the user's earlier file")
+    elif w.folder:
+        out.write_bytes(b"a file where the output folder should be")
     else:
-        base = tmp_path / "area"
-        base.mkdir()
-        out = base / w.name
-        if w.inplace:
-            pytest.skip("writes into its own input folder")
-        if w.folder:
-            out.write_bytes(b"a file where the output folder should be")
-        else:
-            out.mkdir()
+        out.mkdir()
+    return base, out
+
+
+@pytest.mark.parametrize("writer, condition", CASES)
+def test_writer_is_one_line_exit_2_and_writes_nothing(writer, condition, inputs, tmp_path, tmpfs, capsys):
+    w = WRITERS[writer]
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    base, out = _setup(w, condition, inputs, tmp_path, tmpfs, scratch, capsys)
     before = _tree(base)
     code = main(_argv(w, inputs, out.with_suffix("") if w.prefix else out, scratch))
     err = capsys.readouterr().err
