@@ -12,7 +12,7 @@ A crashed or hung child is replaced and the run goes on with the next case.
 Case ``i`` is reproducible alone: ``--only i`` runs it in this process and shows its outcome
 (and its traceback, if any).
 
-    nice .venv/bin/python benchmarks/bench_fuzz.py [--cases 10000] [--timeout-s 20] [--seed 0]
+    nice .venv/bin/python benchmarks/bench_fuzz.py [--cases 10000] [--timeout-s 20] [--seed 0] [--max-minutes M]
     nice .venv/bin/python benchmarks/bench_fuzz.py --only 713
 """
 
@@ -21,10 +21,12 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import math
 import os
 import random
 import select
 import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -44,12 +46,12 @@ def case_of(index: int, seed: int, bases: Path, scratch: Path) -> hostile.Case:
     return hostile.make_case(kind, random.Random(seed * 1_000_003 + index), bases, scratch)
 
 
-def _child(first: int, last: int, seed: int, bases: Path, scratch: Path, timeout_s: float, fd: int) -> None:
-    """Run cases ``first..last-1``, reporting ``S i`` before and ``D i status detail`` after each."""
+def _child(indices: list[int], seed: int, bases: Path, scratch: Path, timeout_s: float, fd: int) -> None:
+    """Run the cases ``indices``, reporting ``S i`` before and ``D i status detail`` after each."""
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)  # OpenCV's and libpng's own messages on the C streams
     os.dup2(devnull, 2)
-    for i in range(first, last):
+    for i in indices:
         os.write(fd, f"S {i}\n".encode())
         case = case_of(i, seed, bases, scratch)
         outcome = hostile.run_case(case, timeout_s)
@@ -58,23 +60,35 @@ def _child(first: int, last: int, seed: int, bases: Path, scratch: Path, timeout
     os._exit(0)
 
 
-def fuzz(n_cases: int, seed: int, timeout_s: float, bases: Path, scratch: Path) -> list[tuple[int, str, list]]:
-    """Every case's (index, status, [kind, detail, argv head]); crashes and hangs included."""
+def _kind(index: int) -> str:
+    return hostile.KINDS[index % len(hostile.KINDS)]
+
+
+def fuzz(indices: list[int], seed: int, timeout_s: float, bases: Path, scratch: Path,
+         budget_s: float = math.inf) -> list[tuple[int, str, list]]:
+    """Every case's (index, status, [kind, detail, argv head]); crashes and hangs included. After
+    ``budget_s`` of wall time no new case starts (the case in flight is dropped, not counted)."""
     results: list[tuple[int, str, list]] = []
-    nxt, t0 = 0, time.monotonic()
-    while nxt < n_cases:
+    pos, t0 = 0, time.monotonic()
+    while pos < len(indices) and time.monotonic() - t0 < budget_s:
         read_fd, write_fd = os.pipe()
         pid = os.fork()
         if pid == 0:
             os.close(read_fd)
-            _child(nxt, n_cases, seed, bases, scratch, timeout_s, write_fd)
+            _child(indices[pos:], seed, bases, scratch, timeout_s, write_fd)
         os.close(write_fd)
-        started, buf = nxt, b""
+        started, finished, buf = indices[pos], False, b""
         while True:
+            if time.monotonic() - t0 > budget_s:
+                os.kill(pid, signal.SIGKILL)
+                os.close(read_fd)
+                os.waitpid(pid, 0)
+                return sorted(results)
             ready, _, _ = select.select([read_fd], [], [], 2 * timeout_s + 10)
             if not ready:  # stuck where the alarm cannot reach (inside C code)
                 os.kill(pid, signal.SIGKILL)
-                results.append((started, "hang", [hostile.KINDS[started % len(hostile.KINDS)], "killed", []]))
+                results.append((started, "hang", [_kind(started), "killed", []]))
+                finished = True
                 break
             chunk = os.read(read_fd, 65536)
             if not chunk:
@@ -83,20 +97,32 @@ def fuzz(n_cases: int, seed: int, timeout_s: float, bases: Path, scratch: Path) 
             *lines, buf = buf.split(b"\n")
             for line in lines:
                 tag, index, *rest = line.decode().split(" ", 3)
-                started = int(index)
-                if tag == "D":
+                started, finished = int(index), tag == "D"
+                if finished:
                     results.append((started, rest[0], json.loads(rest[1])))
                     if len(results) % 500 == 0:
-                        print(f"  {len(results)}/{n_cases} cases, {time.monotonic() - t0:.0f} s", file=sys.stderr,
-                              flush=True)
+                        print(f"  {len(results)}/{len(indices)} cases, {time.monotonic() - t0:.0f} s",
+                              file=sys.stderr, flush=True)
         os.close(read_fd)
         _, status = os.waitpid(pid, 0)
-        done = {i for i, _, _ in results}
-        if started not in done:  # the child died inside this case
+        if not finished:  # the child died inside this case
             why = f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else f"exit {os.WEXITSTATUS(status)}"
-            results.append((started, "crash", [hostile.KINDS[started % len(hostile.KINDS)], why, []]))
-        nxt = max(done | {started}) + 1
+            results.append((started, "crash", [_kind(started), why, []]))
+        pos = indices.index(started) + 1
     return sorted(results)
+
+
+def _lanes(args) -> list[tuple[int, str, list]]:
+    """Run ``args.workers`` copies of this script, each on every ``workers``-th round of the readers; merge."""
+    with tempfile.TemporaryDirectory(prefix="workbench-fuzz-lanes-") as tmp:
+        outs = [Path(tmp) / f"lane{k}.json" for k in range(args.workers)]
+        procs = [subprocess.Popen([sys.executable, __file__, "--cases", str(args.cases), "--seed", str(args.seed),
+                                   "--timeout-s", str(args.timeout_s), "--max-minutes", str(args.max_minutes),
+                                   "--lane", f"{k}/{args.workers}", "--lane-out", str(out)])
+                 for k, out in enumerate(outs)]
+        for proc in procs:
+            proc.wait()
+        return sorted(tuple(r) for out in outs if out.is_file() for r in json.loads(out.read_text()))
 
 
 def report(results: list[tuple[int, str, list]], seconds: float) -> int:
@@ -127,6 +153,11 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timeout-s", type=float, default=20.0, help="time bound per case (default 20 s)")
     parser.add_argument("--only", type=int, help="run case ONLY in this process and show its outcome")
+    parser.add_argument("--workers", type=int, default=1, help="parallel lanes of cases (default 1)")
+    parser.add_argument("--lane", help=argparse.SUPPRESS)
+    parser.add_argument("--lane-out", help=argparse.SUPPRESS)
+    parser.add_argument("--max-minutes", type=float, default=math.inf,
+                        help="start no case after this much wall time (a loaded machine); the count run is printed")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="workbench-fuzz-") as tmp:
         bases = hostile.make_bases(Path(tmp) / "bases")
@@ -139,7 +170,18 @@ def main() -> int:
             return 0
         t0 = time.monotonic()
         cpu0 = os.times()
-        results = fuzz(args.cases, args.seed, args.timeout_s, bases, scratch)
+        if args.lane:
+            k, n = map(int, args.lane.split("/"))
+            mine = [i for i in range(args.cases) if (i // len(hostile.KINDS)) % n == k]  # whole rounds of readers
+            lane = fuzz(mine, args.seed, args.timeout_s, bases, scratch, 60 * args.max_minutes)
+            Path(args.lane_out).write_text(json.dumps(lane))
+            return 0
+        if args.workers > 1:
+            results = _lanes(args)
+        else:
+            results = fuzz(list(range(args.cases)), args.seed, args.timeout_s, bases, scratch, 60 * args.max_minutes)
+        if len(results) < args.cases:
+            print(f"stopped by --max-minutes {args.max_minutes:g} after {len(results)} of {args.cases} cases")
         cpu1 = os.times()
         seconds = time.monotonic() - t0
         n_bad = report(results, seconds)
