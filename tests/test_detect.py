@@ -318,3 +318,52 @@ def test_high_resolution_frame_finds_the_board_at_the_same_range():
         dets = [detect(render_at(LAYOUT_228, depth, pitch_deg=20, camera=cam, options=BENCHMARK_OPTIONS,
                                  seed=2).image, LAYOUT_228) for cam in (low, high)]
         assert [len(d) for d in dets] == [25, 25]
+
+
+def _blurred_saddle(shape, centre, angles_rad, blur_px):
+    """Grey image of two straight edges crossing at ``centre`` (px), each an erf of ``blur_px``."""
+    from scipy.special import erf
+    y, x = np.mgrid[0:shape[0], 0:shape[1]].astype(float)
+    s = np.ones(shape)
+    for a in angles_rad:
+        s *= erf(((x - centre[0]) * np.sin(a) - (y - centre[1]) * np.cos(a)) / (blur_px * np.sqrt(2)))
+    return (0.5 + 0.4 * s).astype(np.float32)
+
+
+def test_saddles_near_the_image_edge_are_exact_or_dropped():
+    """Saddles 3-12 px from the image edge, started 1-3 px off: every point refined ``ok`` is within
+    0.1 px of the truth (before the edge-clean second fit: up to 15 px off at 3-6 px), and from
+    4 px on nearly all are kept."""
+    from workbench.caltag.detect import refine_points
+    rng = np.random.default_rng(1)
+    kept = {True: 0, False: 0}
+    for _ in range(240):
+        dist = rng.uniform(3, 12)
+        centre = np.array([rng.uniform(30, 170), rng.uniform(30, 120)])
+        side = rng.integers(4)
+        centre[side % 2] = dist if side < 2 else (199, 149)[side % 2] - dist
+        a1 = rng.uniform(0, np.pi)
+        img = _blurred_saddle((150, 200), centre, (a1, a1 + rng.uniform(0.6, np.pi - 0.6)), rng.uniform(0.5, 1.5))
+        img += rng.normal(0, 0.01, img.shape).astype(np.float32)
+        square_px = rng.uniform(15, 90)
+        start = centre + rng.normal(0, square_px / 40, 2)
+        ref = refine_points(img, start[None], square_px, DetectOptions())
+        if ref.ok[0]:
+            assert np.hypot(*(ref.points_px[0] - centre)) <= 0.1, (dist, square_px)
+        if dist >= 4:
+            kept[bool(ref.ok[0])] += 1
+    assert kept[True] >= 0.93 * (kept[True] + kept[False])
+
+
+def test_board_cut_by_the_image_edge_is_exact_up_to_the_edge():
+    """A near board cut by the image edge, a saddle 5.9 px from it: every point within 0.1 px
+    (before the edge-clean second fit that one was 0.35 px off)."""
+    opts = SceneOptions(blur_px=0.6, noise=0.01, lighting=0.0, clutter=False, jpeg_quality=None, supersample=16)
+    render = render_at(LAYOUT_228, 1344, roll_deg=24.6, pitch_deg=0.9, offset_mm=(170.0, -63.0), options=opts,
+                       seed=0)
+    h, w = render.image.shape[:2]
+    edge = np.min(np.column_stack([render.points_px, [w - 1, h - 1] - render.points_px]), axis=1)
+    assert 3 <= edge.min() <= 6
+    det = detect(render.image, LAYOUT_228)
+    assert len(det) == int(render.visible.sum()) == 25
+    assert _errors(render, det).max() <= 0.1

@@ -50,7 +50,8 @@ from workbench.caltag.layout import Layout
 from workbench.caltag.quads import (Lattice, Quads, find_quads, grow_lattices, local_mean, merge_quads,
                                     octagon_cells, to_uint8)
 from workbench.imageio import to_grey
-from workbench.caltag.saddle import REFINERS, SaddleFit, sample, refine_cornersubpix, refine_quadratic_local
+from workbench.caltag.saddle import (REFINERS, SaddleFit, refine_cornersubpix, refine_quadratic_local, sample,
+                                     smooth_sigma_px)
 from workbench.errors import UserError
 
 #: A scale whose image is smaller than this (px, either side) is not searched; a smaller image
@@ -68,8 +69,12 @@ STOP_COVERAGE = 0.8
 MAX_SHIFT_SQUARES = 0.3
 #: Smallest saddle-fit half-window (px): a 5 x 5 patch still determines the six coefficients.
 MIN_WINDOW_PX = 2
-#: A fit window keeps this many px inside the image edge (room for the point's own movement).
+#: A first-pass fit window keeps this many px inside the image edge (room for the point's own
+#: movement); see :func:`refine_points`.
 EDGE_ROOM_PX = 1
+#: The final fit's pre-smoothing stays this many Gaussian sigmas inside the image edge: the blur
+#: folds the image back there (BORDER_REFLECT_101), which pulls a saddle fit off the saddle.
+EDGE_BLUR_SIGMAS = 2.0
 #: Contrast a single-quad seed is judged against: this fraction of the image's grey range
 #: (no board contrast is known yet).
 SEED_CONTRAST = 0.4
@@ -228,6 +233,11 @@ MIRRORED_FIX = ("turn off mirroring in the camera or app, or pass --unmirror "
 def _window_px(square_px, opts: DetectOptions) -> np.ndarray:
     return np.clip(np.round(np.asarray(square_px, float) * opts.window_frac), MIN_WINDOW_PX,
                    opts.max_window_px).astype(int)
+
+
+#: Distance (px) from the image edge a clean fit of half-window ``h`` needs (index ``h``), see
+#: :func:`edge_window_px`; increasing, so searchsorted inverts it.
+_EDGE_REACH = np.array([h + EDGE_BLUR_SIGMAS * smooth_sigma_px(h) for h in range(64)])
 
 
 def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placement]:
@@ -442,19 +452,51 @@ def _refiner(grey, opts: DetectOptions):
 
 
 def refine_points(grey, points_px, square_px, opts: DetectOptions) -> _Refined:
-    """Refine saddles with windows sized by each point's square size (px)."""
+    """Refine saddles with windows sized by each point's square size (px).
+
+    Near the image edge a fit is biased unless its window *and* the smoothing of its samples
+    stay inside the image (the blur folds the image back at its edge): 1-15 px off at 3-6 px
+    from the edge. Such points are refined twice: first with the window the image holds (it
+    brings a rough start within reach of a small window), then from there with the window of
+    :func:`edge_window_px`, whose result is kept if it still fits at the point it ends on. A
+    point with room for less than the smallest clean window is not ``ok``.
+    """
     pts = np.asarray(points_px, float).reshape(-1, 2)
     square_px = np.broadcast_to(np.asarray(square_px, float), (len(pts),))
-    out, ok = pts.copy(), np.zeros(len(pts), bool)
     usable = np.isfinite(square_px) & (square_px > 0) & np.all(np.isfinite(pts), axis=1)
     h, w = grey.shape
-    # near the image edge the window shrinks to what the image holds (clamped samples would
-    # bias the fit); a point with less than the smallest window of room is not refined
+    wanted = _window_px(np.where(usable, square_px, 0), opts)
+    # first pass: the window shrinks to what the image holds (clamped samples would be worse)
     safe = np.where(usable[:, None], pts, 0.0)
     room = np.floor(np.min(np.column_stack([safe[:, 0], safe[:, 1], w - 1 - safe[:, 0], h - 1 - safe[:, 1]]),
                            axis=1)) - EDGE_ROOM_PX
-    windows = np.minimum(_window_px(np.where(usable, square_px, 0), opts), room).astype(int)
-    usable &= windows >= MIN_WINDOW_PX
+    windows = np.minimum(wanted, room).astype(int)
+    out, ok = _refine_with(grey, pts, square_px, windows, usable & (windows >= MIN_WINDOW_PX), opts, pts)
+    # second pass near the edge: the largest window whose smoothed samples are the image's own
+    near = ok & (windows > edge_window_px(out, grey.shape))
+    if near.any():
+        clean = np.minimum(wanted, edge_window_px(out, grey.shape))
+        out2, ok2 = _refine_with(grey, out, square_px, clean, near & (clean >= MIN_WINDOW_PX), opts, pts)
+        out[near] = out2[near]
+        ok[near] = ok2[near] & (clean[near] <= edge_window_px(out2[near], grey.shape))
+    return _Refined(out, ok)
+
+
+def edge_window_px(points_px, shape: tuple[int, ...]) -> np.ndarray:
+    """Largest saddle-fit half-window (px) at ``points_px`` in an image of ``shape`` whose
+    samples and their pre-smoothing stay inside it: ``h + EDGE_BLUR_SIGMAS * sigma(h)`` at most
+    the distance to the nearest edge (``sigma(h)``: :func:`~workbench.caltag.saddle.smooth_sigma_px`)."""
+    pts = np.nan_to_num(np.asarray(points_px, float).reshape(-1, 2), nan=-1.0)
+    h, w = shape[:2]
+    room = np.min(np.column_stack([pts[:, 0], pts[:, 1], w - 1 - pts[:, 0], h - 1 - pts[:, 1]]), axis=1)
+    return np.searchsorted(_EDGE_REACH, room, side="right") - 1
+
+
+def _refine_with(grey, pts, square_px, windows, usable, opts: DetectOptions, start) -> tuple[np.ndarray, np.ndarray]:
+    """Refine the ``usable`` points, each with its half-window ``windows``; a fit may move
+    at most :data:`MAX_SHIFT_SQUARES` from ``start`` and must end inside the image."""
+    h, w = grey.shape
+    out, ok = pts.copy(), np.zeros(len(pts), bool)
     for hw in np.unique(windows[usable]):
         sel = usable & (windows == hw)  # a degenerate prediction (no square size) is not refined
         max_shift = MAX_SHIFT_SQUARES * float(np.median(square_px[sel]))
@@ -465,8 +507,8 @@ def refine_points(grey, points_px, square_px, opts: DetectOptions) -> _Refined:
         q = fit.points_px
         out[sel] = q
         inside = (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
-        ok[sel] = fit.ok & inside
-    return _Refined(out, ok)
+        ok[sel] = fit.ok & inside & (np.hypot(*(q - start[sel]).T) <= max_shift)
+    return out, ok
 
 
 def _refine_in_crop(grey, p, hw: int, max_shift: float):

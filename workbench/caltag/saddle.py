@@ -29,6 +29,11 @@ import cv2
 import numpy as np
 
 
+#: A fit counts as converged when its last step is at most this (px). A window that does not
+#: hold the saddle (a straight edge: no stationary point) keeps stepping along the edge.
+CONVERGED_PX = 0.05
+
+
 @dataclass(frozen=True)
 class SaddleFit:
     """Result of refining ``N`` points: new positions (px), whether each
@@ -94,7 +99,7 @@ def refine_quadratic(grey: np.ndarray, points_px, half_px: int, *, smooth: np.nd
     max_shift = float(half_px if max_shift_px is None else max_shift_px)
     dx, dy, solver = _design(int(half_px))
     cur = pts.copy()
-    det = np.zeros(len(pts))
+    det, step = np.zeros(len(pts)), np.zeros((len(pts), 2))
     for _ in range(iterations):
         v = sample(smooth, cur[:, 0:1] + dx[None, :], cur[:, 1:2] + dy[None, :]).astype(np.float64)
         a, b, c, d, e, _f = (v @ solver.T).T
@@ -106,7 +111,7 @@ def refine_quadratic(grey: np.ndarray, points_px, half_px: int, *, smooth: np.nd
         if np.all(np.abs(step) < 1e-3):
             break
     moved = np.hypot(*(cur - pts).T)
-    ok = (det < 0) & (moved <= max_shift) & np.all(np.isfinite(cur), axis=1)
+    ok = (det < 0) & (moved <= max_shift) & np.all(np.isfinite(cur), axis=1) & _converged(step)
     return SaddleFit(cur, ok, det)
 
 
@@ -141,7 +146,7 @@ def refine_quadratic_patches(grey: np.ndarray, points_px, half_px: int, *, itera
     row0 = (np.arange(len(pts)) * size).astype(np.float64)  # patch k starts at this stacked row
     dx, dy, solver = _design(half_px)
     cur = np.where(finite[:, None], pts, origin + radius)
-    det = np.zeros(len(pts))
+    det, step = np.zeros(len(pts)), np.zeros((len(pts), 2))
     for _ in range(iterations):
         local = np.clip(cur - origin, reach, size - 1 - reach)
         # samples beyond the image edge take the edge's value (BORDER_REPLICATE, as sample())
@@ -159,7 +164,7 @@ def refine_quadratic_patches(grey: np.ndarray, points_px, half_px: int, *, itera
         if np.all(np.abs(step) < 1e-3):
             break
     moved = np.hypot(*(cur - pts).T)
-    ok = finite & (det < 0) & (moved <= max_shift) & np.all(np.isfinite(cur), axis=1)
+    ok = finite & (det < 0) & (moved <= max_shift) & np.all(np.isfinite(cur), axis=1) & _converged(step)
     return SaddleFit(cur, ok, det)
 
 
@@ -184,6 +189,11 @@ def refine_quadratic_local(grey: np.ndarray, points_px, half_px: int, *,
     fit = refine_quadratic(crop, pts - [x0, y0], half_px, smooth=smoothed(crop, smooth_sigma_px(half_px)),
                            max_shift_px=max_shift)
     return SaddleFit(fit.points_px + [x0, y0], fit.ok, fit.det)
+
+
+def _converged(step: np.ndarray) -> np.ndarray:
+    """Fits whose last step ``(N, 2)`` px was at most :data:`CONVERGED_PX`."""
+    return np.hypot(step[:, 0], step[:, 1]) <= CONVERGED_PX
 
 
 def _reflect101(index: np.ndarray, n: int) -> np.ndarray:
