@@ -68,12 +68,24 @@ def charuco_frame(background: np.ndarray, side_px: int, seed: int) -> np.ndarray
     rng = np.random.default_rng(seed)
     out = cv2.GaussianBlur(out, (0, 0), 0.6).astype(np.float32) + rng.normal(0, 0.012 * 255, out.shape)
     _, buf = cv2.imencode(".jpg", np.clip(out, 0, 255).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 90])
-    return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+    return _checked(cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE), "the peer frame's JPEG")
+
+
+def _checked(image: np.ndarray | None, what: str) -> np.ndarray:
+    """``image``, or an error naming ``what`` could not be decoded."""
+    if image is None:
+        raise SystemExit(f"{what}: cannot be decoded")
+    return image
+
+
+def imread(path: str, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
+    """``cv2.imread`` of a frame this benchmark wrote (both sides decode with OpenCV)."""
+    return _checked(cv2.imread(path, flags), path)
 
 
 def write_frames(out: Path, n: int) -> dict[str, tuple[list[str], list[str]]]:
     """``{group: (caltag PNGs, charuco PNGs)}``."""
-    groups = {}
+    groups: dict[str, tuple[list[str], list[str]]] = {}
     for name, depths in GROUPS.items():
         ours, theirs = [], []
         for k in range(n):
@@ -124,7 +136,7 @@ def charuco_main(files: list[str]) -> None:
     """The peer process: read each PNG and detect the ChArUco board; one JSON line per file."""
     detector = cv2.aruco.CharucoDetector(_charuco_board())
     for path in files:
-        corners = detector.detectBoard(cv2.imread(path, cv2.IMREAD_GRAYSCALE))[0]
+        corners = detector.detectBoard(imread(path, cv2.IMREAD_GRAYSCALE))[0]
         print(json.dumps({"image": path, "points": 0 if corners is None else len(corners)}))
 
 
@@ -171,7 +183,7 @@ def highres_table(tmp: Path, marker: Path, repeats: int) -> None:
     ratios = []
     cv2.setNumThreads(1)
     for lo, hi in zip(files["1280x960"], files["4000x3000"]):
-        images = [cv2.imread(lo, cv2.IMREAD_UNCHANGED), cv2.imread(hi, cv2.IMREAD_UNCHANGED)]
+        images = [imread(lo), imread(hi)]
         for _ in range(repeats):
             cpu = []
             for img in images:

@@ -473,7 +473,8 @@ def refine_points(grey, points_px, square_px, opts: DetectOptions) -> _Refined:
     windows = np.minimum(wanted, room).astype(int)
     out, ok = _refine_with(grey, pts, square_px, windows, usable & (windows >= MIN_WINDOW_PX), opts, pts)
     # second pass near the edge: the largest window whose smoothed samples are the image's own
-    near = ok & (windows > edge_window_px(out, grey.shape))
+    end_room = np.minimum(np.minimum(out[:, 0], out[:, 1]), np.minimum(w - 1 - out[:, 0], h - 1 - out[:, 1]))
+    near = ok & (end_room < _EDGE_REACH[np.clip(windows, 0, len(_EDGE_REACH) - 1)])
     if near.any():
         clean = np.minimum(wanted, edge_window_px(out, grey.shape))
         out2, ok2 = _refine_with(grey, out, square_px, clean, near & (clean >= MIN_WINDOW_PX), opts, pts)

@@ -110,7 +110,9 @@ def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 10, scale
         if separate:
             # closing fills code dots of 1-2 px that would otherwise cut the thin
             # border ring of a small square; the erosion then separates the squares
-            mask = cv2.erode(cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _KERNEL), _KERNEL)
+            # (a 3 x 3 closing then a 3 x 3 erosion is a 3 x 3 dilation then a 5 x 5 erosion:
+            # the same mask in one pass less)
+            mask = cv2.erode(cv2.dilate(mask, _KERNEL), _KERNEL_5)
         q = _quads_of_mask(mask, min_side_px)
         corners.append(q)
         polarity.append(np.full(len(q), is_dark))
@@ -124,6 +126,7 @@ def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 10, scale
 
 
 _KERNEL = np.ones((3, 3), np.uint8)
+_KERNEL_5 = np.ones((5, 5), np.uint8)
 #: How far the corners are pushed back out after the 3 x 3 erosion (px at the search scale):
 #: the erosion moves a straight edge by 1 px, a corner by up to sqrt(2).
 ERODE_PUSH_PX = 1.4
