@@ -1,4 +1,10 @@
-"""The CALTag detector: saddle points of a checker CALTag layout in one image.
+"""The CALTag detector: saddle points of a CALTag layout (checker or rotated) in one image.
+
+CALTag is Atcheson, Heide & Heidrich 2010 (docs/references.md): a checkerboard whose squares
+carry a 4 x 4 dot code with a CRC, so that every saddle point is identified even when the board
+is partly hidden. This detector follows the original's structure (binarise, find the squares,
+read the codes, refine the saddles with Lucchese & Mitra's fit) and adds a joint board match and
+point-by-point grid growth, which read boards whose single codes fail their CRC.
 
 Conventions: image positions are OpenCV pixels ((0, 0) = centre of the
 top-left pixel, x right, y down); grid ``(row, col)`` is the original's (row 0
@@ -8,22 +14,26 @@ board-frame mm (x = col * square_mm, y = row * square_mm).
 Pipeline (:func:`detect`; docs/detector.md has the details and figures):
 
 1. grey float image once; 8-bit contrast-stretched copy for binarisation;
-2. at 1/2 and full resolution a local-mean binarisation gives convex quads
-   (:mod:`workbench.caltag.quads`);
+2. at 1/2 and full resolution (scaled with the frame size, :func:`search_scales`) a local-mean
+   binarisation gives convex quads (:mod:`workbench.caltag.quads`); for the rotated layout
+   (the original's layout 2) the dark octagons, turned into their marker cells;
 3. quads sharing corners grow into lattices; their corners are refined to
    sub-pixel saddles (:mod:`workbench.caltag.saddle`) and the lattice grows
    point by point through the saddle test (:mod:`workbench.caltag.grid`);
    if nothing could be placed, single quads with four saddle corners seed it;
 4. the code dots of every cell are sampled through the cell's homography and
    the whole lattice is placed on the board jointly - all markers, four
-   rotations, all offsets - accepting only unambiguous placements
+   rotations, mirror images, all offsets - accepting only unambiguous placements
    (:mod:`workbench.caltag.boardmatch`);
 5. a robust homography (RANSAC; OpenCV 5.1's USAC_MAGSAC fails on grid-like
    points) of the placed points predicts every missing grid point (local
    homographies under strong distortion); each prediction is refined and kept
    only if it passes the saddle test - the fit is a saddle, it stayed near the
-   prediction, and its four quadrants have the checker's colours - which is
+   prediction, and its four quadrants have the layout's colours - which is
    what survives occlusion and border cuts.
+
+Tunables are the module constants below and :class:`DetectOptions`, each with its unit and
+reason.
 """
 
 from __future__ import annotations
@@ -37,10 +47,56 @@ import numpy as np
 from workbench.caltag import grid
 from workbench.caltag.boardmatch import Placement, match_board, sample_cells
 from workbench.caltag.layout import Layout
-from workbench.caltag.quads import Lattice, Quads, find_quads, grow_lattices, merge_quads, to_uint8
-from workbench.imageio import read_image, to_grey
-from workbench.caltag.saddle import REFINERS, smooth_sigma_px, smoothed
+from workbench.caltag.quads import (Lattice, Quads, find_quads, grow_lattices, local_mean, merge_quads,
+                                    octagon_cells, to_uint8)
+from workbench.imageio import to_grey
+from workbench.caltag.saddle import REFINERS, SaddleFit, sample, refine_cornersubpix, refine_quadratic_local
 from workbench.errors import UserError
+
+#: A scale whose image is smaller than this (px, either side) is not searched; a smaller image
+#: is refused (no marker fits).
+MIN_SEARCH_PX = 16
+MIN_IMAGE_PX = MIN_SEARCH_PX
+#: Frames whose long side exceeds ``reference_px`` by less than this factor are searched at the
+#: plain ``scales``; larger ones at ``scales`` times their size ratio (same physical range),
+#: rounded down to a whole number from 2 on.
+HIGHRES_FACTOR = 1.5
+#: Finer scales are skipped once accepted placements cover this fraction of the grid points
+#: (the grid growth recovers the rest).
+STOP_COVERAGE = 0.8
+#: A saddle fit may move at most this many squares from its start (docs/detector.md, step 6).
+MAX_SHIFT_SQUARES = 0.3
+#: Smallest saddle-fit half-window (px): a 5 x 5 patch still determines the six coefficients.
+MIN_WINDOW_PX = 2
+#: A fit window keeps this many px inside the image edge (room for the point's own movement).
+EDGE_ROOM_PX = 1
+#: Contrast a single-quad seed is judged against: this fraction of the image's grey range
+#: (no board contrast is known yet).
+SEED_CONTRAST = 0.4
+#: A single quad is refined as a seed only if at least this many of its corners show the
+#: checker around them before refinement (benchmarks/bench_detect_range.py: 4 lost frames at
+#: 14 m, 45 deg).
+SEED_CORNERS_SHOWN = 3
+#: ... and only if its side is at least this many px at the scale it was found at: below, its corners are a pixel or more
+#: off before refinement (a 6 x 8 board with 8 px squares was lost in bench_detect_fp's control).
+SEED_PRETEST_MIN_PX = 14.0
+#: At most this many single-quad seeds (the best by their weakest corner) are grown.
+MAX_SEEDS = 12
+#: A lattice whose corners all lie within this many squares of an already completed one is
+#: part of it (growth reached it) and is skipped.
+SAME_POINT_SQUARES = 0.25
+#: Lattice homography inlier threshold: this many squares, at least LATTICE_RANSAC_MIN_PX.
+LATTICE_RANSAC_SQUARES, LATTICE_RANSAC_MIN_PX = 0.1, 2.0
+#: Weak placements (one exact code each) agree when their points fit one homography within
+#: this many squares.
+WEAK_AGREE_SQUARES = 0.1
+#: Two placements agree when their points lie within this many squares of each other's
+#: homography (or within PLACEMENT_AGREE_PX of shared points when no homography is defined).
+PLACEMENT_AGREE_SQUARES, PLACEMENT_AGREE_PX = 0.25, 3.0
+#: RANSAC threshold of the merged placements' homography (px): generous, it only checks them.
+MERGE_RANSAC_PX = 3.0
+#: Inliers of the final board homography: within this many squares, at least 1 px.
+INLIER_SQUARES = 0.05
 
 
 @dataclass(frozen=True)
@@ -48,8 +104,10 @@ class DetectOptions:
     """Detector settings (defaults are the benchmarked ones).
 
     ``scales``: downsampling factors at which quads are searched (1 = full
-    resolution), coarse first: once placements cover 80 % of the grid the
-    finer scales are skipped; ``block_px``/``offset``: local-mean window (px at that scale)
+    resolution), coarse first, for a frame of ``reference_px`` on its long side (larger frames:
+    the factors times the size ratio, so a 4000 x 3000 frame finds the board at the range a
+    1280 x 960 one does, with the saddles still refined at full resolution): once placements
+    cover :data:`STOP_COVERAGE` of the grid the finer scales are skipped; ``block_px``/``offset``: local-mean window (px at that scale)
     and grey-level margin of the binarisation; ``refiner``: ``quadratic`` or
     ``cornersubpix``; ``window_frac``: saddle-fit half-window as a fraction of
     the local square size (clipped to ``[2, max_window_px]`` px);
@@ -58,10 +116,12 @@ class DetectOptions:
     board-match acceptance (see :func:`workbench.caltag.boardmatch.match_board`);
     ``joint``: accept lattices by the joint dot match (False: only by two
     exact code reads, as the original); ``grow``: predict and test the grid
-    points not seen on a quad.
+    points not seen on a quad; ``mirrored``: also read boards seen mirrored (webcams and
+    phone apps that mirror the picture; the detection then says ``mirrored``).
     """
 
-    scales: tuple[int, ...] = (2, 1)
+    scales: tuple[float, ...] = (2, 1)
+    reference_px: int = 1280
     block_px: int = 31
     offset: int = 10
     refiner: str = "quadratic"
@@ -72,6 +132,7 @@ class DetectOptions:
     z_chance: float = 6.0
     joint: bool = True
     grow: bool = True
+    mirrored: bool = True
 
     def __post_init__(self):
         if self.refiner not in REFINERS:
@@ -101,6 +162,7 @@ class Detection:
     homography: np.ndarray | None = None
     n_inliers: int = 0
     residual_px: float = float("nan")
+    mirrored: bool = False
 
     @property
     def ok(self) -> bool:
@@ -114,19 +176,27 @@ class Detection:
         points = [{"row": int(r), "col": int(c), "x": float(p[0]), "y": float(p[1]),
                    "x_mm": float(m[0]), "y_mm": float(m[1]), "quality": round(float(q), 4)}
                   for r, c, p, m, q in zip(self.rows, self.cols, self.image_px, self.board_mm, self.quality)]
-        return {"image": str(image_path), "ok": self.ok, "points": points, "ids": list(self.ids), "error": None}
+        return {"image": str(image_path), "ok": self.ok, "points": points, "ids": list(self.ids), "error": None,
+                "mirrored": bool(self.mirrored)}
 
 
 def detect(image: np.ndarray, layout: Layout, options: DetectOptions | None = None) -> Detection:
-    """Detect the checker CALTag ``layout`` in ``image`` (grey or BGR, 8/16-bit or float).
+    """Detect the CALTag ``layout`` (checker or rotated) in ``image`` (grey or BGR, 8/16-bit or float).
 
-    Returns an empty :class:`Detection` when the marker is not found.
+    Returns an empty :class:`Detection` when the marker is not found; raises
+    :class:`UserError` for an image too small to hold one (< :data:`MIN_IMAGE_PX` a side) or of
+    a shape that is no image. The work per frame is bounded whatever the image holds: the quad
+    search runs on about 1.2 MP (at most ~2.8 MP) per scale (larger frames are searched at scales relative to
+    :attr:`DetectOptions.reference_px`), at most :data:`~workbench.caltag.quads.MAX_QUADS` quads per pass.
     """
     opts = options or DetectOptions()
-    if layout.kind != "checker":
-        raise UserError(f"the detector reads checker layouts only (this layout is {layout.kind!r}); "
-                        "make one with `workbench marker create --layout checker`")
-    grey = to_grey(image)
+    try:
+        grey = to_grey(image)
+    except ValueError as exc:
+        raise UserError(f"not an image: {exc}") from None
+    if min(grey.shape) < MIN_IMAGE_PX:
+        raise UserError(f"the image is {grey.shape[1]} x {grey.shape[0]} px, too small to hold a marker "
+                        f"(at least {MIN_IMAGE_PX} px a side); give the camera's full frame")
     grey8 = to_uint8(grey, np.asarray(image))
     placements = _placements(grey, grey8, layout, opts)
     if not placements:
@@ -134,33 +204,71 @@ def detect(image: np.ndarray, layout: Layout, options: DetectOptions | None = No
     return _grid_points(grey, layout, placements, opts)
 
 
+def search_scales(shape: tuple[int, ...], opts: DetectOptions) -> tuple[float, ...]:
+    """The downsampling factors of the quad search for a frame of ``shape`` (see DetectOptions)."""
+    ratio = max(shape[:2]) / opts.reference_px
+    if ratio < HIGHRES_FACTOR:
+        return tuple(opts.scales)
+    if ratio >= 2:
+        ratio = float(math.floor(ratio))  # INTER_AREA by a whole factor is 3x cheaper (4000 px: 3)
+    return tuple(float(s) * ratio for s in opts.scales)
+
+
+def unmirror(image: np.ndarray) -> np.ndarray:
+    """The image flipped left-right: what a camera that mirrors its picture really saw
+    (pixel ``(x, y)`` moves to ``(width - 1 - x, y)``)."""
+    return cv2.flip(np.asarray(image), 1)
+
+
+MIRRORED_FIX = ("turn off mirroring in the camera or app, or pass --unmirror "
+                "(flips the image before detection)")
+
+
 # ---- candidate placements -------------------------------------------------------
 def _window_px(square_px, opts: DetectOptions) -> np.ndarray:
-    return np.clip(np.round(np.asarray(square_px, float) * opts.window_frac), 2, opts.max_window_px).astype(int)
+    return np.clip(np.round(np.asarray(square_px, float) * opts.window_frac), MIN_WINDOW_PX,
+                   opts.max_window_px).astype(int)
 
 
 def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placement]:
     found: list[Placement] = []
     full_res: list[Quads] = []
-    # at full resolution dark squares alone usually seed the lattices; light
-    # ones are searched only when they did not (half the cost on most frames)
-    passes = [p for s in opts.scales for p in ([(s, True, True)] if s > 1 else [(1, True, False), (1, False, True)])]
-    for s, dark, light in passes:
-        if s == 1 and not dark and any(not p.weak for p in found):
-            break
-        small = grey8 if s == 1 else cv2.resize(grey8, None, fx=1 / s, fy=1 / s, interpolation=cv2.INTER_AREA)
-        if min(small.shape) < 16:
+    scales = search_scales(grey8.shape, opts)
+    seed_scale = 1.0
+    finest_img = grey8 if scales[-1] == 1 else \
+        cv2.resize(grey8, None, fx=1 / scales[-1], fy=1 / scales[-1], interpolation=cv2.INTER_AREA)
+    for s in scales:
+        finest = s == scales[-1]
+        # coarser scales come from the finest one: one pass over a large frame, not one per scale
+        small = finest_img if finest else cv2.resize(finest_img, None, fx=scales[-1] / s, fy=scales[-1] / s,
+                                                      interpolation=cv2.INTER_AREA)
+        if min(small.shape) < MIN_SEARCH_PX:
             continue
-        quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark, light=light)
-        if s == 1:
-            full_res.append(quads)
-        found += _place_lattices(grey, grow_lattices(quads), layout, opts)
+        s = grey8.shape[1] / small.shape[1]  # the exact factor of the rounded size
+        mean = local_mean(small, opts.block_px)  # one box mean per scale, shared by both polarities
+        # dark squares alone usually seed the lattices; light ones are searched only when they
+        # did not place a board (half the cost on most frames). The rotated layout's octagons
+        # are dark; the white between them forms no quads.
+        polarities = [(True, False)] if layout.kind == "rotated" else [(True, False), (False, True)]
+        for dark, light in polarities:
+            if not dark and any(not p.weak for p in found):
+                break
+            quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark,
+                               light=light, mean=mean, separate=layout.kind == "checker")
+            if layout.kind == "rotated":
+                lattices = grow_lattices(octagon_cells(quads), alternate=False)
+            else:
+                lattices = grow_lattices(quads)
+                if finest:
+                    full_res.append(quads)
+                    seed_scale = s
+            found += _place_lattices(grey, lattices, layout, opts)
         covered = {(int(r), int(c)) for p in found for r, c in zip(p.rows, p.cols) if not p.weak}
-        if len(covered) >= 0.8 * layout.n_points:  # the grid growth recovers the rest
+        if len(covered) >= STOP_COVERAGE * layout.n_points:  # the grid growth recovers the rest
             break
     if not any(not p.weak for p in found) and full_res:
         # long range: squares that never paired up as quads may still seed a board alone
-        found += _place_lattices(grey, _single_seeds(grey, merge_quads(full_res), opts), layout, opts)
+        found += _place_lattices(grey, _single_seeds(grey, merge_quads(full_res), opts, seed_scale), layout, opts)
     strong = [p for p in found if not p.weak]
     if not strong:
         strong = _agreeing_weak(found, layout)
@@ -175,14 +283,15 @@ def _place_lattices(grey, lattices, layout: Layout, opts: DetectOptions) -> list
     for lat in lattices:
         if len(done_px):
             d = np.min(np.hypot(*(lat.points_px[:, None, :] - done_px[None, :, :]).transpose(2, 0, 1)), axis=1)
-            if np.all(d < 0.25 * lat.cell_px):
+            if np.all(d < SAME_POINT_SQUARES * lat.cell_px):
                 continue
         lat = _complete_lattice(grey, lat, layout, opts)
         if lat is None:
             continue
         done_px = np.concatenate([done_px, lat.points_px])
-        placed = match_board(lat, sample_cells(grey, lat, layout.spec.side), layout,
-                             max_error_rate=opts.max_error_rate, z_chance=opts.z_chance, joint=opts.joint)
+        placed = match_board(lat, sample_cells(grey, lat, layout.spec.side, layout.kind), layout,
+                             max_error_rate=opts.max_error_rate, z_chance=opts.z_chance, joint=opts.joint,
+                             mirrored=opts.mirrored)
         if placed is not None and len(placed.rows):
             out.append(placed)
     return out
@@ -191,9 +300,14 @@ def _place_lattices(grey, lattices, layout: Layout, opts: DetectOptions) -> list
 _UNIT_XY = np.array([(0, 0), (1, 0), (1, 1), (0, 1)])
 
 
-def _single_seeds(grey, quads: Quads, opts: DetectOptions, limit: int = 12) -> list[Lattice]:
+def _single_seeds(grey, quads: Quads, opts: DetectOptions, search_scale: float = 1.0,
+                  limit: int = MAX_SEEDS) -> list[Lattice]:
     """One-cell lattices from the quads whose four corners all refine to
     saddles with the checker's colours around them (the best ``limit``)."""
+    if len(quads):
+        # small quads are cheap to refine and their unrefined corners too rough to pre-test
+        keep = (quads.sizes_px / search_scale < SEED_PRETEST_MIN_PX) | _checker_around(grey, quads)
+        quads = Quads(quads.corners_px[keep], quads.dark[keep])
     if not len(quads):
         return []
     n = len(quads)
@@ -203,14 +317,42 @@ def _single_seeds(grey, quads: Quads, opts: DetectOptions, limit: int = 12) -> l
     Hs = np.array([cv2.getPerspectiveTransform(_UNIT_XY.astype(np.float32), c.astype(np.float32)) for c in px])
     keys = np.tile(_UNIT_XY, (n, 1))
     dark_cell = np.repeat(quads.dark, 4)
-    small = cv2.resize(grey, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA)
-    lo, hi, _, _ = cv2.minMaxLoc(small)
     quality, _ = grid.quadrant_quality(
         grey, keys, px.reshape(-1, 2), np.repeat(Hs, 4, axis=0),
-        lambda x, y: (((x + y) % 2) == 0) == dark_cell[:, None], 0.4 * (hi - lo))
+        lambda x, y, _k: (((x + y) % 2) == 0) == dark_cell[:, None], SEED_CONTRAST * _image_range(grey))
     worst = np.where(ref.ok, quality, -np.inf).reshape(n, 4).min(axis=1)
     best = [i for i in np.argsort(-worst)[:limit] if worst[i] >= opts.min_quality]
     return [Lattice(np.zeros((1, 2), int), quads.dark[i:i + 1], _UNIT_XY.copy(), px[i], float(sizes[i])) for i in best]
+
+
+def _image_range(grey) -> float:
+    """Grey range of the image (max - min of an 1/8 size copy, so noise does not count)."""
+    small = cv2.resize(grey, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA) if min(grey.shape) > 64 else grey
+    lo, hi, _, _ = cv2.minMaxLoc(small)
+    return float(hi - lo)
+
+
+#: Cell-unit positions (own cell, diagonal neighbour, the two edge neighbours) sampled around
+#: each unrefined quad corner by the seed pre-test: inside the squares' plain border rings.
+_AROUND = np.array([(0.15, 0.15), (-0.15, -0.15), (0.15, -0.15), (-0.15, 0.15)])
+
+
+def _checker_around(grey, quads: Quads) -> np.ndarray:
+    """Quads whose four (unrefined) corners each see the checker around them: own and diagonal
+    square of the quad's colour, the two edge neighbours of the other. A cheap pre-test that
+    keeps clutter (lone rectangles, text) out of the saddle refinement."""
+    c = quads.corners_px
+    e1 = np.roll(c, -1, axis=1) - c  # along the side to the next corner
+    e2 = np.roll(c, 1, axis=1) - c   # along the side to the previous corner
+    pos = c[:, :, None, :] + _AROUND[None, None, :, 0:1] * e1[:, :, None, :] + \
+        _AROUND[None, None, :, 1:2] * e2[:, :, None, :]
+    v = sample(grey, pos[..., 0], pos[..., 1])  # (n, 4 corners, 4 samples)
+    same = np.minimum(v[..., 0], v[..., 1])
+    other = np.maximum(v[..., 2], v[..., 3])
+    same_hi, other_lo = np.maximum(v[..., 0], v[..., 1]), np.minimum(v[..., 2], v[..., 3])
+    margin = np.where(quads.dark[:, None], other_lo - same_hi, same - other)
+    # one corner may miss: at long range and steep tilt an unrefined corner is a pixel off
+    return (margin > 0).sum(axis=1) >= SEED_CORNERS_SHOWN
 
 
 def _agreeing_weak(weak: list[Placement], layout: Layout) -> list[Placement]:
@@ -219,22 +361,37 @@ def _agreeing_weak(weak: list[Placement], layout: Layout) -> list[Placement]:
     for i, a in enumerate(weak):
         group = [a]
         for b in weak[i + 1:]:
+            if b.mirrored != a.mirrored:
+                continue
             if set(b.exact_ids) & set().union(*(g.exact_ids for g in group)):
                 continue
             keys = np.concatenate([np.column_stack([g.cols, g.rows]) for g in group + [b]])
             px = np.concatenate([g.points_px for g in group + [b]])
             H, _ = grid.fit_homography(keys, px, 1e9)
             if H is not None and np.max(np.hypot(*(grid.project(H, keys) - px).T)) < \
-                    0.1 * np.median(grid.square_px(H, keys)):
+                    WEAK_AGREE_SQUARES * np.median(grid.square_px(H, keys)):
                 group.append(b)
         if len(group) >= 2:
             return group
     return []
 
 
-def _lattice_dark(lat: Lattice) -> grid.DarkFn:
+def _lattice_dark(grey, lat: Lattice, layout: Layout, keys, px, H) -> grid.DarkFn:
+    """The quadrant colours of a lattice not yet placed on the board. Checker: from its cells'
+    polarity. Rotated: the bow-ties' diagonal is known only up to the lattice's quarter turn
+    (or mirror), so the one with the higher median contrast is taken."""
+    if layout.kind == "checker":
+        return grid.checker_dark((int(lat.cells[0].sum()) + (1 if lat.dark[0] else 0)) % 2)
+    contrast = [grid.quadrant_quality(grey, keys, px, [H] * len(keys), grid.bowtie_dark(p))[1] for p in (0, 1)]
+    return grid.bowtie_dark(int(np.argmax(contrast)))
+
+
+def _cell_dark(layout: Layout, lat: Lattice, cells: np.ndarray) -> np.ndarray:
+    """Colour of lattice cells: the checker alternates; every rotated-layout cell is an octagon."""
+    if layout.kind == "rotated":
+        return np.ones(len(cells), bool)
     parity = (int(lat.cells[0].sum()) + (1 if lat.dark[0] else 0)) % 2
-    return lambda x, y: (x + y + parity) % 2 == 1
+    return (cells[:, 0] + cells[:, 1] + parity) % 2 == 1
 
 
 def _complete_lattice(grey, lat: Lattice, layout: Layout, opts: DetectOptions) -> Lattice | None:
@@ -244,10 +401,10 @@ def _complete_lattice(grey, lat: Lattice, layout: Layout, opts: DetectOptions) -
     if ref.ok.sum() < 4:
         return None
     keys, px = lat.points[ref.ok], ref.points_px[ref.ok]
-    H, _ = grid.fit_homography(keys, px, max(2.0, 0.1 * lat.cell_px))
+    H, _ = grid.fit_homography(keys, px, max(LATTICE_RANSAC_MIN_PX, LATTICE_RANSAC_SQUARES * lat.cell_px))
     if H is None:
         return None
-    dark = _lattice_dark(lat)
+    dark = _lattice_dark(grey, lat, layout, keys, px, H)
     quality, contrast = grid.quadrant_quality(grey, keys, px, [H] * len(keys), dark)
     good = quality >= opts.min_quality
     if contrast <= 0 or good.sum() < 4:  # not a checker: clutter that happened to form quads
@@ -261,13 +418,14 @@ def _complete_lattice(grey, lat: Lattice, layout: Layout, opts: DetectOptions) -
             span = np.maximum(hi, cand) - np.minimum(lo, cand)
             return (span.max(axis=1) <= big) & (span.min(axis=1) <= small)
 
-        pts = grid.grow(grey, pts, _refiner(grey, opts), dark, allowed, contrast, min_quality=opts.min_quality)
+        pts = grid.grow(grey, pts, _refiner(grey, opts), dark, allowed, contrast, min_quality=opts.min_quality,
+                        max_move_squares=_max_move(layout))
     have = {tuple(k) for k in pts.keys.tolist()}
     cells = np.array(sorted({(x, y) for x, y in have
                              if {(x + 1, y), (x, y + 1), (x + 1, y + 1)} <= have}), int).reshape(-1, 2)
     if len(cells) < 1:
         return None
-    return Lattice(cells, dark(cells[:, 0], cells[:, 1]), pts.keys, pts.px, lat.cell_px)
+    return Lattice(cells, _cell_dark(layout, lat, cells), pts.keys, pts.px, lat.cell_px)
 
 
 @dataclass(frozen=True)
@@ -288,32 +446,70 @@ def refine_points(grey, points_px, square_px, opts: DetectOptions) -> _Refined:
     pts = np.asarray(points_px, float).reshape(-1, 2)
     square_px = np.broadcast_to(np.asarray(square_px, float), (len(pts),))
     out, ok = pts.copy(), np.zeros(len(pts), bool)
-    windows = _window_px(square_px, opts)
-    refiner = REFINERS[opts.refiner]
+    usable = np.isfinite(square_px) & (square_px > 0) & np.all(np.isfinite(pts), axis=1)
     h, w = grey.shape
-    for hw in np.unique(windows):
-        sel = windows == hw
-        p = pts[sel]
-        pad = int(4 * hw + 8)
-        x0 = int(max(0, math.floor(p[:, 0].min()) - pad))
-        y0 = int(max(0, math.floor(p[:, 1].min()) - pad))
-        x1 = int(min(w, math.ceil(p[:, 0].max()) + pad + 1))
-        y1 = int(min(h, math.ceil(p[:, 1].max()) + pad + 1))
-        if x1 <= x0 or y1 <= y0:
-            continue
-        crop = grey[y0:y1, x0:x1]
-        kwargs = {"smooth": smoothed(crop, smooth_sigma_px(int(hw)))} if opts.refiner == "quadratic" else {}
-        fit = refiner(crop, p - [x0, y0], int(hw), max_shift_px=0.3 * float(np.median(square_px[sel])), **kwargs)
-        q = fit.points_px + [x0, y0]
+    # near the image edge the window shrinks to what the image holds (clamped samples would
+    # bias the fit); a point with less than the smallest window of room is not refined
+    safe = np.where(usable[:, None], pts, 0.0)
+    room = np.floor(np.min(np.column_stack([safe[:, 0], safe[:, 1], w - 1 - safe[:, 0], h - 1 - safe[:, 1]]),
+                           axis=1)) - EDGE_ROOM_PX
+    windows = np.minimum(_window_px(np.where(usable, square_px, 0), opts), room).astype(int)
+    usable &= windows >= MIN_WINDOW_PX
+    for hw in np.unique(windows[usable]):
+        sel = usable & (windows == hw)  # a degenerate prediction (no square size) is not refined
+        max_shift = MAX_SHIFT_SQUARES * float(np.median(square_px[sel]))
+        if opts.refiner == "quadratic":
+            fit = refine_quadratic_local(grey, pts[sel], int(hw), max_shift_px=max_shift)
+        else:
+            fit = _refine_in_crop(grey, pts[sel], int(hw), max_shift)
+        q = fit.points_px
         out[sel] = q
         inside = (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
         ok[sel] = fit.ok & inside
     return _Refined(out, ok)
 
 
+def _refine_in_crop(grey, p, hw: int, max_shift: float):
+    """``cornerSubPix`` on the crop that holds the points (it needs a whole image)."""
+    h, w = grey.shape
+    pad = int(4 * hw + 8)
+    x0 = int(max(0, math.floor(np.nanmin(p[:, 0])) - pad))
+    y0 = int(max(0, math.floor(np.nanmin(p[:, 1])) - pad))
+    x1 = int(min(w, math.ceil(np.nanmax(p[:, 0])) + pad + 1))
+    y1 = int(min(h, math.ceil(np.nanmax(p[:, 1])) + pad + 1))
+    if x1 <= x0 or y1 <= y0:
+        return SaddleFit(p.copy(), np.zeros(len(p), bool), np.zeros(len(p)))
+    fit = refine_cornersubpix(grey[y0:y1, x0:x1], p - [x0, y0], hw, max_shift_px=max_shift)
+    return SaddleFit(fit.points_px + [x0, y0], fit.ok, fit.det)
+
+
 # ---- grid points --------------------------------------------------------------
-def _board_dark(x, y):
-    return (x + y) % 2 == 1  # square (row y, col x) is black when row + col is odd
+def _on_grid(keys: np.ndarray, px: np.ndarray, tol_squares: float) -> np.ndarray:
+    """Points that lie within ``tol_squares`` of where their neighbours put them (a local
+    homography of the other points). A rotated-layout fit that slid off its bow-tie to the
+    saddle between two octagon tips passes the quadrant test but not this; the growth then
+    tries the point again from its prediction."""
+    ok = np.ones(len(keys), bool)
+    if len(keys) < 5:
+        return ok
+    for i, (x, y) in enumerate(keys.tolist()):
+        others = np.arange(len(keys)) != i
+        H = grid.local_homography(keys[others], px[others], x, y)
+        if H is None:
+            continue
+        pred = grid.project(H, [(x, y)])[0]
+        ok[i] = np.hypot(*(px[i] - pred)) <= tol_squares * grid.square_px(H, [(x, y)])[0]
+    return ok
+
+
+def _max_move(layout: Layout) -> float:
+    return grid.MAX_MOVE_SQUARES if layout.kind == "checker" else grid.MAX_MOVE_SQUARES_BOWTIE
+
+
+def _board_dark(layout: Layout) -> grid.DarkFn:
+    """Quadrant colours on the board: checker square (row y, col x) is black when row + col is
+    odd; the rotated layout's bow-ties fill quadrants (+,+) and (-,-) of every grid point."""
+    return grid.checker_dark(0) if layout.kind == "checker" else grid.bowtie_dark(0)
 
 
 def _merge_placements(placements: list[Placement]):
@@ -323,14 +519,16 @@ def _merge_placements(placements: list[Placement]):
     found = {(int(c), int(r)): p for r, c, p in zip(best.rows, best.cols, best.points_px)}
     ids = set(best.exact_ids)
     for other in placements[1:]:
+        if other.mirrored != best.mirrored:
+            continue
         keys = np.array(list(found), int)
         H, _ = grid.fit_homography(keys, np.array([found[tuple(k)] for k in keys.tolist()]), 1e9)
         o_keys = np.column_stack([other.cols, other.rows])
         if H is None:
             shared = [(found[(c, r)], p) for r, c, p in zip(other.rows, other.cols, other.points_px) if (c, r) in found]
-            agree = len(shared) > 0 and all(np.hypot(*(a - b)) < 3 for a, b in shared)
+            agree = len(shared) > 0 and all(np.hypot(*(a - b)) < PLACEMENT_AGREE_PX for a, b in shared)
         else:
-            tol = 0.25 * np.median(grid.square_px(H, o_keys))
+            tol = PLACEMENT_AGREE_SQUARES * np.median(grid.square_px(H, o_keys))
             agree = np.median(np.hypot(*(grid.project(H, o_keys) - other.points_px).T)) < tol
         if agree:
             for r, c, p in zip(other.rows, other.cols, other.points_px):
@@ -343,23 +541,26 @@ def _grid_points(grey, layout: Layout, placements, opts: DetectOptions) -> Detec
     found, ids = _merge_placements(placements)
     keys = np.array(sorted(found), int)
     px = np.array([found[k] for k in map(tuple, keys.tolist())])
-    H, _ = grid.fit_homography(keys, px, 3.0)
+    H, _ = grid.fit_homography(keys, px, MERGE_RANSAC_PX)
     if H is None:
         return Detection()
     # placement points are refined saddles already (see _complete_lattice)
-    quality, contrast = grid.quadrant_quality(grey, keys, px, [H] * len(keys), _board_dark)
+    board_dark = _board_dark(layout)
+    quality, contrast = grid.quadrant_quality(grey, keys, px, [H] * len(keys), board_dark)
     keep = quality >= opts.min_quality
+    if layout.kind == "rotated":
+        keep &= _on_grid(keys, px, grid.MAX_MOVE_SQUARES_BOWTIE)
     pts = grid.GridPoints(keys[keep], px[keep], quality[keep])
     if opts.grow and len(pts.keys) >= 4:
         def allowed(cand, _known):
             return (cand[:, 0] >= 0) & (cand[:, 0] <= layout.cols) & (cand[:, 1] >= 0) & (cand[:, 1] <= layout.rows)
         all_rows, all_cols = layout.grid_indices()
-        pts = grid.grow(grey, pts, _refiner(grey, opts), _board_dark, allowed, contrast,
+        pts = grid.grow(grey, pts, _refiner(grey, opts), board_dark, allowed, contrast, max_move_squares=_max_move(layout),
                         min_quality=opts.min_quality, everywhere=np.column_stack([all_cols, all_rows]))
     if len(pts.keys) < 4:
         return Detection()
     sq_px = float(np.median(grid.square_px(H, pts.keys)))
-    H, inl = grid.fit_homography(pts.keys, pts.px, max(1.0, 0.05 * sq_px))
+    H, inl = grid.fit_homography(pts.keys, pts.px, max(1.0, INLIER_SQUARES * sq_px))
     residual = float("nan")
     if H is not None and inl.any():
         res = np.hypot(*(grid.project(H, pts.keys[inl]) - pts.px[inl]).T)
@@ -368,7 +569,8 @@ def _grid_points(grey, layout: Layout, placements, opts: DetectOptions) -> Detec
     order = np.lexsort((cols, rows))
     H_mm = None if H is None else H @ np.diag([1 / layout.square_mm, 1 / layout.square_mm, 1.0])
     return Detection(rows[order], cols[order], pts.px[order], layout.point_mm(rows[order], cols[order]),
-                     np.clip(pts.quality[order], 0, 1), ids, _rotation(H), H_mm, int(inl.sum()), residual)
+                     np.clip(pts.quality[order], 0, 1), ids, _rotation(H), H_mm, int(inl.sum()), residual,
+                     placements[0].mirrored)
 
 
 def _rotation(H) -> int | None:
@@ -377,41 +579,3 @@ def _rotation(H) -> int | None:
         return None
     d = grid.project(H, [(1, 0)]) - grid.project(H, [(0, 0)])
     return int(round(math.degrees(math.atan2(-d[0, 1], d[0, 0])) / 90.0)) % 4
-
-
-# ---- files ------------------------------------------------------------------------
-@dataclass(frozen=True)
-class FileJob:
-    """One image file to detect in; ``draw_path`` the overlay PNG to write, or None."""
-
-    path: str
-    layout: Layout
-    options: DetectOptions | None = None
-    draw_path: str | None = None
-    force: bool = False
-
-
-@dataclass(frozen=True)
-class FileResult:
-    """``json``: the image's JSON object; ``readable``: whether the image could be read."""
-
-    json: dict
-    readable: bool
-
-
-def detect_file(job: FileJob) -> FileResult:
-    """Detect in one file; an unreadable image gives ``ok: false`` with its
-    ``error`` instead of raising. Picklable for worker processes."""
-    from workbench.caltag.overlay import write_overlay
-    try:
-        image = read_image(job.path, "stored")
-    except UserError as exc:
-        return FileResult({"image": str(job.path), "ok": False, "points": [], "ids": [], "error": str(exc)}, False)
-    det = detect(image, job.layout, job.options)
-    obj = det.to_json(job.path)
-    if job.draw_path:
-        try:
-            write_overlay(job.draw_path, image, det, job.layout, force=job.force)
-        except UserError as exc:
-            obj["error"] = str(exc)
-    return FileResult(obj, True)

@@ -7,7 +7,7 @@ writer, OpenCV and scipy are imported by the commands that use them, so that
 
 from __future__ import annotations
 
-from workbench.caltag.layout import LAYOUT_KINDS, create_layout, load_marker, save_layout
+from workbench.caltag.layout import LAYOUT_KINDS, create_layout, save_layout
 from workbench.cli import marker_measured
 from workbench.cli.common import HelpFormatter, Progress, add_command, output_file, output_option, print_json
 from workbench.errors import UserError
@@ -210,7 +210,7 @@ def cmd_import_mat(args) -> int:
 
 
 def cmd_export_mat(args) -> int:
-    from workbench.caltag.matfile import MM_PER_UNIT, export_mat
+    from workbench.caltag.matfile import MM_PER_UNIT, export_mat, load_marker
 
     if not str(args.layout).lower().endswith(".json"):
         raise UserError(f"{args.layout}: pass a layout .json (from `workbench marker create`)")
@@ -223,6 +223,8 @@ def cmd_export_mat(args) -> int:
 
 
 def cmd_info(args) -> int:
+    from workbench.caltag.matfile import load_marker
+
     is_mat = str(args.marker).lower().endswith(".mat")
     if not is_mat and (args.square_mm is not None or args.scale_unit is not None):
         raise UserError(f"{args.marker}: --square-mm and --scale-unit apply to .mat files only")

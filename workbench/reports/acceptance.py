@@ -126,7 +126,7 @@ def _load_marker(path: str):
     if not path:
         return None, "not named in session.toml"
     try:
-        from workbench.caltag.layout import load_marker
+        from workbench.caltag.matfile import load_marker
         layout = load_marker(path)
     except (UserError, OSError, ValueError) as exc:
         return None, f"{Path(path).name} could not be read ({str(exc).split(': ')[-1]})"
