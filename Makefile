@@ -23,11 +23,10 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/workbench demo --force $(DEMO_ARGS)
 
-test: $(STAMP)
-	$(BIN)/ruff check workbench tests benchmarks
+test: lint
 	$(BIN)/python -m pytest -n 2 -q
 
-# ruff and mypy (configured in pyproject.toml); mypy joins `make test` once the tree passes it
+# the static checks (configured in pyproject.toml), run first by `make test`
 lint: $(STAMP)
 	$(BIN)/ruff check workbench tests benchmarks
 	$(BIN)/mypy
