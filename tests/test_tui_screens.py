@@ -262,7 +262,7 @@ def test_the_fit_table_fits_100_columns(tmp_path):
         table = app.query_one("#fit-table")
         assert table.row_count == 5
         assert table.virtual_size.width <= 100 and table.region.right <= 100
-        assert app.query_one("#rows").value == "5"  # the recommended 5 x 5 is in the form
+        assert app.query_one("#rows").value == "4"  # the recommended 4 x 4 (its cut plate fits) is in the form
     run_app(tmp_path, script, size=(100, 40))
 
 
