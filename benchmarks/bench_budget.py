@@ -52,6 +52,7 @@ from workbench.pose.estimate import estimate_pose  # noqa: E402
 from workbench.pose.image import pose_from_image  # noqa: E402
 from workbench.pose.printed import reading_sigma_mm  # noqa: E402
 from workbench.simulate.options import BENCHMARK_OPTIONS  # noqa: E402
+from workbench.stats import robust_sigma  # noqa: E402
 from workbench.simulate.presets import PAPER_DEPTHS_MM, SESSION_OPTIONS  # noqa: E402
 from workbench.simulate.scene import render_scene  # noqa: E402
 from workbench.simulate.calibration_set import plan_views  # noqa: E402
@@ -216,7 +217,7 @@ def _spread(biases: list[list[dict]]) -> dict:
             e = np.array([b[case]["err"][q] for b in biases])
             s = float(np.sqrt(np.mean([b[case]["sigma"][q] ** 2 for b in biases])))
             plain.append(float(np.std(e) / s))
-            robust.append(float(1.4826 * np.median(np.abs(e - np.median(e))) / s))
+            robust.append(robust_sigma(e) / s)
         out[q] = {"std": plain, "robust": robust}
     return out
 

@@ -131,3 +131,38 @@ def test_simulate_run_cancel_resume_list_and_report(tmp_path):
             await pilot.pause()
             assert str(pdf) in notes(app)[-1]
     asyncio.run(main())
+
+
+def test_reports_tab_refuses_an_incomplete_run_unless_allowed_and_then_says_incomplete(tmp_path):
+    import threading
+
+    from workbench.cli import main as cli_main
+    from workbench.sessions.run import run_session
+
+    sim = tmp_path / "smoke"
+    assert cli_main(["simulate", "session", "--preset", "smoke", "--out", str(sim), "--seed", "2"]) == 0
+    toml = sim / "session.toml"
+    toml.write_text(toml.read_text().replace('refine = "auto"', 'refine = "off"'))
+    cancel = threading.Event()
+    assert run_session(sim, workers=1, cancel=cancel, on_row=lambda row: cancel.set()).cancelled
+
+    async def main():
+        app = WorkbenchApp(start_dir=tmp_path)
+        async with app.run_test(size=(100, 40)) as pilot:
+            await pilot.pause()
+            await pilot.press("f4")
+            reports = app.query_one("#reports-pane")
+            reports.set_session(str(sim))
+            reports.action_build()
+            await finish(app, pilot, "report")
+            assert reports.outcome is None
+            assert any(m.startswith("INCOMPLETE") and "--allow-incomplete" in m for m in notes(app)), notes(app)
+            assert not (sim / "report").exists()
+            app.query_one("#report-allow-incomplete").value = True
+            reports.action_build()
+            await finish(app, pilot, "report")
+            assert reports.outcome is not None, notes(app)
+            assert reports.outcome[0].verdict == "INCOMPLETE"
+            assert "INCOMPLETE" in str(app.query_one("#report-headline").content)
+            assert (sim / "report" / "acceptance.pdf").read_bytes().startswith(b"%PDF")
+    asyncio.run(main())

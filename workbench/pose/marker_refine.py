@@ -46,6 +46,7 @@ from workbench.errors import UserError
 from workbench.imageio import to_grey
 from workbench.pose.printed import PrintModel, print_model
 from workbench.simulate.rays import normalized_rays
+from workbench.stats import robust_sigma
 
 #: Factor on the formal standard deviations of the pose: on the benchmark renders
 #: (bench_refine.py, supersample 16) the RMS rotation error is then about the predicted sigma.
@@ -509,7 +510,7 @@ def _frame_normal(frame: _Frame, cells, camera, R, t, rvec, extra_px, fit_blur, 
     a, b = frame.coef[:nb] @ B, frame.coef[nb:] @ B
     r = frame.values - (a + b * P)
     if scale is None:
-        scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) + 1e-9
+        scale = robust_sigma(r) + 1e-9
     c = huber * scale
     ar = np.abs(r)
     w = np.where(ar <= c, 1.0, c / np.maximum(ar, 1e-300))

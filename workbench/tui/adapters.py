@@ -205,12 +205,13 @@ def report_outputs(pdf: Path) -> list[Path]:
     return [files.pdf, files.acceptance_json, files.configurations_csv, *files.figures.values()]
 
 
-def build_report(session: Path, out: Path, thresholds_file, thresholds: dict, force: bool, progress=None):
-    """``workbench report SESSION --out PDF [--thresholds FILE]`` plus the form's thresholds
-    (applied after the file): ``(Analysis, ReportFiles)``."""
+def build_report(session: Path, out: Path, thresholds_file, thresholds: dict, force: bool, progress=None,
+                 allow_incomplete: bool = False):
+    """``workbench report SESSION --out PDF [--thresholds FILE] [--allow-incomplete]`` plus the
+    form's thresholds (applied after the file): ``(Analysis, ReportFiles)``."""
     from workbench.reports.acceptance import write_session_report
     return write_session_report(session, out, thresholds_file, force=force, progress=progress,
-                                overrides=thresholds or None)
+                                overrides=thresholds or None, allow_incomplete=allow_incomplete)
 
 
 def _fmt(value, digits=2) -> str:

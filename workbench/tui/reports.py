@@ -12,7 +12,7 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.containers import Horizontal, Vertical
 from textual.validation import Number
-from textual.widgets import Button, Input, Label, ProgressBar, Static
+from textual.widgets import Button, Checkbox, Input, Label, ProgressBar, Static
 
 from workbench import defaults
 from workbench.errors import UserError
@@ -43,6 +43,8 @@ class ReportsPane(Pane):
                                                 placeholder="default: SESSION/report/acceptance.pdf"))
                 yield Field("Threshold file", Input("", id="report-thresholds",
                                                     placeholder="optional .toml/.json"))
+                yield Checkbox("allow an incomplete run (report marked INCOMPLETE)", id="report-allow-incomplete",
+                               compact=True)
             with Vertical(classes="form"):
                 for key, label, placeholder in THRESHOLD_FIELDS:
                     yield Field(label, Input("", id=f"th-{key}", placeholder=placeholder,
@@ -82,15 +84,19 @@ class ReportsPane(Pane):
         except UserError as exc:
             self.app.show_error(exc, "report")
             return
+        allow_incomplete = self.query_one("#report-allow-incomplete", Checkbox).value
         self.app.confirm_overwrite(adapters.report_outputs(out),
-                                   lambda force: self._build(session, out, thresholds_file, thresholds, force))
+                                   lambda force: self._build(session, out, thresholds_file, thresholds, force,
+                                                             allow_incomplete))
 
     @work(thread=True, exclusive=True, group="report")
-    def _build(self, session: Path, out: Path, thresholds_file, thresholds: dict, force: bool) -> None:
+    def _build(self, session: Path, out: Path, thresholds_file, thresholds: dict, force: bool,
+               allow_incomplete: bool = False) -> None:
         self.app.ui(self._busy, True)
         try:
             outcome = adapters.build_report(session, out, thresholds_file, thresholds, force=force,
-                                            progress=self.app.progress_callback("report-progress"))
+                                            progress=self.app.progress_callback("report-progress"),
+                                            allow_incomplete=allow_incomplete)
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "report")
             self.app.ui(self._busy, False)
