@@ -501,7 +501,27 @@ def _select(frame: _Frame, cells, camera, R, t, rvec, extra_px, opts: RefineOpti
         frame.coef = np.linalg.lstsq(np.vstack([B, B * P[keep]]).T, frame.values, rcond=None)[0]
 
 
-def _frame_normal(frame: _Frame, cells, camera, R, t, rvec, extra_px, fit_blur, huber, scale=None):
+@dataclass(frozen=True)
+class _NormalBlocks:
+    """One frame's Gauss-Newton normal equations in the shared pose (6) and the frame's own
+    nuisances (photometry, blur), with the weighted residual figures of that linearisation."""
+
+    App: np.ndarray     # (6, 6) pose-pose
+    Apn: np.ndarray     # (6, k) pose-nuisance
+    Ann: np.ndarray     # (k, k) nuisance-nuisance
+    gp: np.ndarray      # (6,) pose gradient
+    gn: np.ndarray      # (k,) nuisance gradient
+    cost: float         # Huber cost of the residuals
+    ssr: float          # weighted sum of squared residuals (grey levels^2)
+    wsum: float         # sum of the Huber weights (effective sample count)
+    n: int              # samples
+    rms: float          # RMS residual, grey levels
+    scale: float        # residual scale the Huber threshold is relative to (MAD sigma)
+    contrast: float     # mean marker contrast b of the photometric model
+
+
+def _frame_normal(frame: _Frame, cells, camera, R, t, rvec, extra_px, fit_blur, huber,
+                  scale=None) -> _NormalBlocks:
     """Normal-equation blocks of one frame (pose-pose, pose-nuisance, nuisance-nuisance) and its
     Huber cost; ``scale`` of the residuals is the MAD estimate when None."""
     P, J_pose, J_blur, _ = _model(frame, cells, camera, R, t, rvec, extra_px, frame.sel)
@@ -518,9 +538,9 @@ def _frame_normal(frame: _Frame, cells, camera, R, t, rvec, extra_px, fit_blur, 
     Jn = np.vstack([B, B * P] + ([b * J_blur] if fit_blur else []))
     Jp = J_pose * b
     Wp, Wn = Jp * w, Jn * w
-    return dict(App=Wp @ Jp.T, Apn=Wp @ Jn.T, Ann=Wn @ Jn.T, gp=Wp @ r, gn=Wn @ r,
-                cost=cost, ssr=float(np.sum(w * r * r)), wsum=float(w.sum()),
-                n=len(r), rms=float(np.sqrt(np.mean(r * r))), scale=scale, b=float(np.mean(b)))
+    return _NormalBlocks(App=Wp @ Jp.T, Apn=Wp @ Jn.T, Ann=Wn @ Jn.T, gp=Wp @ r, gn=Wn @ r,
+                         cost=cost, ssr=float(np.sum(w * r * r)), wsum=float(w.sum()),
+                         n=len(r), rms=float(np.sqrt(np.mean(r * r))), scale=scale, contrast=float(np.mean(b)))
 
 
 # ---- the solver --------------------------------------------------------------------------
@@ -601,7 +621,7 @@ def _stage(frames, cells, camera, rvec, t, extra, n_it, opts: RefineOptions, cen
         Rm = cv2.Rodrigues(rv)[0]
         blocks = [_frame_normal(f, cells, camera, Rm, tt, rv, extra, fit_blur, opts.huber, s)
                   for f, s in zip(frames, scales)]
-        return blocks, sum(b["cost"] for b in blocks)
+        return blocks, sum(b.cost for b in blocks)
 
     def restore(state):
         for f, (c0, b0) in zip(frames, state[2]):
@@ -612,7 +632,7 @@ def _stage(frames, cells, camera, rvec, t, extra, n_it, opts: RefineOptions, cen
     for it in range(n_it):
         state = (rvec, t, [(f.coef, f.blur_px) for f in frames])
         blocks, new_cost = normals(rvec, t, scales)
-        scales = [b["scale"] for b in blocks]   # fixed within a stage so that costs compare
+        scales = [b.scale for b in blocks]   # fixed within a stage so that costs compare
         if new_cost > cost:
             # The last step overshot: go back half way once, else stop at the previous point.
             rvec, t = (rvec + prev[0]) / 2, (t + prev[1]) / 2
@@ -647,13 +667,13 @@ def _summary(frames, cells, camera, rvec, t, converged, iterations, opts: Refine
         blocks = [_frame_normal(f, cells, camera, Rm, t, rvec, 0.0, not opts.fix_blur, opts.huber)
                   for f in frames]
     _, _, S_inv = _schur_step(blocks)
-    dof = max(sum(b["wsum"] for b in blocks) - 6 - sum(len(b["gn"]) for b in blocks), 1.0)
-    s2 = sum(b["ssr"] for b in blocks) / dof
-    n = sum(b["n"] for b in blocks)
-    rms = float(np.sqrt(sum(b["rms"] ** 2 * b["n"] for b in blocks) / n))
-    contrast = [b["b"] for b in blocks]
+    dof = max(sum(b.wsum for b in blocks) - 6 - sum(len(b.gn) for b in blocks), 1.0)
+    s2 = sum(b.ssr for b in blocks) / dof
+    n = sum(b.n for b in blocks)
+    rms = float(np.sqrt(sum(b.rms ** 2 * b.n for b in blocks) / n))
+    contrast = [b.contrast for b in blocks]
     message = "converged" if converged else "iteration limit"
-    robust = max(b["scale"] for b in blocks)   # MAD-based: occluded pixels do not count
+    robust = max(b.scale for b in blocks)   # MAD-based: occluded pixels do not count
     if robust > _POOR_FIT * abs(float(np.mean(contrast))):
         converged, message = False, "poor fit: residual large against the marker contrast (start pose off?)"
     return RefineInfo(bool(converged), iterations, rms, int(n), [float(f.blur_px) for f in frames],
@@ -662,14 +682,14 @@ def _summary(frames, cells, camera, rvec, t, converged, iterations, opts: Refine
 
 def _schur_step(blocks):
     """Solve the joint normal equations for the shared pose, eliminating per-frame nuisances."""
-    S = sum(b["App"] for b in blocks)
-    g = sum(b["gp"] for b in blocks)
+    S = sum(b.App for b in blocks)
+    g = sum(b.gp for b in blocks)
     solves = []
     for b in blocks:
-        Ann = b["Ann"] + 1e-9 * np.eye(len(b["Ann"])) * max(np.trace(b["Ann"]), 1e-12)
-        K = np.linalg.solve(Ann, np.column_stack([b["Apn"].T, b["gn"]]))
-        S = S - b["Apn"] @ K[:, :6]
-        g = g - b["Apn"] @ K[:, 6]
+        Ann = b.Ann + 1e-9 * np.eye(len(b.Ann)) * max(np.trace(b.Ann), 1e-12)
+        K = np.linalg.solve(Ann, np.column_stack([b.Apn.T, b.gn]))
+        S = S - b.Apn @ K[:, :6]
+        g = g - b.Apn @ K[:, 6]
         solves.append((Ann, K))
     S = S + 1e-12 * np.diag(np.diag(S))
     S_inv = np.linalg.inv(S)
