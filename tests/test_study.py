@@ -10,7 +10,7 @@ from workbench.camera import paper_camera
 from workbench.cli import main
 from workbench.errors import UserError
 from workbench.study import StudyOptions, parse_grids, parse_sizes, run_marker_size_study
-from workbench.study.candidates import Candidate, reference_points_mm
+from workbench.study.candidates import StudyCandidate, reference_points_mm
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +30,7 @@ def test_range_occlusion_and_accuracy(study):
     assert t.loc["ChArUco 5x5 228 mm"].points == 16 and tag.points == 4 and cal.points == 9
     assert cal.mean_depth_err_mm < 10 and cal.max_pitch_err_deg < 8.5
     assert result.recommended and not result.recommended.startswith("AprilTag")
-    dot = Candidate("caltag", 228.0, 2, 2).layout().dot_mm
+    dot = StudyCandidate("caltag", 228.0, 2, 2).layout().dot_mm
     assert result.px_per_dot_limit == pytest.approx(paper_camera().fx * dot / 6000)
     # the cut plate (pattern + half-square quiet zone) is what must fit: 228 + 2 x 38 mm
     assert cal.plate_mm == pytest.approx(304.0) and cal.fits

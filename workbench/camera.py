@@ -196,11 +196,6 @@ class CameraModel:
             z = np.where(r[:, 2] > 1e-12, r[:, 2], np.nan)
             return r[:, :2] / z[:, None]
 
-    def undistort_pixels(self, pixels) -> np.ndarray:
-        """Pixel positions the same rays would have without distortion (pinhole ``K``)."""
-        n = self.normalize(pixels)
-        return n * [self.fx, self.fy] + [self.cx, self.cy]
-
     def pnp_inputs(self, image_px) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """``(image points, K, dist)`` for OpenCV's ``solvePnP`` family: the pixels as they are
         for a pinhole camera; for a fisheye, the converged normalised coordinates with K = I."""

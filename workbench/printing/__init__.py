@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from workbench.fileio import check_overwrite
-from workbench.printing.fit import DEFAULT_MIN_PX_PER_DOT, Candidate, FitResult, fit_candidates, recommended_layout
+from workbench.printing.fit import DEFAULT_MIN_PX_PER_DOT, MarkerDesign, FitResult, fit_candidates, recommended_layout
 from workbench.printing.pages import PAGE_SIZES_MM, PagePlan, parse_page, plan_pages
 
 if TYPE_CHECKING:
@@ -80,6 +80,6 @@ class DefaultMarker:
 
 DEFAULT_MARKER = DefaultMarker()
 
-__all__ = ["DEFAULT_MARKER", "DEFAULT_MIN_PX_PER_DOT", "Candidate", "DefaultMarker", "FitResult",
+__all__ = ["DEFAULT_MARKER", "DEFAULT_MIN_PX_PER_DOT", "MarkerDesign", "DefaultMarker", "FitResult",
            "MARKERS_DIR", "PAGE_SIZES_MM", "PagePlan", "fit_candidates", "marker_paths", "parse_page",
            "plan_pages", "recommended_layout", "render_marker_pdf", "write_marker", "write_marker_pdf"]

@@ -34,7 +34,7 @@ MIN_DOT_MM_NO_CAMERA = 5.0
 
 
 @dataclass(frozen=True)
-class Candidate:
+class MarkerDesign:
     """One marker design: an ``rows x cols`` grid of ``square_mm`` squares."""
 
     kind: str
@@ -66,8 +66,8 @@ class FitResult:
     max_depth_m: float | None
     min_px_per_dot: float
     fx_px: float | None
-    candidates: tuple[Candidate, ...]
-    recommended: Candidate
+    candidates: tuple[MarkerDesign, ...]
+    recommended: MarkerDesign
     reason: str
     page: str | None = None      # the sheet the plate must fit on one of (None: any, tiled)
     camera_note: str = ""        # why a term of the predicted budget is unknown
@@ -101,7 +101,7 @@ def _check_inputs(width_mm, margin_mm, camera, max_depth_m, min_px_per_dot, kind
 
 
 def _candidate(kind: str, n: int, usable_mm: float, camera, depth_m: float | None,
-               min_px_per_dot: float, page: str | None) -> Candidate | None:
+               min_px_per_dot: float, page: str | None) -> MarkerDesign | None:
     unit = create_layout(n, n, 1.0, kind=kind)
     square = largest_square_mm(unit, usable_mm, page)
     if square <= 0:
@@ -114,14 +114,14 @@ def _candidate(kind: str, n: int, usable_mm: float, camera, depth_m: float | Non
         extra = {"px_per_dot": camera.fx * layout.dot_mm / (depth_m * 1000.0), "max_decode_depth_m": max_depth,
                  "reaches_depth": max_depth >= depth_m * DEPTH_HEADROOM,
                  "predicted": predict_layout(camera, layout, depth_m * 1000.0).to_dict()}
-    return Candidate(kind, n, n, square, layout.dot_mm, layout.width_mm, layout.height_mm,
+    return MarkerDesign(kind, n, n, square, layout.dot_mm, layout.width_mm, layout.height_mm,
                      (n + 1) ** 2, n * n, plate_w, plate_h, **extra)
 
 
 def fit_candidates(manipulator_width_mm: float, margin_mm: float = 0.0, *, camera: CameraModel | None = None,
                    max_depth_m: float | None = None, min_px_per_dot: float = DEFAULT_MIN_PX_PER_DOT,
                    kind: str = "checker", page: str | None = None) -> FitResult:
-    """Candidate markers for a manipulator ``manipulator_width_mm`` wide, with one recommended.
+    """Marker designs for a manipulator ``manipulator_width_mm`` wide, with one recommended.
 
     The rule: the most saddle points (more points, better pose) among the
     grids that can still be decoded at ``max_depth_m`` x ``DEPTH_HEADROOM``

@@ -9,7 +9,7 @@ marker commands) does not load the study's simulation stack.
 
 from importlib import import_module
 
-_EXPORTS = {"Candidate": "candidates", "candidates": "candidates", "parse_grids": "candidates",
+_EXPORTS = {"StudyCandidate": "candidates", "candidates": "candidates", "parse_grids": "candidates",
             "parse_sizes": "candidates", "StudyOptions": "marker_size", "StudyResult": "marker_size",
             "run_marker_size_study": "marker_size"}
 __all__ = list(_EXPORTS)

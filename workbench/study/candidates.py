@@ -28,7 +28,7 @@ CHARUCO_DICT = cv2.aruco.DICT_5X5_100
 
 
 @dataclass(frozen=True)
-class Candidate:
+class StudyCandidate:
     """One marker design. ``rows`` x ``cols`` is the CALTag grid (unused for the references)."""
 
     kind: str
@@ -126,10 +126,10 @@ def parse_grids(text: str) -> tuple[tuple[int, int], ...]:
     return tuple(out)
 
 
-def candidates(sizes_mm, grids, references: bool = True) -> list[Candidate]:
-    out = [Candidate("caltag", s, r, c) for s in sizes_mm for r, c in grids]
+def candidates(sizes_mm, grids, references: bool = True) -> list[StudyCandidate]:
+    out = [StudyCandidate("caltag", s, r, c) for s in sizes_mm for r, c in grids]
     if references:
-        out += [Candidate(k, s) for s in sizes_mm for k in ("apriltag", "charuco")]
+        out += [StudyCandidate(k, s) for s in sizes_mm for k in ("apriltag", "charuco")]
     return out
 
 

@@ -27,7 +27,7 @@ from workbench.simulate.occlusion import Occluder
 from workbench.simulate.options import SceneOptions
 from workbench.simulate.rays import normalized_rays, rays_to_board
 from workbench.simulate.scene import render_scene
-from workbench.study.candidates import (Candidate, _apriltag_dictionary, charuco_board, reference_points_mm,
+from workbench.study.candidates import (StudyCandidate, _apriltag_dictionary, charuco_board, reference_points_mm,
                                         texture)
 
 
@@ -35,7 +35,7 @@ from workbench.study.candidates import (Candidate, _apriltag_dictionary, charuco
 class FrameJob:
     """One frame to simulate; ``occluded``: a disc hides the top-right corner of the marker."""
 
-    candidate: Candidate
+    candidate: StudyCandidate
     camera: CameraModel
     options: SceneOptions
     depth_mm: float
@@ -45,13 +45,13 @@ class FrameJob:
     test: str  # "range" or "occlusion"
 
 
-def corner_occluder(candidate: Candidate) -> Occluder:
+def corner_occluder(candidate: StudyCandidate) -> Occluder:
     """The occlusion test: a disc of radius 0.2 x size over the marker's top-right corner."""
     x0, y0, x1, y1 = candidate.extent_mm()
     return Occluder.disc((x1, y1), 0.2 * candidate.size_mm, frame="board", colour=0.3)
 
 
-def render_texture(candidate: Candidate, camera: CameraModel, R, t, options: SceneOptions, seed: int) -> np.ndarray:
+def render_texture(candidate: StudyCandidate, camera: CameraModel, R, t, options: SceneOptions, seed: int) -> np.ndarray:
     """A uint8 image of a reference marker (texture on a white sheet) under ``X_cam = R X + t``."""
     rng = np.random.default_rng(seed)
     w, h = camera.width, camera.height
@@ -94,7 +94,7 @@ def render_texture(candidate: Candidate, camera: CameraModel, R, t, options: Sce
     return sensor.apply_sensor(img, rng, options)
 
 
-def _detect_reference(candidate: Candidate, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _detect_reference(candidate: StudyCandidate, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(board_mm (N, 2), image_px (N, 2))`` found by OpenCV's detector (empty when none)."""
     empty = (np.zeros((0, 2)), np.zeros((0, 2)))
     if candidate.kind == "apriltag":

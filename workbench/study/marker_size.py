@@ -33,7 +33,7 @@ from workbench.jsonio import write_json
 from workbench.pose.budget_notes import camera_term_note
 from workbench.sessions.results import RESULT_COLUMNS, results_frame
 from workbench.simulate.options import BENCHMARK_OPTIONS, SceneOptions
-from workbench.study.candidates import Candidate, candidates
+from workbench.study.candidates import StudyCandidate, candidates
 from workbench.study.frames import FrameJob, run_frame
 from workbench.study.predict import (GRID_SIZES, MIN_PX_PER_DOT, assumed_print, decode_depth_mm, fits_one_sheet,
                                      predict_accuracy)
@@ -111,7 +111,7 @@ def _none(v):
     return None if v is None or (isinstance(v, float) and not math.isfinite(v)) else v
 
 
-def _jobs(cands: list[Candidate], camera: CameraModel, opts: StudyOptions) -> list[FrameJob]:
+def _jobs(cands: list[StudyCandidate], camera: CameraModel, opts: StudyOptions) -> list[FrameJob]:
     jobs, n = [], opts.frames_per_point()
     for ci, c in enumerate(cands):
         for p in PITCHES_DEG:
@@ -140,7 +140,7 @@ def _correct_rate(occ: pd.DataFrame) -> float:
     return float(good.mean())
 
 
-def _candidate_row(c: Candidate, rows: pd.DataFrame, camera: CameraModel, opts: StudyOptions) -> dict:
+def _candidate_row(c: StudyCandidate, rows: pd.DataFrame, camera: CameraModel, opts: StudyOptions) -> dict:
     rng = rows[rows["test"] == "range"]
     occ = rows[rows["test"] == "occlusion"]
     records = [{k: v for k, v in r.items() if not (isinstance(v, float) and math.isnan(v))}
@@ -170,13 +170,13 @@ def _candidate_row(c: Candidate, rows: pd.DataFrame, camera: CameraModel, opts: 
     return out
 
 
-def _fits(c: Candidate, opts: StudyOptions) -> bool:
+def _fits(c: StudyCandidate, opts: StudyOptions) -> bool:
     """The cut plate fits the manipulator (and, for CALTag with a sheet chosen, one sheet)."""
     ok = c.plate_mm <= opts.manipulator_width_mm + 1e-9
     return bool(ok and (opts.page is None or c.kind != "caltag" or fits_one_sheet(c.layout(), opts.page)))
 
 
-def _predicted(c: Candidate, camera: CameraModel, opts: StudyOptions) -> dict:
+def _predicted(c: StudyCandidate, camera: CameraModel, opts: StudyOptions) -> dict:
     """The shared model's prediction (workbench.study.predict, as `marker fit`): CALTag decode range
     and the error budget at the required depth, pitch 0."""
     pred = predict_accuracy(camera, c.points_mm(), c.centre_mm(), opts.required_depth_mm,
