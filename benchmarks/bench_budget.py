@@ -209,24 +209,31 @@ AMBIGUOUS_CASE = "7.5 m pitch 0"
 
 def _spread(biases: list[list[dict]]) -> dict:
     """Per quantity and case: std of the bias over calibrations / RMS of the predicted camera sigma,
-    and the same with the robust std (1.4826 MAD)."""
-    out = {}
+    the same with the robust std (1.4826 MAD), and the std of each calibration's own z-score
+    (bias / that calibration's sigma: the check that does not mix calibrations of different
+    quality)."""
+    out: dict = {}
+    if not biases:
+        return out
     for q in ("depth_mm", "pitch_deg", "yaw_deg"):
-        plain, robust = [], []
+        plain, robust, zstd = [], [], []
         for case in range(len(biases[0])):
             e = np.array([b[case]["err"][q] for b in biases])
-            s = float(np.sqrt(np.mean([b[case]["sigma"][q] ** 2 for b in biases])))
+            sig = np.array([b[case]["sigma"][q] for b in biases])
+            s = float(np.sqrt(np.mean(sig ** 2)))
             plain.append(float(np.std(e) / s))
             robust.append(robust_sigma(e) / s)
-        out[q] = {"std": plain, "robust": robust}
+            zstd.append(float(np.std(e / sig)))
+        out[q] = {"std": plain, "robust": robust, "z": zstd}
     return out
 
 
 def _print_spread(label: str, spread: dict, cases) -> None:
-    print(f"  {label}")
-    print(f"    {'':<10} " + " ".join(f"{c:>14}" for c in cases))
+    print(f"  {label}  [std / RMS sigma (robust) z-std]")
+    print(f"    {'':<10} " + " ".join(f"{c:>19}" for c in cases))
     for q, r in spread.items():
-        print(f"    {q:<10} " + " ".join(f"{a:6.2f} ({b:4.2f})" for a, b in zip(r["std"], r["robust"])), flush=True)
+        print(f"    {q:<10} " + " ".join(f"{a:6.2f} ({b:4.2f}) {z:4.2f}" for a, b, z in
+                                      zip(r["std"], r["robust"], r["z"])), flush=True)
 
 
 def monte_carlo(args) -> dict:
@@ -298,6 +305,9 @@ def main() -> int:
             ratios = [v for c, v in zip(CASES, r["std"]) if c != AMBIGUOUS_CASE]
             checks.append((f"MC {name} {q} (all but {AMBIGUOUS_CASE}): spread / camera term within 25 %",
                            all(0.75 <= v <= 1.25 for v in ratios), max(ratios, key=lambda v: abs(v - 1))))
+            zs = [v for c, v in zip(CASES, r["z"]) if c != AMBIGUOUS_CASE]
+            checks.append((f"MC {name} {q} (all but {AMBIGUOUS_CASE}): std of bias / own sigma within 25 % of 1",
+                           all(0.75 <= v <= 1.25 for v in zs), max(zs, key=lambda v: abs(v - 1))))
     print()
     for name, ok, value in checks:
         print(f"{'PASS' if ok else 'FAIL'}  {name}: {value:.3g}")
