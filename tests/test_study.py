@@ -10,14 +10,14 @@ from workbench.camera import paper_camera
 from workbench.cli import main
 from workbench.errors import UserError
 from workbench.study import StudyOptions, parse_grids, parse_sizes, run_marker_size_study
-from workbench.study.candidates import Candidate, reference_points_mm
+from workbench.study.candidates import StudyCandidate, reference_points_mm
 
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("study")
     opts = StudyOptions(sizes_mm=(228.0,), grids=((2, 2),), depths=(3000.0, 6000.0, 40000.0),
-                        required_depth_mm=5000.0, manipulator_width_mm=250.0)
+                        required_depth_mm=5000.0, manipulator_width_mm=310.0)
     return run_marker_size_study(opts, out_dir=out), out
 
 
@@ -30,8 +30,15 @@ def test_range_occlusion_and_accuracy(study):
     assert t.loc["ChArUco 5x5 228 mm"].points == 16 and tag.points == 4 and cal.points == 9
     assert cal.mean_depth_err_mm < 10 and cal.max_pitch_err_deg < 8.5
     assert result.recommended and not result.recommended.startswith("AprilTag")
-    dot = Candidate("caltag", 228.0, 2, 2).layout().dot_mm
+    dot = StudyCandidate("caltag", 228.0, 2, 2).layout().dot_mm
     assert result.px_per_dot_limit == pytest.approx(paper_camera().fx * dot / 6000)
+    # the cut plate (pattern + half-square quiet zone) is what must fit: 228 + 2 x 38 mm
+    assert cal.plate_mm == pytest.approx(304.0) and cal.fits
+    # the shared model of `marker fit`: decode range at 1.5 px per dot, the budget at the required depth
+    assert cal.pred_max_depth_mm == pytest.approx(paper_camera().fx * dot / 1.5)
+    assert 0 < cal.pred_sigma_pitch_deg < 10 and cal.pred_sigma_depth_mm > 5000 * 0.002 * 0.9   # print term
+    assert cal.pred_unknown_terms == "camera" and "calibration covariance" in result.options["camera_note"]
+    assert "1.5 px per dot" in result.recommendation_text()
 
 
 def test_files_written(study):
