@@ -167,3 +167,17 @@ def test_simulate_session_parts_naming_nothing(tmp_path, capsys):
     one_line(capsys, ["simulate", "session", "--preset", "paper-2021", "--parts", "", "--out", tmp_path / "s"],
              "--parts")
     assert not (tmp_path / "s").exists()
+
+
+def test_a_points_row_with_a_400_digit_index_is_run_again(bases, tmp_path, capsys):
+    """The row's int parsed, then overflowed the float array of the frame's points (a traceback)."""
+    session = _session(bases, tmp_path)
+    points = session / "points.csv"
+    lines = points.read_text().splitlines()
+    first = next(i for i, line in enumerate(lines) if line.startswith("0,"))
+    fields = lines[first].split(",")
+    fields[1] = "9" * 400
+    lines[first] = ",".join(fields)
+    points.write_text("\n".join(lines) + "\n")
+    assert main(["run", str(session), "--workers", "1", "-q"]) == 0
+    assert "damaged checkpoint row" in capsys.readouterr().err

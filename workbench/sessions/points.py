@@ -80,8 +80,8 @@ def _read_points(path: Path) -> dict[int, FramePoints]:
                 if len(fields) != len(POINT_COLUMNS):
                     raise ValueError
                 rec = [int(fields[1]), int(fields[2])] + [float(v) for v in fields[3:]]
-                if not all(math.isfinite(v) for v in rec[2:]):
-                    raise ValueError
+                if not all(math.isfinite(v) for v in rec[2:]) or not all(0 <= v < 2**31 for v in rec[:2]):
+                    raise ValueError  # (a row or col of 400 digits overflowed the float array below)
             except ValueError:
                 damaged.add(int(frame))
                 continue
