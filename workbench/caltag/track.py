@@ -314,6 +314,12 @@ class Tracker:
                          np.clip(quality[order], 0, 1), list(ids), _rotation(H), H_mm, int(inl.sum()), residual)
 
 
+def detect_frame(image: np.ndarray, layout: Layout, detect_options: DetectOptions | None = None) -> TrackFrame:
+    """One frame detected from scratch, as a :class:`TrackFrame` (for tracking turned off)."""
+    det = detect(image, layout, detect_options)
+    return TrackFrame(det, False, "detected" if det.ok else "none")
+
+
 def _predict(H: np.ndarray, H_prev: np.ndarray | None) -> np.ndarray:
     """Constant-velocity prediction ``H H_prev^-1 H`` (``H`` itself without a previous frame)."""
     if H_prev is None:
@@ -362,4 +368,4 @@ class _Roi:
         return np.array([[1.0, 0, -self.x0], [0, 1.0, -self.y0], [0, 0, 1.0]]) @ H
 
 
-__all__ = ["EVENTS", "TrackFrame", "TrackOptions", "Tracker"]
+__all__ = ["EVENTS", "TrackFrame", "TrackOptions", "Tracker", "detect_frame"]

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workbench.camera import CameraModel
-from workbench.caltag.detect import detect
+from workbench.caltag.detect import Detection, detect
 from workbench.caltag.layout import Layout
 from workbench.errors import UserError
 from workbench.imageio import grey8, read_image
@@ -85,15 +85,16 @@ def _refined_pose(pose: PoseEstimate, refiner_out, board, img, camera: CameraMod
 
 
 def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, robust: bool = False,
-                    refine: str = "auto", R_ref=None) -> ImagePose:
+                    refine: str = "auto", R_ref=None, detection: Detection | None = None) -> ImagePose:
     """Detect ``layout`` in ``image`` (grey, camera-sized) and estimate its pose.
 
     Depth and centre refer to the layout's grid centre. With a refiner available (see
     :func:`whole_marker_refiner`) the corner pose is refined against the whole marker; its
     covariance replaces the corner one when the refiner reports one. A frame without a
-    marker gives ``pose.ok = False`` with the reason, not an exception.
+    marker gives ``pose.ok = False`` with the reason, not an exception. ``detection``: the points
+    already found in ``image`` (e.g. by :class:`workbench.caltag.track.Tracker`); None detects them.
     """
-    det = detect(image, layout)
+    det = detection if detection is not None else detect(image, layout)
     n_ids, n = len(det.ids), len(det.image_px)
     if not det.ok or n < 4:
         return ImagePose(failed_pose("no marker found" if not det.ok else f"only {n} points found", n), n_ids)

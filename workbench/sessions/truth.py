@@ -136,3 +136,36 @@ def write_ground_truth(path: str | Path, configs: list[dict], force: bool = Fals
         rows.append(",".join(cells))
     head = "# ground truth: angles deg relative to the reference orientation; depth = z of board centre, mm\n"
     return write_text_atomic(path, head + "\n".join(rows) + "\n", force)
+
+
+TEMPLATE = ("# ground truth: one line per configuration; frames = 0-based frame indices or ranges (0-4;7)\n"
+            "# true_depth_mm: laser rangefinder to the board centre, mm; angles deg relative to the reference\n"
+            "# orientation (empty = not measured); written by `workbench capture --config` and the live view\n"
+            "config,frames,true_depth_mm,true_pitch_deg,true_roll_deg,true_yaw_deg\n")
+
+
+def put_truth_row(path: str | Path, config: str, frames: str, values: dict[str, float]) -> Path:
+    """Give configuration ``config`` the ``frames`` (e.g. ``"12-21"``) and true ``values``
+    (``true_*`` keys; NaN = not measured) in the ground-truth file at ``path``: its line is
+    replaced, or appended (the file is made from :data:`TEMPLATE` when missing). Every other line -
+    comments, other configurations, image patterns - stays as written. Atomic."""
+    from workbench.fileio import write_text_atomic
+
+    path = Path(path)
+    text = path.read_text(encoding="utf-8") if path.is_file() else TEMPLATE
+    lines = text.splitlines()
+    data = [i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
+    header = [h.strip() for h in next(csv.reader([lines[data[0]]]))]
+    unknown = [k for k, v in values.items() if k not in header and not (isinstance(v, float) and math.isnan(v))]
+    if unknown or "frames" not in header:
+        raise UserError(f"{path}: its header has no column {', '.join(unknown or ['frames'])}; add it, then record "
+                        "the configuration again")
+    cells = {"config": config, "frames": frames,
+             **{k: "" if math.isnan(v) else f"{v:.6g}" for k, v in values.items()}}
+    line = ",".join(cells.get(h, "") for h in header)
+    same = [i for i in data[1:] if next(csv.reader([lines[i]]))[0].strip() == config]
+    if same:
+        lines[same[0]] = line
+    else:
+        lines.append(line)
+    return write_text_atomic(path, "\n".join(lines) + "\n", force=True)
