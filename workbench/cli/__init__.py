@@ -27,6 +27,7 @@ EXAMPLES = """examples:
   workbench marker fit --manipulator-width-mm 300 --margin-mm 20
   workbench detect photo.png --marker markers/m228.json --json
   workbench calibrate imgs/*.png --target chessboard:9x6:25 --out camera.yaml --report calib.pdf
+  workbench live --camera camera.yaml --marker markers/m228.json --source 0
   workbench run sessions/yard-1 && workbench report sessions/yard-1
   workbench                                        # the terminal UI
 """
@@ -41,6 +42,7 @@ COMMANDS = (
     ("pose", "session", "marker pose (R, t, angles, depth, sigmas) of images"),
     ("run", "session", "detection + pose on every frame of a session (resumable)"),
     ("capture", "session", "record frames from a camera, stream or video into a session"),
+    ("live", "live", "live view: the marker tracked and posed at camera rate"),
     ("session", "session", "create session folders"),
     ("simulate", "simulate", "render synthetic frames and sessions with known truth"),
     ("report", "report", "site-acceptance PDF of a session that has been run"),
