@@ -373,3 +373,64 @@ def study_outputs(out: Path) -> list[Path]:
     """The files ``study marker-size`` writes into ``out``."""
     from workbench.study.marker_size import OUT_FILES
     return [out / name for name in OUT_FILES]
+
+
+# ---- live view -------------------------------------------------------------------------
+def live_request(camera: str, marker: str, source: str, track: bool, realtime: bool):
+    """What ``workbench live --camera CAM --marker LAYOUT --source S [--realtime] [--no-track]`` asks for."""
+    from workbench.live.process import LiveRequest
+    return LiveRequest(camera, marker, source, track=track, realtime=realtime)
+
+
+def open_live(request, on_message):
+    """The processor and source of a live view (``workbench.live.process.open_live``), no recorder."""
+    from dataclasses import replace
+
+    from workbench.live.process import open_live as open_parts
+    processor, source, _ = open_parts(replace(request, record=None, config=None), on_message)
+    return processor, source
+
+
+def run_live(source, processor, on_frame, stop):
+    """``workbench live`` until ``stop`` is set or the source ends: a LiveSummary."""
+    from workbench.live.process import run_live as run
+    return run(source, processor, on_frame, stop=stop)
+
+
+def live_history():
+    from workbench.live.process import LiveHistory
+    return LiveHistory()
+
+
+def session_recorder(session: Path, camera: str, marker: str, on_message):
+    """A recorder of labelled configurations into ``session`` (created with the camera and marker if new)."""
+    from workbench.live.record import SessionRecorder
+    return SessionRecorder(session, camera_file=camera, marker_file=marker, on_message=on_message)
+
+
+def config_request(label: str, depth_mm: str, pitch_deg: str, frames: str):
+    """``--config LABEL --true-depth-mm D --true-pitch-deg P --frames N`` from the form's text."""
+    from workbench.errors import UserError
+    from workbench.live.record import ConfigRequest
+    try:
+        return ConfigRequest(label.strip(), float(depth_mm), float(pitch_deg), int(frames or 10))
+    except ValueError:
+        raise UserError("labelled capture: give the configuration label, the measured depth (mm), pitch (deg) "
+                        "and the number of frames as numbers")
+
+
+def live_text(frame, history) -> str:
+    """The figures of the Live tab: what was found, the pose with its sigmas, rate and latency."""
+    d = frame.to_json()
+    fps = history.frames_per_s
+    lines = [f"frame {d['frame']} ({d['time_s']:.2f} s): {frame.track.event}, {d['n_points']} points, "
+             f"{'-' if fps != fps else f'{fps:.1f}'} frames/s, latency {d['latency_ms']:.0f} ms"]
+    if d["ok"]:
+        s = d["sigma"]
+        lines.append(f"depth {d['depth_mm']:.1f} ± {s['depth_mm']:.1f} mm   pitch {d['pitch_deg']:.2f} ± "
+                     f"{s['pitch_deg']:.2f}°")
+        lines.append(f"roll {d['roll_deg']:.2f} ± {s['roll_deg']:.2f}°   yaw {d['yaw_deg']:.2f} ± {s['yaw_deg']:.2f}°"
+                     f"   rms {d['rms_px']:.3f} px" + ("   (ambiguous)" if d["ambiguous"] else ""))
+    else:
+        lines.append(f"no pose: {d['error'] or 'no marker found'}")
+    return "\n".join(lines)

@@ -22,25 +22,28 @@ from workbench.errors import UserError
 from workbench.tui.calibration import CalibrationPane
 from workbench.tui.capture import CapturePane
 from workbench.tui.detect import DetectPane
+from workbench.tui.live import LivePane
 from workbench.tui.markers import MarkersPane
 from workbench.tui.reports import ReportsPane
 from workbench.tui.sessions import SessionsPane
 from workbench.tui.study import StudyPane
 from workbench.tui.widgets import ConfirmScreen, existing, open_in_viewer
 
-#: (id, title, pane class, key): the tabs in the order of the job, F1-F7.
+#: (id, title, pane class, key): the tabs in the order of the job, F1-F8.
 TABS = (("markers", "Markers", MarkersPane, "f1"), ("calibration", "Calibration", CalibrationPane, "f2"),
         ("sessions", "Sessions", SessionsPane, "f3"), ("reports", "Reports", ReportsPane, "f4"),
         ("capture", "Capture", CapturePane, "f5"), ("detect", "Detect", DetectPane, "f6"),
-        ("study", "Study", StudyPane, "f7"))
+        ("study", "Study", StudyPane, "f7"), ("live", "Live", LivePane, "f8"))
 
 
 class WorkbenchApp(App):
-    """``workbench`` with no arguments. ``start_dir`` is where default paths point."""
+    """``workbench`` with no arguments. ``start_dir`` is where default paths point; ``live`` (a
+    :class:`workbench.live.process.LiveRequest`, from ``workbench live``) opens the Live tab with
+    it and starts watching."""
 
     CSS_PATH = "workbench.tcss"
     TITLE = "workbench"
-    SUB_TITLE = f"v{__version__} · F1-F7 tabs · Tab next field · F9 log · q quit"
+    SUB_TITLE = f"v{__version__} · F1-F8 tabs · Tab next field · F9 log · q quit"
     BINDINGS = [
         # The tab's own actions first (the footer is cut at 80 columns); each shows
         # only on the tab that has it (see check_action).
@@ -53,15 +56,17 @@ class WorkbenchApp(App):
         Binding("ctrl+l", "pane('refresh')", "List"),
         Binding("ctrl+b", "pane('build')", "Build report"),
         Binding("ctrl+n", "pane('open_pdf')", "Open PDF"),
+        Binding("ctrl+e", "pane('record')", "Record"),
         Binding("q", "quit", "Quit"),
         Binding("f9", "toggle_log", "Log"),
         *(Binding(key, f"tab('{tab_id}')", title, show=False) for tab_id, title, _, key in TABS),
         Binding("ctrl+q", "quit", "Quit", show=False, priority=True),
     ]
 
-    def __init__(self, start_dir: str | Path | None = None):
+    def __init__(self, start_dir: str | Path | None = None, live=None):
         super().__init__()
         self.start_dir = Path(start_dir or Path.cwd()).resolve()
+        self.live_request = live
         self.history: list[str] = []  # every line of the log panel, unwrapped
 
     def compose(self) -> ComposeResult:
@@ -84,7 +89,12 @@ class WorkbenchApp(App):
 
     def on_mount(self) -> None:
         self.query_one(Tabs).focus()
-        self.log_action(f"workbench {__version__} in {self.start_dir}  (F1-F7 tabs, F9 log, q quit)")
+        self.log_action(f"workbench {__version__} in {self.start_dir}  (F1-F8 tabs, F9 log, q quit)")
+        if self.live_request is not None:
+            self.action_tab("live")
+            pane = self.query_one(LivePane)
+            pane.prefill(self.live_request)
+            pane.action_run()
 
     # ---- actions ---------------------------------------------------------------
     def action_tab(self, tab_id: str) -> None:
@@ -109,10 +119,11 @@ class WorkbenchApp(App):
         log.display = not log.display
 
     def session_selected(self, path: str) -> None:
-        """A session picked, simulated or run in the Sessions tab becomes the session of
-        the Reports and Capture tabs."""
+        """A session picked, simulated or run in the Sessions tab (or recorded into in the Live
+        tab) becomes the session of the Reports, Capture and Live tabs."""
         self.query_one(ReportsPane).set_session(path)
         self.query_one(CapturePane).set_session(path)
+        self.query_one(LivePane).set_session(path)
 
     def open_pdf(self, path: str | Path, title: str = "workbench") -> None:
         """Open a finished PDF in the system viewer (``xdg-open`` / ``open``), or
@@ -143,9 +154,9 @@ class WorkbenchApp(App):
         self.query_one(f"#{bar_id}", ProgressBar).update(total=total, progress=done)
 
     async def action_quit(self) -> None:
-        """Quit; running calibrations and session runs are told to stop first
-        (frames already done stay in results.csv)."""
-        for pane in self.query("#calibration-pane, #sessions-pane, #capture-pane"):
+        """Quit; running calibrations, session runs and the live view are told to stop first
+        (frames already done stay in results.csv, recorded frames are all written)."""
+        for pane in self.query("#calibration-pane, #sessions-pane, #capture-pane, #live-pane"):
             event = getattr(pane, "cancel_event", None)
             if event is not None:
                 event.set()
