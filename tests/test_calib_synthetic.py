@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
+from workbench.calibration.fit import opencv_std
 from workbench.calibration import CalibrationOptions, View, calibrate_views
 from workbench.camera import CameraModel
 from workbench.pose.angles import rotation_from_euler
@@ -53,9 +54,8 @@ def _rays(cam: CameraModel) -> np.ndarray:
     xs = (np.arange(W)[:, None] + off).ravel()
     ys = (np.arange(H)[:, None] + off).ravel()
     gx, gy = np.meshgrid(xs, ys)
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-    xn = cv2.undistortPoints(np.stack([gx, gy], -1).reshape(-1, 1, 2), cam.K, cam.dist, None, None, None, crit)
-    return np.column_stack([xn.reshape(-1, 2), np.ones(gx.size)])
+    xn = cam.normalize(np.stack([gx, gy], -1).reshape(-1, 2))  # the camera model's one undistortion
+    return np.column_stack([xn, np.ones(gx.size)])
 
 
 def _render(texture, rays, R, t, rng, occlude: bool) -> np.ndarray:
@@ -108,8 +108,9 @@ def test_charuco_renders_recover_the_camera_and_drop_the_corrupted_view(charuco_
     _check_truth(result, TRUE)
     assert abs(result.camera.dist[0] - TRUE.dist[0]) < 0.01
     # our covariance (full-problem Jacobian) agrees with OpenCV's own sigmas
-    for name, s in result.std_opencv.items():
-        assert s == pytest.approx(result.std[name], rel=0.05), name
+    std_cv = dict(zip(result.camera.param_names(), opencv_std(result.views, (W, H), CalibrationOptions())))
+    for name in result.std:
+        assert std_cv[name] == pytest.approx(result.std[name], rel=0.05), name
     # the camera carries the full intrinsics covariance, its diagonal the sigmas
     cov = result.camera.intrinsics_covariance()
     names = result.camera.param_names()
@@ -127,7 +128,11 @@ def test_halves_agree_and_uncertainty_is_small_with_good_views(charuco_views):
     cv = result.cross_validation
     assert cv["views_a"] + cv["views_b"] == len(good)
     assert cv["max_px"] < 1.0 and cv["rms_px"] < cv["max_px"]
-    assert 0 < result.uncertainty["mean_px"] < 0.3
+    # mrcal-style: the board poses' uncertainty counts, so the figure is smallest near the
+    # distance the boards were seen at (550-900 mm) and grows far beyond it
+    near = calibrate_views(good, (W, H), CalibrationOptions(working_distance_mm=700.0)).uncertainty
+    assert 0 < near["mean_px"] < 0.15 < result.uncertainty["mean_px"]
+    assert near["fixed_frame_mean_px"] == pytest.approx(result.uncertainty["fixed_frame_mean_px"], rel=1e-6)
     assert result.coverage["fraction"] > 0.8
 
 

@@ -173,7 +173,7 @@ def test_recorded_frames_survive_a_dropped_stream_and_the_session_runs(clip, tmp
     assert names == [f"{i:05d}.png" for i in range(9)]  # 5 before the drop, 4 after
     s = load_session(session)
     truth = load_ground_truth(session / "ground_truth.csv", s.frames.names)
-    assert sorted(truth) == list(range(9)) and truth[0]["config"] == "d2000_p15"
+    assert sorted(truth) == list(range(9)) and truth[0].config == "d2000_p15"
     assert all(np.isfinite(t) for t in s.frames.timestamps_s)
     assert any("9 frames (0-8) recorded" in m for m in messages)
 
@@ -195,7 +195,7 @@ def test_a_labelled_capture_cut_short_keeps_its_frames_and_a_consistent_truth(cl
     run_live(LiveSource(str(clip["video"])), LiveProcessor(LAYOUT, CAMERA), lambda f: None, recorder=again)
     s = load_session(session)
     assert len(s.frames) == FRAMES + 3
-    assert [s.truth[i]["config"] for i in (FRAMES - 1, FRAMES, FRAMES + 2)] == ["near", "far", "far"]
+    assert [s.truth[i].config for i in (FRAMES - 1, FRAMES, FRAMES + 2)] == ["near", "far", "far"]
 
 
 def test_a_file_is_processed_frame_by_frame_or_at_its_own_rate(clip):

@@ -70,7 +70,7 @@ def test_live_tab_watches_a_stream_and_records_a_labelled_configuration(tmp_path
         run_app(tmp_path, script, size=(100, 40))
     s = load_session(tmp_path / "yard")
     assert len(s.frames) == 4 and sorted(s.truth) == [0, 1, 2, 3]
-    assert s.truth[0]["true_depth_mm"] == 2000 and s.truth[0]["true_pitch_deg"] == 10
+    assert s.truth[0].true_depth_mm == 2000 and s.truth[0].true_pitch_deg == 10
 
 
 def test_record_without_a_running_view_or_with_a_bad_truth_is_a_clear_error(tmp_path):

@@ -1,4 +1,4 @@
-"""CALTag marker layouts: geometry, board frame and layout files.
+"""CALTag marker layouts (Atcheson, Heide & Heidrich 2010): geometry, board frame and layout files.
 
 Board frame (everywhere in workbench): origin at the bottom-left saddle point
 of the printed grid (grid row 0, col 0), x along increasing columns, y along
@@ -32,7 +32,7 @@ import numpy as np
 
 from workbench.caltag.codes import CodeSpec, code_set, code_to_grid
 from workbench.errors import UserError
-from workbench.fileio import write_text_atomic
+from workbench.jsonio import write_json
 
 LAYOUT_FORMAT = 1
 LAYOUT_KINDS = ("checker", "rotated")
@@ -44,6 +44,35 @@ GRID_ORDER = "ids[r][c] and codes[r][c]: r = 0 is the bottom row of markers, c =
 UNITS_PER_SQUARE = 8  # a marker cell is 8 x 8 units; the code occupies units 2..6
 BOWTIE_LEG_UNITS = 2 * math.sqrt(2)
 OCTAGON_HALF_WIDTH_UNITS = 3.5  # diamond |dx|+|dy| <= 4 with its tips cut at 3.5
+
+
+@dataclass(frozen=True)
+class PrintMeasurement:
+    """What the user measured on the printed marker (``workbench marker measured``), mm.
+
+    ``bar_x_mm`` / ``bar_y_mm``: measured length of a printed ``nominal_mm`` length along the
+    board's x (the scale bar) and y (None: not measured); ``read_mm``: the ruler's reading
+    resolution; ``flatness_mm``: flatness tolerance of the mounted plate (peak to valley, None:
+    not measured). Stored as the layout file's optional ``"measured"`` object; what pose makes
+    of it is :mod:`workbench.pose.printed`.
+    """
+
+    bar_x_mm: float
+    bar_y_mm: float | None = None
+    nominal_mm: float = 100.0
+    read_mm: float = 0.5
+    flatness_mm: float | None = None
+    date: str = ""
+
+    def to_dict(self) -> dict:
+        return {"bar_x_mm": self.bar_x_mm, "bar_y_mm": self.bar_y_mm, "nominal_mm": self.nominal_mm,
+                "read_mm": self.read_mm, "flatness_mm": self.flatness_mm, "date": self.date}
+
+    @staticmethod
+    def from_dict(data: dict) -> "PrintMeasurement":
+        opt = lambda k: None if data.get(k) is None else float(data[k])  # noqa: E731
+        return PrintMeasurement(float(data["bar_x_mm"]), opt("bar_y_mm"), float(data.get("nominal_mm", 100.0)),
+                                float(data.get("read_mm", 0.5)), opt("flatness_mm"), str(data.get("date", "")))
 
 
 @dataclass(frozen=True)
@@ -60,6 +89,7 @@ class Layout:
     codes: np.ndarray = field(repr=False)  # (rows, cols) int
     black_level: float = 0.0  # printed grey levels, 0 = black ink, 1 = paper white
     white_level: float = 1.0
+    measured: PrintMeasurement | None = None  # the print as measured, None when not recorded
 
     # ---- sizes -----------------------------------------------------------------
     @property
@@ -112,11 +142,6 @@ class Layout:
         """Centre of the saddle-point grid (the point whose depth we report), mm."""
         return np.array([self.cols * self.square_mm / 2, self.rows * self.square_mm / 2])
 
-    def marker_cell(self, marker_id: int) -> tuple[int, int] | None:
-        """``(r, c)`` of the marker with this ID, or None."""
-        hit = np.argwhere(self.ids == marker_id)
-        return (int(hit[0, 0]), int(hit[0, 1])) if len(hit) else None
-
     def code_grids(self) -> np.ndarray:
         """``(rows, cols, n, n)`` bit grids in printed orientation (see codes module)."""
         return code_to_grid(self.codes, self.spec.side)
@@ -143,23 +168,41 @@ class Layout:
             "saddle_points": {"rows": self.rows + 1, "cols": self.cols + 1, "count": self.n_points,
                               "position_mm": "x = col * square_mm, y = row * square_mm, z = 0"},
             "extent_mm": {"x_min": x0, "y_min": y0, "x_max": x1, "y_max": y1},
+            **({"measured": self.measured.to_dict()} if self.measured is not None else {}),
         }
 
 
-def _check_grid(rows: int, cols: int, square_mm: float, kind: str) -> None:
+#: Square sizes a layout may state, mm: below 1 mm a code dot (1/8 square) is finer than any
+#: printer's dot; the upper bound only keeps the arithmetic finite (what fits on sheets is the
+#: printer's check: it counts the sheets first).
+MIN_SQUARE_MM, MAX_SQUARE_MM = 1.0, 1e9
+
+
+def check_grid(rows, cols, square_mm, kind: str) -> None:
+    """Raise :class:`UserError` unless ``rows`` x ``cols`` markers of ``square_mm`` of ``kind``
+    make a layout: whole numbers >= 1 (4.5 is refused, not truncated) and a printable square."""
     if kind not in LAYOUT_KINDS:
         raise UserError(f"--layout must be one of {', '.join(LAYOUT_KINDS)} (got {kind!r})")
-    if int(rows) != rows or rows < 1 or int(cols) != cols or cols < 1:
+    if not all(_whole(v) and v >= 1 for v in (rows, cols)):
         raise UserError(f"--rows and --cols must be whole numbers >= 1 (got {rows} x {cols})")
-    if not (np.isfinite(square_mm) and square_mm > 0):
-        raise UserError(f"--square-mm must be a positive size in millimetres (got {square_mm})")
+    if not (isinstance(square_mm, (int, float, np.number)) and not isinstance(square_mm, bool)
+            and np.isfinite(square_mm) and MIN_SQUARE_MM <= square_mm <= MAX_SQUARE_MM):
+        raise UserError(f"--square-mm must be a printed square size from {MIN_SQUARE_MM:g} to "
+                        f"{MAX_SQUARE_MM:g} mm (got {square_mm})")
+
+
+def _whole(value) -> bool:
+    """An integer-valued number (3 or 3.0; not 4.5, True, NaN or a string)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return False
+    return bool(np.isfinite(value)) and float(value) == int(value)
 
 
 def create_layout(rows: int, cols: int, square_mm: float, *, kind: str = "checker", bits: int = 16,
                   crc_bits: int = 6, min_hamming: int = 2, offset: int = 0) -> Layout:
     """A new layout with IDs assigned as the original: from the code set position
     ``offset`` on, bottom row first, left to right."""
-    _check_grid(rows, cols, square_mm, kind)
+    check_grid(rows, cols, square_mm, kind)
     spec = CodeSpec(bits, crc_bits, min_hamming)
     ids, codes = code_set(spec).take(rows * cols, offset)
     return Layout(kind, int(rows), int(cols), float(square_mm), spec, int(offset),
@@ -172,13 +215,14 @@ def layout_from_dict(data: dict, source: str = "layout") -> Layout:
         if data.get("type") != "caltag-layout" or data.get("format") != LAYOUT_FORMAT:
             raise UserError(f"{source}: not a workbench CALTag layout file (format {LAYOUT_FORMAT}); "
                             "make one with `workbench marker create` or `workbench marker import-mat`")
-        kind, rows, cols = data["kind"], int(data["rows"]), int(data["cols"])
-        square_mm = float(data["square_mm"])
-        _check_grid(rows, cols, square_mm, kind)
+        kind, rows, cols, square_mm = data["kind"], data["rows"], data["cols"], data["square_mm"]
+        check_grid(rows, cols, square_mm, kind)
+        rows, cols, square_mm = int(rows), int(cols), float(square_mm)
         code = data["code"]
         spec = CodeSpec(int(code["bits"]), int(code["crc_bits"]), int(code["min_hamming"]))
         ids = np.asarray(data["ids"], dtype=np.int64)
         codes = np.asarray(data["codes"], dtype=np.int64)
+        measured = PrintMeasurement.from_dict(data["measured"]) if data.get("measured") else None
     except UserError as exc:
         raise UserError(f"{source}: {exc}") if not str(exc).startswith(source) else exc
     except (KeyError, TypeError, ValueError) as exc:
@@ -191,7 +235,7 @@ def layout_from_dict(data: dict, source: str = "layout") -> Layout:
         if valid.get(i) != c:
             raise UserError(f"{source}: marker ID {i} with code {c} is not in the {spec.bits}-bit code set")
     return Layout(kind, rows, cols, square_mm, spec, int(data["code"].get("offset", 0)), ids, codes,
-                  float(data.get("black_level", 0.0)), float(data.get("white_level", 1.0)))
+                  float(data.get("black_level", 0.0)), float(data.get("white_level", 1.0)), measured)
 
 
 def load_layout(path: str | Path) -> Layout:
@@ -210,13 +254,4 @@ def load_layout(path: str | Path) -> Layout:
 
 def save_layout(layout: Layout, path: str | Path, force: bool = False) -> Path:
     """Write ``layout`` as JSON, atomically; refuses to overwrite without ``force``."""
-    return write_text_atomic(path, json.dumps(layout.to_dict(), indent=1) + "\n", force)
-
-
-def load_marker(path: str | Path, square_mm: float | None = None, scale_unit: str | None = None) -> Layout:
-    """A layout from a ``.json`` layout file or an original ``.mat`` pattern file."""
-    path = Path(path)
-    if path.suffix.lower() == ".mat":
-        from workbench.caltag.matfile import import_mat
-        return import_mat(path, square_mm=square_mm, scale_unit=scale_unit)
-    return load_layout(path)
+    return write_json(path, layout.to_dict(), force, indent=1)

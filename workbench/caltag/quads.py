@@ -65,38 +65,52 @@ class Lattice:
 def to_uint8(grey: np.ndarray, original: np.ndarray | None = None) -> np.ndarray:
     """Contrast-stretched 8-bit copy (16-bit files often use only 10-12 bits);
     an 8-bit ``original`` that already spans most of the range is used as is."""
-    small = cv2.resize(grey, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA) if min(grey.shape) > 64 else grey
+    eight_bit = original if original is not None and original.dtype == np.uint8 and original.ndim == 2 else None
+    src = grey if eight_bit is None else eight_bit  # the same levels (to_grey divides by 255); 4x less to read
+    small = cv2.resize(src, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA) if min(grey.shape) > 64 else src
     lo, hi, _, _ = cv2.minMaxLoc(small)
-    if original is not None and original.dtype == np.uint8 and original.ndim == 2 and hi - lo > 0.6:
-        return original
+    if eight_bit is not None:
+        lo, hi = lo / 255.0, hi / 255.0
+        if hi - lo > 0.6:
+            return eight_bit
     if hi - lo < 1e-6:
         return np.zeros(grey.shape, np.uint8)
     return cv2.convertScaleAbs(grey, alpha=255.0 / (hi - lo), beta=-255.0 * lo / (hi - lo))
 
 
+def local_mean(grey8: np.ndarray, block_px: int) -> np.ndarray:
+    """The ``block_px`` box mean the binarisation compares against (computed once per scale)."""
+    return cv2.blur(grey8, (block_px, block_px))
+
+
 def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 10, scale: float = 1.0,
-               min_side_px: float = 5.0, dark: bool = True, light: bool = True) -> Quads:
+               min_side_px: float = 5.0, dark: bool = True, light: bool = True,
+               mean: np.ndarray | None = None, separate: bool = True) -> Quads:
     """Dark and light convex quadrilaterals of an 8-bit image.
 
     Binarisation is local: a pixel is dark below, light above its
     ``block_px`` box mean by ``offset`` grey levels (uneven light shifts the
-    mean, not the test); ``dark``/``light`` select the polarities searched. Each mask is eroded by one pixel so that squares
-    touching at a corner come apart. ``scale`` multiplies the corners (for
-    images that were downsampled by ``1/scale``).
+    mean, not the test; ``mean`` may be passed in when it is already known);
+    ``dark``/``light`` select the polarities searched. Each mask is closed and
+    eroded by one pixel so that squares touching at a corner come apart.
+    ``scale`` multiplies the corners (for images downsampled by ``1/scale``).
+    ``separate=False`` skips the closing and erosion: the rotated layout's octagons never touch
+    each other, and at cells under ~25 px their thin dark ring would not survive the erosion.
     """
-    mean = cv2.blur(grey8, (block_px, block_px))
-    kernel = np.ones((3, 3), np.uint8)
+    if mean is None:
+        mean = local_mean(grey8, block_px)
     corners, polarity = [], []
-    masks = []
-    if dark:
-        masks.append((True, lambda: cv2.compare(grey8, cv2.subtract(mean, offset), cv2.CMP_LT)))
-    if light:
-        masks.append((False, lambda: cv2.compare(grey8, cv2.add(mean, offset), cv2.CMP_GT)))
-    for is_dark, make_mask in masks:
-        mask = make_mask()
-        # closing fills code dots of 1-2 px that would otherwise cut the thin
-        # border ring of a small square; the erosion then separates the squares
-        mask = cv2.erode(cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel), kernel)
+    for is_dark, wanted in ((True, dark), (False, light)):
+        if not wanted:
+            continue
+        if is_dark:
+            mask = cv2.compare(grey8, cv2.subtract(mean, offset), cv2.CMP_LT)  # type: ignore[call-overload]
+        else:
+            mask = cv2.compare(grey8, cv2.add(mean, offset), cv2.CMP_GT)  # type: ignore[call-overload]
+        if separate:
+            # closing fills code dots of 1-2 px that would otherwise cut the thin
+            # border ring of a small square; the erosion then separates the squares
+            mask = cv2.erode(cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _KERNEL), _KERNEL)
         q = _quads_of_mask(mask, min_side_px)
         corners.append(q)
         polarity.append(np.full(len(q), is_dark))
@@ -105,40 +119,88 @@ def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 10, scale
     centre = c.mean(axis=1, keepdims=True)
     rad = c - centre
     norm = np.linalg.norm(rad, axis=2, keepdims=True)
-    c = centre + rad * (1 + 1.4 / np.maximum(norm, 1e-6))
+    c = centre + rad * (1 + (ERODE_PUSH_PX if separate else 0.0) / np.maximum(norm, 1e-6))
     return Quads((c + 0.5) * scale - 0.5, np.concatenate(polarity) if polarity else np.zeros(0, bool))
 
 
-def _quads_of_mask(mask: np.ndarray, min_side_px: float) -> np.ndarray:
-    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
-    if hierarchy is None:
-        return np.zeros((0, 4, 2))
+_KERNEL = np.ones((3, 3), np.uint8)
+#: How far the corners are pushed back out after the 3 x 3 erosion (px at the search scale):
+#: the erosion moves a straight edge by 1 px, a corner by up to sqrt(2).
+ERODE_PUSH_PX = 1.4
+#: approxPolyDP tolerance as a fraction of the outline's length: loose enough for 5 px squares.
+APPROX_FRAC = 0.06
+#: A quad must fill this fraction of its blob (a blob with a dent is not a square).
+MIN_FILL = 0.7
+#: Shortest side over longest side: squares seen at up to ~70 deg stay above it.
+MIN_SIDE_RATIO = 0.3
+#: At most this many quads per mask (a 6 x 8 board has 48 + 28 border squares; clutter rarely
+#: gives more than a few hundred). Bounds the work per frame on noise images.
+MAX_QUADS = 600
+
+
+def _outer_blobs(mask: np.ndarray, min_area: float, max_area: float) -> list[np.ndarray]:
+    """Outer outlines of the mask's blobs whose area lies in [min_area, max_area].
+
+    ``RETR_LIST`` is half the cost of a hierarchy; outer outlines are told from holes
+    by their orientation (negative signed area), and areas are computed for all
+    outlines at once (shoelace) so only plausible blobs reach the Python loop.
+    """
+    contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return []
     lengths = np.fromiter(map(len, contours), dtype=np.int64, count=len(contours))
-    top = np.flatnonzero((hierarchy[0][:, 3] < 0) & (lengths >= 4))
-    min_area = min_side_px ** 2
-    max_area = mask.shape[0] * mask.shape[1] / 4
+    pts = np.concatenate(contours).reshape(-1, 2).astype(np.float64)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    nxt = np.arange(len(pts)) + 1
+    nxt[starts + lengths - 1] = starts  # each outline closes on its first point
+    cross = pts[:, 0] * pts[nxt, 1] - pts[nxt, 0] * pts[:, 1]
+    signed = 0.5 * np.add.reduceat(cross, starts)
+    keep = np.flatnonzero((lengths >= 4) & (-signed >= min_area) & (-signed <= max_area))
+    return [contours[int(i)] for i in keep]
+
+
+def _quads_of_mask(mask: np.ndarray, min_side_px: float) -> np.ndarray:
     out = []
-    for i in top:
-        cnt = contours[i]
+    for cnt in _outer_blobs(mask, min_side_px ** 2, mask.shape[0] * mask.shape[1] / 4):
         area = cv2.contourArea(cnt)
-        if area < min_area or area > max_area:
-            continue
-        approx = cv2.approxPolyDP(cnt, 0.06 * cv2.arcLength(cnt, True), True)
-        if len(approx) != 4 or not cv2.isContourConvex(approx) or cv2.contourArea(approx) < 0.7 * area:
+        approx = cv2.approxPolyDP(cnt, APPROX_FRAC * cv2.arcLength(cnt, True), True)
+        if len(approx) != 4 or not cv2.isContourConvex(approx) or cv2.contourArea(approx) < MIN_FILL * area:
             continue
         q = approx.reshape(4, 2)
         sides = np.hypot(*(q - q[[1, 2, 3, 0]]).T)
-        if sides.min() < 0.3 * sides.max():
+        if sides.min() < MIN_SIDE_RATIO * sides.max():
             continue
         out.append(q)
     if not out:
         return np.zeros((0, 4, 2))
     q = np.stack(out).astype(np.float64)
+    if len(q) > MAX_QUADS:  # bound the work on noise and heavy clutter: keep the largest
+        d1, d2 = q[:, 2] - q[:, 0], q[:, 3] - q[:, 1]
+        q = q[np.argsort(-np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]))[:MAX_QUADS]]
     # order: cross((c1 - c0), (c3 - c0)) < 0
     e1, e3 = q[:, 1] - q[:, 0], q[:, 3] - q[:, 0]
     cross = e1[:, 0] * e3[:, 1] - e1[:, 1] * e3[:, 0]
     q[cross > 0] = q[cross > 0][:, ::-1]
     return q
+
+
+#: The octagon outline's corners lie short of the diamond's tips (cut at 3.5 of 4 units):
+#: scaling the found quad by this about its centre puts them back on the cell edges' midpoints.
+OCTAGON_TIP_SCALE = 1.15
+
+
+def octagon_cells(quads: Quads) -> Quads:
+    """Rotated layout (the original's layout 2): the dark octagons as their marker cells.
+
+    An octagon is a diamond whose tips are the midpoints ``m_i`` of its cell's edges, so the
+    cell's corners - the bow-tie saddles - are ``m_i + m_(i+1) - centre``; the corner order
+    (and so the handedness) of the quad is kept. Light quads are dropped.
+    """
+    c = quads.corners_px[quads.dark]
+    centre = c.mean(axis=1, keepdims=True)
+    tips = centre + OCTAGON_TIP_SCALE * (c - centre)
+    corners = tips + np.roll(tips, -1, axis=1) - centre
+    return Quads(corners, np.ones(len(c), bool))
 
 
 def merge_quads(quads: list[Quads]) -> Quads:
@@ -152,14 +214,20 @@ def merge_quads(quads: list[Quads]) -> Quads:
     centres, sizes = q.centres_px, q.sizes_px
     tree = cKDTree(centres)
     keep = np.ones(len(dark), bool)
-    for i, j in sorted(tree.query_pairs(r=float(np.max(sizes)) * 0.25)):
+    for i, j in sorted(tree.query_pairs(r=float(np.max(sizes)) * DUPLICATE_SIDES)):
         if keep[i] and keep[j] and dark[i] == dark[j] and \
-                np.hypot(*(centres[i] - centres[j])) < 0.25 * min(sizes[i], sizes[j]):
+                np.hypot(*(centres[i] - centres[j])) < DUPLICATE_SIDES * min(sizes[i], sizes[j]):
             keep[j] = False
     return Quads(corners[keep], dark[keep])
 
 
 _NEIGHBOURS = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)]
+#: A quad whose nearest other quad is farther than this many of its sides has no neighbour cell.
+LONE_QUAD_SIDES = 1.6
+#: A neighbour quad's centre is looked for within this many sides of the predicted centre.
+NEIGHBOUR_SEARCH_SIDES = 0.4
+#: Two quads of one polarity whose centres are closer than this many sides are one square.
+DUPLICATE_SIDES = 0.25
 _UNIT = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 
 
@@ -171,7 +239,8 @@ def _project(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
 _NEIGHBOUR_CORNERS = np.concatenate([_UNIT + d for d in _NEIGHBOURS])  # (32, 2)
 
 
-def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.35) -> list[Lattice]:
+def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.35,
+                  alternate: bool = True) -> list[Lattice]:
     """Group quads into lattices by region growing.
 
     From a seed cell, the homography of each cell's four corners predicts
@@ -179,6 +248,7 @@ def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.35)
     edge, same across a corner) whose corners all lie within ``corner_tol``
     of a cell side from the predicted ones joins, in whichever of its four
     corner orders fits. Lattices with fewer than ``min_cells`` cells are dropped.
+    ``alternate=False``: every neighbour has the same polarity (the rotated layout's octagons).
     """
     n = len(quads)
     if n < min_cells:
@@ -188,9 +258,9 @@ def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.35)
     tree = cKDTree(centres)
     # a quad without another within 1.6 sides cannot have a neighbour cell
     near, _ = tree.query(centres, k=2)
-    used = near[:, 1] > 1.6 * sizes
+    used = near[:, 1] > LONE_QUAD_SIDES * sizes
     shifted = corners[:, [np.roll(np.arange(4), -k) for k in range(4)]]  # (n, 4 shifts, 4, 2)
-    want_flip = np.array([not (da and db) for da, db in _NEIGHBOURS])
+    want_flip = np.array([alternate and not (da and db) for da, db in _NEIGHBOURS])
     lattices = []
     for seed in np.argsort(-sizes):
         if used[seed]:
@@ -204,7 +274,7 @@ def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.35)
             H = cv2.getPerspectiveTransform(_UNIT.astype(np.float32), cc.astype(np.float32)).astype(np.float64)
             pred_all = _project(H, _NEIGHBOUR_CORNERS).reshape(8, 4, 2)
             size = sizes[qi]
-            hits = tree.query_ball_point(pred_all.mean(axis=1), 0.4 * size)
+            hits = tree.query_ball_point(pred_all.mean(axis=1), NEIGHBOUR_SEARCH_SIDES * size)
             for k, (da, db) in enumerate(_NEIGHBOURS):
                 key = (a + da, b + db)
                 if key in cells or not hits[k]:

@@ -7,13 +7,13 @@ OpenCV or scipy at import time; see benchmarks/bench_cli_startup.py).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
 
 from workbench.errors import UserError
+from workbench.jsonio import dumps
 
 #: Seconds between two progress lines when stderr is not a terminal (a log, ``nohup``).
 LOG_INTERVAL_S = 5.0
@@ -93,41 +93,9 @@ def output_option(option: str, kind: Callable[..., str] = output_file) -> Callab
     return check
 
 
-# ---- JSON -----------------------------------------------------------------------------
-def _to_jsonable(value: Any) -> Any:
-    import numpy as np
-
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating,)):
-        return float(value)
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
-def dumps(obj: Any) -> str:
-    """JSON text for ``obj`` (numpy arrays and scalars allowed); NaN becomes null."""
-    return json.dumps(_nan_to_none(obj), default=_to_jsonable, allow_nan=False)
-
-
-def _nan_to_none(obj: Any) -> Any:
-    if isinstance(obj, float) and obj != obj:
-        return None
-    if isinstance(obj, dict):
-        return {k: _nan_to_none(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_nan_to_none(v) for v in obj]
-    if hasattr(obj, "tolist") and hasattr(obj, "ndim") and obj.ndim:  # numpy array
-        return _nan_to_none(obj.tolist())
-    return obj
-
-
 def print_json(obj: Any) -> None:
     """Print one JSON object on one line to stdout."""
-    print(dumps(obj), flush=True)
+    print(dumps(obj), flush=True)  # workbench.jsonio: numpy allowed, NaN -> null
 
 
 # ---- progress -------------------------------------------------------------------------

@@ -11,9 +11,11 @@ def register(sub) -> None:
         description="Detect the marker in each image and estimate its pose: EPnP + IPPE starts, "
         "Levenberg-Marquardt on the re-projection error, whole-marker refinement when available. "
         "R, t map board to camera (X_cam = R X_board + t, mm); angles: R = R_ref Rz(roll) Ry(yaw) "
-        "Rx(pitch), R_ref = board facing the camera; depth = z of the board centre (mm). Several images "
-        "run on all cores. A bad image is reported in its own line (ok: false) and on stderr; exit 0 "
-        "if any image has a pose, 1 if none has, 2 if no image could be read.",
+        "Rx(pitch), R_ref = board facing the camera; depth = z of the board centre (mm). Sigmas are the "
+        "error budget: corners, camera (the camera file's calibration covariance) and print (the layout's "
+        "`marker measured` record), each in sigma_terms and together in sigma; a term without its input "
+        "is named unknown. Several images run on all cores. A bad image is reported in its own line "
+        "(ok: false) and on stderr; exit 0 if any image has a pose, 1 if none has, 2 if no image could be read.",
         example="workbench pose frames/*.png --camera camera.yaml --marker markers/m228.json --json",
         func=cmd_pose)
     p.add_argument("images", nargs="+", metavar="IMAGE")
@@ -24,12 +26,16 @@ def register(sub) -> None:
                    help="whole-marker refinement (default: when available)")
     p.add_argument("--json", action="store_true", help="one JSON object per image and line")
     p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    p.add_argument("--unmirror", action="store_true",
+                   help="flip each image left-right first (a camera that mirrors its picture)")
 
     p = add_command(
         sub, "run", help="detection + pose on every frame of a session (resumable)",
         description="Run a session: detection and pose on every frame on all cores; writes "
         "results.csv, points.csv and summary.json in the session folder. A rerun skips frames "
-        "already done unless --force; Ctrl-C keeps everything done so far.",
+        "already done unless --force, and re-runs frames whose image, camera file, marker or pose "
+        "options changed since (fingerprints in results.csv) and damaged checkpoint rows; Ctrl-C or "
+        "SIGTERM keeps everything done so far. The session folder is locked while the run goes.",
         example="workbench run sessions/yard-1 --workers 2\nworkbench run sessions/yard-1 --force --json",
         func=cmd_run)
     p.add_argument("session", metavar="SESSION", help="session folder (with session.toml)")
@@ -90,8 +96,10 @@ def cmd_pose(args) -> int:
     import sys
 
     from workbench.camera import load_camera
-    from workbench.caltag.layout import load_marker
+    from workbench.caltag.matfile import load_marker
     from workbench.pose.image import pose_files
+
+    from workbench.pose.budget_notes import unknown_term_notes
 
     camera = load_camera(args.camera)
     layout = load_marker(args.marker)
@@ -99,7 +107,7 @@ def cmd_pose(args) -> int:
     n_ok = n_read = 0
     try:
         for item in pose_files(args.images, layout, camera, robust=args.robust, refine=args.refine,
-                               workers=args.workers, progress=bar.callback):
+                               workers=args.workers, progress=bar.callback, unmirror=args.unmirror):
             line = _pose_line(item.path, item.result, item.error)
             n_ok += bool(line["ok"])
             n_read += item.readable
@@ -111,6 +119,9 @@ def cmd_pose(args) -> int:
                 print(_pose_text(line))
     finally:
         bar.close()
+    if n_ok:   # what the sigmas above leave out, and how to supply it
+        for note in unknown_term_notes(camera, layout, camera_file=args.camera, layout_file=args.marker):
+            print(f"workbench: note: {note}", file=sys.stderr)
     return 0 if n_ok else (1 if n_read else 2)
 
 
@@ -118,13 +129,20 @@ def _pose_text(line: dict) -> str:
     if not line["ok"]:
         return f"{line['image']}: no pose ({line['error']})"
     s = line["sigma"]
+    unknown = line.get("unknown_terms") or []
     return (f"{line['image']}: depth {line['depth_mm']:.1f} ± {s['depth_mm']:.1f} mm, pitch "
             f"{line['pitch_deg']:.2f} ± {s['pitch_deg']:.2f}°, roll {line['roll_deg']:.2f}°, yaw "
-            f"{line['yaw_deg']:.2f}°, {line['n_points']} points, rms {line['rms_px']:.3f} px"
-            + (" (ambiguous)" if line["ambiguous"] else ""))
+            f"{line['yaw_deg']:.2f}°, rotation ± {s['rotation_deg']:.2f}°, {line['n_points']} points, "
+            f"rms {line['rms_px']:.3f} px" + (" (ambiguous)" if line["ambiguous"] else "")
+            + (f" [± without the {' and '.join(unknown)} term{'s' if len(unknown) > 1 else ''}: unknown]"
+               if unknown else ""))
 
 
 def cmd_run(args) -> int:
+    import sys
+
+    from workbench.analysis.run_status import report_staleness
+    from workbench.reports.acceptance import default_report_path, output_paths
     from workbench.sessions.run import run_session
 
     bar = Progress(0, "run")
@@ -132,23 +150,40 @@ def cmd_run(args) -> int:
         result = run_session(args.session, workers=args.workers, force=args.force, progress=bar.callback)
     finally:
         bar.close()
+    for line in result.resume.lines():
+        print(f"workbench: {line}", file=sys.stderr)
     s = result.summary
     if args.json:
         print_json({"results": str(result.results_path), "summary": str(result.summary_path),
-                    "n_frames": result.n_frames, "n_done": result.n_done, "n_new": result.n_new, **s})
+                    "n_frames": result.n_frames, "n_done": result.n_done, "n_new": result.n_new, **s.to_dict()})
         return 0
-    e = s["errors"]
+    e = s.errors
     print(f"{result.results_path}: {result.n_done}/{result.n_frames} frames ({result.n_new} new), "
-          f"{s['n_ok']} with a pose, {s['n_ambiguous']} ambiguous")
-    if s["n_ambiguous"]:
+          f"{s.n_ok} with a pose, {s.n_ambiguous} ambiguous")
+    if s.n_ambiguous:
         from workbench.analysis.advice import ambiguous_text
-        print(f"  {ambiguous_text(s['n_ambiguous'])}")
-    if e["depth_mm"]["n"]:
-        fmt = lambda st, u: f"mean {st['mean']:.2f} {u}, max {st['max']:.2f} {u}"  # noqa: E731
-        print(f"depth error {fmt(e['depth_mm'], 'mm')}; pitch error {fmt(e['pitch_deg'], '°')}"
-              + (f"; rotation error {fmt(e['rotation_deg'], '°')}" if e["rotation_deg"]["n"] else ""))
+        print(f"  {ambiguous_text(s.n_ambiguous)}")
+    if e["depth_mm"].n:
+        print(f"depth error {_stats_text(e['depth_mm'], 'mm')}; pitch error {_stats_text(e['pitch_deg'], '°')}"
+              + (f"; rotation error {_stats_text(e['rotation_deg'], '°')}" if e["rotation_deg"].n else ""))
+    if s.acceptance.overall:
+        print(f"acceptance: {s.acceptance.overall}" + (f" ({s.acceptance.note})" if s.acceptance.note else ""))
     print(f"summary: {result.summary_path}")
+    report = output_paths(default_report_path(args.session)).acceptance_json
+    stale = report_staleness(report, args.session)
+    if stale:
+        print(f"note: the report in {report.parent} is stale ({stale}); rebuild it with "
+              f"`workbench report {args.session} --force`")
     return 0
+
+
+def _num(v: float | None, unit: str) -> str:
+    return "–" if v is None else (f"{v:.2f} {unit}" if abs(v) < 1e6 else f"{v:.3g} {unit}")
+
+
+def _stats_text(st, unit: str) -> str:
+    """``mean … max …`` of an :class:`~workbench.sessions.summary.ErrorStats` (– when unknown)."""
+    return f"mean {_num(st.mean, unit)}, max {_num(st.max, unit)}"
 
 
 def cmd_capture(args) -> int:

@@ -209,7 +209,7 @@ def open_live(req: LiveRequest, on_message: Callable[[str], None] | None = None)
     """``(processor, source, recorder or None)`` for :func:`run_live`; every input is checked
     (one UserError) before the source is opened or anything is written."""
     from workbench.camera import load_camera
-    from workbench.caltag.layout import load_marker
+    from workbench.caltag.matfile import load_marker
     from workbench.live.record import SessionRecorder
 
     if req.max_frames is not None and req.max_frames < 1:

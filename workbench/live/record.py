@@ -31,7 +31,7 @@ from workbench.fileio import atomic_output, write_text_atomic
 from workbench.live.source import Grab
 from workbench.sessions.config import SESSION_FILE, load_session_config
 from workbench.sessions.frames import TIMESTAMPS_FILE
-from workbench.sessions.truth import put_truth_row
+from workbench.sessions.truth import TruthRow, check_label, put_truth_row
 
 _NUMBERED = re.compile(r"^(\d+)")
 
@@ -50,8 +50,8 @@ class ConfigRequest:
     true_yaw_deg: float = math.nan
 
     def __post_init__(self):
-        label = self.label
-        if not label or any(c in label for c in "/\\,\"") or any(ord(c) < 32 for c in label):
+        label = check_label(self.label, "--config")
+        if any(c in label for c in ",\""):
             raise UserError(f"--config {label!r}: give a label without '/', '\\', ',' or quotes, e.g. d4000_p45")
         if not (math.isfinite(self.true_depth_mm) and self.true_depth_mm > 0):
             raise UserError("--true-depth-mm must be the measured distance to the board centre, > 0 mm "
@@ -62,9 +62,10 @@ class ConfigRequest:
         if int(self.n_frames) != self.n_frames or self.n_frames < 1:
             raise UserError(f"--frames must be a whole number >= 1 (got {self.n_frames})")
 
-    def truth_values(self) -> dict[str, float]:
-        return {"true_depth_mm": float(self.true_depth_mm), "true_pitch_deg": float(self.true_pitch_deg),
-                "true_roll_deg": float(self.true_roll_deg), "true_yaw_deg": float(self.true_yaw_deg)}
+    def truth_row(self) -> TruthRow:
+        """The configuration's line of ground_truth.csv (without its frames)."""
+        return TruthRow(self.label, float(self.true_depth_mm), float(self.true_pitch_deg),
+                        float(self.true_roll_deg), float(self.true_yaw_deg))
 
 
 @dataclass
@@ -212,7 +213,7 @@ class SessionRecorder:
         text = "image,timestamp_s\n" + "".join(f"{n},{t:.6f}\n" for n, t in self._stamps.items())
         write_text_atomic(self.frames_dir / TIMESTAMPS_FILE, text, force=True)
         c.written += 1
-        put_truth_row(self.truth_path, c.label, c.frames_text(), c.request.truth_values())
+        put_truth_row(self.truth_path, c.request.truth_row(), c.frames_text())
         if c.done:
             self.finished.append(c)
             self.on_message(f"{c.label}: {c.written} frames ({c.frames_text()}) recorded with their ground truth "

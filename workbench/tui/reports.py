@@ -12,18 +12,19 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.containers import Horizontal, Vertical
 from textual.validation import Number
-from textual.widgets import Button, Input, Label, ProgressBar, Static
+from textual.widgets import Button, Checkbox, Input, Label, ProgressBar, Static
 
+from workbench import defaults
 from workbench.errors import UserError
 from workbench.tui import adapters
 from workbench.tui.widgets import Field, Pane, SortableTable
 
 # (Thresholds field, label, placeholder): blank keeps the session's / the default value.
 THRESHOLD_FIELDS = (
-    ("max_pitch_error_deg", "Max pitch err °", "8.5"),
-    ("max_depth_error_mm", "Max depth err mm", "22"),
-    ("required_depth_mm", "Work depth mm", "7000"),
-    ("min_detection_rate", "Min detect rate", "0.8"),
+    ("max_pitch_error_deg", "Max pitch err °", f"{defaults.MAX_PITCH_ERROR_DEG:g}"),
+    ("max_depth_error_mm", "Max depth err mm", f"{defaults.MAX_DEPTH_ERROR_MM:g}"),
+    ("required_depth_mm", "Work depth mm", f"{defaults.REQUIRED_DEPTH_MM:g}"),
+    ("min_detection_rate", "Min detect rate", f"{defaults.MIN_DETECTION_RATE:g}"),
 )
 
 
@@ -42,6 +43,8 @@ class ReportsPane(Pane):
                                                 placeholder="default: SESSION/report/acceptance.pdf"))
                 yield Field("Threshold file", Input("", id="report-thresholds",
                                                     placeholder="optional .toml/.json"))
+                yield Checkbox("allow an incomplete run (report marked INCOMPLETE)", id="report-allow-incomplete",
+                               compact=True)
             with Vertical(classes="form"):
                 for key, label, placeholder in THRESHOLD_FIELDS:
                     yield Field(label, Input("", id=f"th-{key}", placeholder=placeholder,
@@ -81,15 +84,19 @@ class ReportsPane(Pane):
         except UserError as exc:
             self.app.show_error(exc, "report")
             return
+        allow_incomplete = self.query_one("#report-allow-incomplete", Checkbox).value
         self.app.confirm_overwrite(adapters.report_outputs(out),
-                                   lambda force: self._build(session, out, thresholds_file, thresholds, force))
+                                   lambda force: self._build(session, out, thresholds_file, thresholds, force,
+                                                             allow_incomplete))
 
     @work(thread=True, exclusive=True, group="report")
-    def _build(self, session: Path, out: Path, thresholds_file, thresholds: dict, force: bool) -> None:
+    def _build(self, session: Path, out: Path, thresholds_file, thresholds: dict, force: bool,
+               allow_incomplete: bool = False) -> None:
         self.app.ui(self._busy, True)
         try:
             outcome = adapters.build_report(session, out, thresholds_file, thresholds, force=force,
-                                            progress=self.app.progress_callback("report-progress"))
+                                            progress=self.app.progress_callback("report-progress"),
+                                            allow_incomplete=allow_incomplete)
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "report")
             self.app.ui(self._busy, False)
