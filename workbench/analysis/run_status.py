@@ -96,7 +96,9 @@ def run_status(session_dir: str | Path, results: pd.DataFrame) -> RunStatus:
 
 def _changed_inputs(session, inputs: dict, rerun: str) -> list[str]:
     out = []
-    changed = setup_fingerprint(session).changed(inputs.get("setup") or {})
+    recorded = inputs.get("setup") or {}
+    # tracking is the run's choice, not an input: compare with what the run used
+    changed = setup_fingerprint(session, track=bool(recorded.get("track"))).changed(recorded)
     if changed:
         out.append(f"{', '.join(changed)} changed since the run; {rerun}")
     frames = inputs.get("frames") or {}

@@ -51,6 +51,7 @@ class SetupFingerprint:
     marker_sha256: str
     robust: bool
     refine: str
+    track: bool = False  # points tracked from frame to frame (video sessions) instead of detected in each
 
     @property
     def sha256(self) -> str:
@@ -59,17 +60,19 @@ class SetupFingerprint:
     def changed(self, other: dict) -> list[str]:
         """Names of the inputs that differ from ``other`` (a recorded :meth:`to_dict`)."""
         names = {"camera_sha256": "the camera file", "marker_sha256": "the marker file",
-                 "robust": "[pose] robust", "refine": "[pose] refine"}
+                 "robust": "[pose] robust", "refine": "[pose] refine", "track": "tracking (run --no-track)"}
         return [names[k] for k, v in asdict(self).items() if other.get(k) != v]
 
     def to_dict(self) -> dict:
         return {**asdict(self), "sha256": self.sha256}
 
 
-def setup_fingerprint(session) -> SetupFingerprint:
-    """The :class:`SetupFingerprint` of a loaded :class:`~workbench.sessions.session.Session`."""
+def setup_fingerprint(session, track: bool = False) -> SetupFingerprint:
+    """The :class:`SetupFingerprint` of a loaded :class:`~workbench.sessions.session.Session`
+    (``track``: whether its frames are tracked)."""
     cfg = session.config
-    return SetupFingerprint(sha_file(cfg.camera_path), sha_file(cfg.marker_path), bool(cfg.robust), cfg.refine)
+    return SetupFingerprint(sha_file(cfg.camera_path), sha_file(cfg.marker_path), bool(cfg.robust), cfg.refine,
+                            bool(track))
 
 
 def frame_fingerprints(frames) -> list[str]:

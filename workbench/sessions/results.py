@@ -68,6 +68,8 @@ RESULT_COLUMNS: dict[str, str] = {
     "err_rot_deg": "geodesic angle between true and estimated rotation, deg (needs all three true angles)",
     "error": "why no pose was estimated ('' when ok)",
     "refined": "1 when the whole-marker refinement replaced the corner-only pose",
+    "tracked": "1 when the points came from the track of the frames before (video sessions, caltag.track), "
+               "0 when detected from scratch",
     "alt_rms_px": "RMS re-projection error of the other planar solution, px (NaN when none distinct)",
     "frame_sha256": "fingerprint of the frame's content (workbench.sessions.fingerprint)",
     "setup_sha256": "fingerprint of the camera file, marker file and pose options the row was computed with",
@@ -85,8 +87,8 @@ HEADER_COMMENT = ("# workbench results: X_cam = R X_board + t (mm); angles deg r
                   "R_rel = R_ref^T R = Rz(roll) Ry(yaw) Rx(pitch); depth = z of board centre (mm); errors |true - est|")
 
 STRING_COLUMNS = ("image", "config", "error", "frame_sha256", "setup_sha256")
-INT_COLUMNS = ("frame", "ok", "n_points", "n_ids", "ambiguous", "refined")
-FLAG_COLUMNS = ("ok", "ambiguous", "refined")
+INT_COLUMNS = ("frame", "ok", "n_points", "n_ids", "ambiguous", "refined", "tracked")
+FLAG_COLUMNS = ("ok", "ambiguous", "refined", "tracked")
 FLOAT_COLUMNS = tuple(c for c in RESULT_COLUMNS if c not in STRING_COLUMNS + INT_COLUMNS)
 #: what a row with a pose must have: finite pose, angles, centre and (total) sigmas
 POSE_COLUMNS = ("rms_px", "rvec_x", "rvec_y", "rvec_z", "t_x_mm", "t_y_mm", "t_z_mm", "roll_deg", "pitch_deg",

@@ -55,6 +55,10 @@ from workbench.sessions.truth import TRUE_FIELDS, TruthRow
 
 #: checkpoint interval: appended rows reach the files at least this often (seconds)
 CHECKPOINT_S = 2.0
+#: a tracked video is cut into runs of this many frames, one per worker job: each starts with a
+#: detection from scratch (the tracker re-reads the codes every 30 frames anyway), so the cut
+#: costs ~1 detection per 60 frames, and the runs use both cores
+SEGMENT_FRAMES = 60
 
 
 @dataclass
@@ -82,6 +86,7 @@ class FrameResult:
     rows: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     cols: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     image_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    tracked: bool = False  # points from the track of the frames before (caltag.track), not detected
 
 
 @dataclass
@@ -131,6 +136,24 @@ def process_frame(job: FrameJob) -> FrameResult:
     return FrameResult(job.index, res.pose, res.n_ids, res.refined, res.rows, res.cols, res.image_px)
 
 
+def process_segment(jobs: list[FrameJob]) -> list[FrameResult]:
+    """Consecutive video frames tracked from frame to frame (:class:`workbench.caltag.track.Tracker`,
+    the first one detected from scratch), each posed from the points the tracker found."""
+    from workbench.caltag.track import Tracker
+
+    out = []
+    tracker = Tracker(jobs[0].layout) if jobs else None
+    for job in jobs:
+        assert job.image is not None and tracker is not None  # segments are made of decoded video frames
+        check_frame_size(job.image, job.camera, job.name, job.camera_path)
+        found = tracker.update(job.image)
+        res = pose_from_image(job.image, job.layout, job.camera, robust=job.robust, refine=job.refine,
+                              R_ref=job.R_ref, detection=found.detection)
+        out.append(FrameResult(job.index, res.pose, res.n_ids, res.refined, res.rows, res.cols, res.image_px,
+                               found.tracked))
+    return out
+
+
 # ---- rows ----------------------------------------------------------------------------
 def pose_row(index: int, name: str, timestamp_s: float, res: FrameResult, truth: TruthRow | None,
              R_ref: np.ndarray, frame_sha256: str = "", setup_sha256: str = "") -> dict:
@@ -139,7 +162,8 @@ def pose_row(index: int, name: str, timestamp_s: float, res: FrameResult, truth:
     row = empty_row()
     row.update(frame=index, image=name, timestamp_s=timestamp_s, ok=int(p.ok), n_points=int(p.n_points),
                n_ids=int(res.n_ids), ambiguous=int(p.ambiguous), refined=int(res.refined),
-               error=p.error or "", frame_sha256=frame_sha256, setup_sha256=setup_sha256)
+               error=p.error or "", frame_sha256=frame_sha256, setup_sha256=setup_sha256,
+               tracked=int(res.tracked))
     if p.ok:
         row.update(rms_px=p.rms_px, alt_rms_px=p.alt_rms_px, roll_deg=p.roll_deg, pitch_deg=p.pitch_deg,
                    yaw_deg=p.yaw_deg, x_mm=p.centre_cam_mm[0], y_mm=p.centre_cam_mm[1], depth_mm=p.depth_mm)
@@ -326,11 +350,33 @@ def _jobs(session: Session, pending: list[int], R_ref) -> Iterator[FrameJob]:
             yield _job(session, i, R_ref)
 
 
+def _segments(jobs: Iterator[FrameJob], length: int = SEGMENT_FRAMES) -> Iterator[list[FrameJob]]:
+    """Runs of at most ``length`` consecutive frames (a gap in the indices starts a new run)."""
+    run: list[FrameJob] = []
+    for job in jobs:
+        if run and (len(run) >= length or job.index != run[-1].index + 1):
+            yield run
+            run = []
+        run.append(job)
+    if run:
+        yield run
+
+
+def _results(pool: WorkerPool, session: Session, pending: list[int], R_ref, track: bool) -> Iterator[FrameResult]:
+    """Frame results in frame order: a video tracked in segments (one per job), else frame by frame."""
+    if track:
+        segments = _segments(_jobs(session, pending, R_ref))  # one segment in flight per worker, one queued
+        for segment in pool.imap(process_segment, segments, window=pool.workers + 1):
+            yield from segment
+    else:
+        yield from pool.imap(process_frame, _jobs(session, pending, R_ref))
+
+
 def run_session(session_dir, workers: int | None = None, force: bool = False,
                 progress: Callable[[int, int], None] | None = None,
                 cancel: threading.Event | None = None,
                 on_row: Callable[[dict], None] | None = None, checkpoint_every: int | None = None,
-                checkpoint_s: float = CHECKPOINT_S) -> RunResult:
+                checkpoint_s: float = CHECKPOINT_S, track: bool = True) -> RunResult:
     """Run detection + pose over every frame of the session at ``session_dir``.
 
     Resumes: rows already in ``results.csv`` whose fingerprints match are kept unless ``force``.
@@ -339,20 +385,25 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
     ``on_row(row)`` sees each new row. Finished frames reach the files every ``checkpoint_s``
     seconds, or every ``checkpoint_every`` frames when that is given. SIGTERM and Ctrl-C stop the
     run the same way (the files keep every finished frame; the exception propagates).
+    ``track``: a video session's frames are tracked from frame to frame in segments of
+    :data:`SEGMENT_FRAMES` (each row's ``tracked`` says whether its points were tracked or
+    detected); False detects every frame from scratch. Image folders are always detected.
     """
     folder = Path(session_dir)
     load_session_config(folder)  # a folder that is no session gets that message, and no lock file
     with session_lock(folder, "run"), _sigterm_as_interrupt():
-        return _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_every, checkpoint_s)
+        return _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_every, checkpoint_s, track)
 
 
-def _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_every, checkpoint_s) -> RunResult:
+def _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_every, checkpoint_s,
+                track: bool = True) -> RunResult:
     session = load_session(folder)
     cfg = session.config
     whole_marker_refiner(cfg.refine)  # fail early when the mode is unknown
     folder = session.folder
     results_path, points_path, summary_path = folder / RESULTS_FILE, folder / POINTS_FILE, folder / SUMMARY_FILE
-    setup = setup_fingerprint(session)
+    track = track and session.frames.kind == "video"
+    setup = setup_fingerprint(session, track)
     frame_sha = frame_fingerprints(session.frames)
     recorded = _recorded(summary_path)
     R_ref = _reference_rotation(session)
@@ -375,7 +426,7 @@ def _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_eve
     with WorkerPool(min(WorkerPool(workers).workers, max(1, len(pending)))) as pool:
         ckpt = Checkpoint(results_path, points_path, rows, points, interval)
         try:
-            for res in pool.imap(process_frame, _jobs(session, pending, R_ref)):
+            for res in _results(pool, session, pending, R_ref, track):
                 i = res.index
                 rows[i] = row = pose_row(i, session.frames.names[i], session.frames.timestamps_s[i], res,
                                          session.truth.get(i), R_ref, frame_sha[i], setup.sha256)
