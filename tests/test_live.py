@@ -245,3 +245,59 @@ def test_live_command_json_lines(clip, tmp_path, capsys):
     code = main(["live", "--camera", str(clip["camera"]), "--marker", str(clip["marker"]), "--source",
                  str(clip["video"]), "--config", "x", "--json"])
     assert code == 2 and "--true-depth-mm and --true-pitch-deg" in capsys.readouterr().err
+
+
+def test_session_new_records_thresholds_and_capture_config_appends_labelled_configurations(clip, tmp_path, capsys):
+    from workbench.analysis.session import session_thresholds
+    from workbench.sessions.config import load_session_config
+
+    session = tmp_path / "yard"
+    th = tmp_path / "site.toml"
+    th.write_text("[thresholds]\nmax_pitch_error_deg = 5\nmax_depth_error_mm = 30\n")
+    base = ["--camera", str(clip["camera"]), "--marker", str(clip["marker"])]
+    assert main(["session", "new", str(session), *base, "--thresholds", str(th), "--required-depth-m", "9"]) == 0
+    got = session_thresholds(load_session_config(session))
+    assert (got.max_pitch_error_deg, got.max_depth_error_mm, got.required_depth_mm) == (5.0, 30.0, 9000.0)
+    assert (session / "ground_truth.csv").read_text().splitlines()[-1].startswith("config,frames,true_depth_mm")
+    assert load_ground_truth(session / "ground_truth.csv", []) == {}  # the template names no frame yet
+    for label, depth, n in (("d2000_p15", "2000", "5"), ("d2100_p15", "2100", "3")):
+        assert main(["capture", "--source", str(clip["video"]), "--out", str(session), "--config", label,
+                     "--true-depth-mm", depth, "--true-pitch-deg", "15", "--frames", n]) == 0
+    s = load_session(session)
+    assert len(s.frames) == 8 and [s.truth[i].config for i in (0, 4, 5, 7)] == ["d2000_p15"] * 2 + ["d2100_p15"] * 2
+    assert s.truth[5].true_depth_mm == 2100 and s.truth[5].true_pitch_deg == 15
+    assert "d2100_p15: 3 frames (5-7) recorded" in capsys.readouterr().out
+    assert main(["run", str(session), "--workers", "1"]) == 0  # ready to run without hand-editing
+    capsys.readouterr()
+    code = main(["capture", "--source", str(clip["video"]), "--out", str(session), "--config", "d2000_p15",
+                 "--true-depth-mm", "2000", "--true-pitch-deg", "15"])
+    assert code == 2 and "already there" in capsys.readouterr().err
+    assert main(["session", "new", str(tmp_path / "bad"), *base, "--required-depth-m", "-3"]) == 2
+    assert "--required-depth-m" in capsys.readouterr().err
+
+
+def test_run_tracks_a_video_session_and_records_tracked_or_detected_per_frame(clip, tmp_path, capsys):
+    import shutil
+
+    from workbench.analysis.run_status import run_status
+    from workbench.sessions.results import read_results_csv
+
+    session = tmp_path / "video"
+    session.mkdir()
+    shutil.copy(clip["video"], session / "clip.avi")
+    assert main(["session", "new", str(session), "--camera", str(clip["camera"]), "--marker", str(clip["marker"]),
+                 "--video", "clip.avi"]) == 0
+    assert main(["run", str(session), "--workers", "2"]) == 0
+    tracked = read_results_csv(session / "results.csv")
+    assert tracked["ok"].all() and tracked["tracked"].iloc[0] == 0 and tracked["tracked"].sum() >= FRAMES - 3
+    assert not run_status(session, tracked).stale  # tracking is recorded as the run's own choice
+    assert main(["run", str(session), "--workers", "2"]) == 0  # a rerun keeps every tracked frame
+    assert "re-running" not in capsys.readouterr().err
+    assert main(["run", str(session), "--workers", "2", "--no-track"]) == 0
+    assert "tracking (run --no-track) changed since the last run" in capsys.readouterr().err
+    detected = read_results_csv(session / "results.csv")
+    assert detected["ok"].all() and detected["tracked"].sum() == 0
+    # the tracked points give the detector's pose: same saddle fit, same identity
+    diff = (tracked["depth_mm"] - detected["depth_mm"]).abs()
+    assert diff.median() < 0.5 and diff.max() < 3.0
+    assert (tracked["pitch_deg"] - detected["pitch_deg"]).abs().max() < 0.2

@@ -74,6 +74,13 @@ ALIASES = {
 FIELDS = {f.name for f in fields(Thresholds)}
 
 
+def acceptance_table(th: Thresholds) -> dict[str, float | bool]:
+    """``th`` as the ``[acceptance]`` table of session.toml (the session's own spellings
+    ``orientation_deg`` / ``depth_mm`` for the two criteria a new session has; false = off)."""
+    spelling = {"max_pitch_error_deg": "orientation_deg", "max_depth_error_mm": "depth_mm"}
+    return {spelling.get(k, k): (False if v is None else float(v)) for k, v in asdict(th).items()}
+
+
 def thresholds_from_mapping(data: dict, source: str, base: Thresholds = Thresholds(),
                             strict: bool = True) -> Thresholds:
     """Thresholds from a mapping (a ``[thresholds]`` or ``[acceptance]`` table, or the top level).

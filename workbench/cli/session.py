@@ -35,26 +35,38 @@ def register(sub) -> None:
         "results.csv, points.csv and summary.json in the session folder. A rerun skips frames "
         "already done unless --force, and re-runs frames whose image, camera file, marker or pose "
         "options changed since (fingerprints in results.csv) and damaged checkpoint rows; Ctrl-C or "
-        "SIGTERM keeps everything done so far. The session folder is locked while the run goes.",
+        "SIGTERM keeps everything done so far. The session folder is locked while the run goes. A video "
+        "session is tracked from frame to frame (codes re-read every 30 frames; --no-track detects each frame).",
         example="workbench run sessions/yard-1 --workers 2\nworkbench run sessions/yard-1 --force --json",
         func=cmd_run)
     p.add_argument("session", metavar="SESSION", help="session folder (with session.toml)")
     p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
     p.add_argument("--force", action="store_true", help="redo every frame")
+    p.add_argument("--no-track", action="store_true", help="detect every frame of a video session from scratch "
+                   "(default: the board is tracked from frame to frame; results.csv says which per frame)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
     p = add_command(
         sub, "capture", help="record frames from a camera, stream or video into a session",
         description="Record frames through OpenCV's VideoCapture into SESSION/frames/*.png with "
-        "timestamps (frames/timestamps.csv); creates session.toml when the folder has none.",
+        "timestamps (frames/timestamps.csv); creates session.toml when the folder has none. With --config "
+        "NAME and the measured --true-depth-mm/--true-pitch-deg, the next --frames N frames are appended as "
+        "one configuration and its truth row is added to ground_truth.csv (the session is then ready for "
+        "`workbench run` and `workbench report`).",
         example="workbench capture --source 0 --out sessions/yard-1 --every 10 --count 200\n"
-        "workbench capture --source clip.avi --out sessions/clip --every 5",
+        "workbench capture --source clip.avi --out sessions/clip --every 5\n"
+        "workbench capture --source 0 --out sessions/yard-1 --config d4000_p45 --true-depth-mm 4000 "
+        "--true-pitch-deg 45 --frames 10",
         func=cmd_capture)
     p.add_argument("--source", required=True, help="camera index (0), stream URL or video file")
     p.add_argument("--out", type=output_folder, required=True, metavar="SESSION", help="session folder")
     p.add_argument("--every", type=int, default=1, help="keep every N-th frame")
     p.add_argument("--count", type=int, help="stop after K saved frames")
     p.add_argument("--force", action="store_true", help="replace frames already captured")
+    from workbench.cli.live import add_truth_options
+    add_truth_options(p, "with --config: frames to record (default 10)")
+    p.add_argument("--camera", metavar="CAM.yaml", help="with --config into a new folder: its camera file")
+    p.add_argument("--marker", metavar="LAYOUT", help="with --config into a new folder: its marker layout")
 
     group = add_group(sub, "session", help="create session folders",
                       description="Create and manage session folders.",
@@ -79,6 +91,10 @@ def register(sub) -> None:
     p.add_argument("--reference-frame", default="", help="frame name or index whose pose is the angles' zero")
     for key in ("name", "site", "machine", "operator", "notes"):
         p.add_argument(f"--{key}", help=f"session {key}")
+    p.add_argument("--thresholds", metavar="FILE", help="acceptance thresholds (TOML/JSON, as `report "
+                   "--thresholds`; see docs/reports.md) recorded in session.toml")
+    p.add_argument("--required-depth-m", type=float, metavar="M", help="working depth the marker must serve, m "
+                   "(recorded in session.toml; the report's maximum-depth verdict)")
     p.add_argument("--force", action="store_true", help="replace an existing session.toml")
 
 
@@ -147,7 +163,8 @@ def cmd_run(args) -> int:
 
     bar = Progress(0, "run")
     try:
-        result = run_session(args.session, workers=args.workers, force=args.force, progress=bar.callback)
+        result = run_session(args.session, workers=args.workers, force=args.force, progress=bar.callback,
+                             track=not args.no_track)
     finally:
         bar.close()
     for line in result.resume.lines():
@@ -189,6 +206,9 @@ def _stats_text(st, unit: str) -> str:
 def cmd_capture(args) -> int:
     from workbench.sessions.capture import capture
 
+    if args.config is not None or args.true_depth_mm is not None or args.true_pitch_deg is not None:
+        return _capture_config(args)
+
     bar = Progress(args.count or 0, "capture")
     try:
         n = capture(args.source, args.out, every=args.every, count=args.count, force=args.force,
@@ -199,13 +219,60 @@ def cmd_capture(args) -> int:
     return 0
 
 
+def _capture_config(args) -> int:
+    """``capture --config``: one labelled configuration appended to the session (workbench.live.record)."""
+    import sys
+
+    from workbench.cli.live import config_request
+    from workbench.errors import UserError
+    from workbench.live.record import SessionRecorder, record_configuration
+    from workbench.live.source import LiveSource
+
+    request = config_request(args)
+    if args.count is not None or args.every != 1 or args.force:
+        raise UserError("--config records --frames N consecutive frames and appends them; drop --count, "
+                        "--every and --force")
+    source = LiveSource(args.source, on_message=lambda text: print(f"capture: {text}", file=sys.stderr))
+    try:
+        recorder = SessionRecorder(args.out, camera_file=args.camera, marker_file=args.marker,
+                                   on_message=print)
+    except BaseException:
+        source.close()
+        raise
+    done = record_configuration(source, recorder, request)
+    if not done.done:
+        raise UserError(f"{args.source}: ended after {done.written} of {done.n_frames} frames of {done.label}; "
+                        f"those are kept with their truth row ({done.frames_text() or 'none'})")
+    return 0
+
+
+def _acceptance(thresholds: str | None, required_depth_m: float | None) -> dict | None:
+    """The ``[acceptance]`` table from ``--thresholds`` and ``--required-depth-m`` (None: the defaults)."""
+    import dataclasses
+    import math
+
+    from workbench.analysis.acceptance import Thresholds, acceptance_table, load_thresholds
+    from workbench.errors import UserError
+
+    if thresholds is None and required_depth_m is None:
+        return None
+    th = load_thresholds(thresholds) if thresholds else Thresholds()
+    if required_depth_m is not None:
+        if not (math.isfinite(required_depth_m) and 0 < required_depth_m <= 1000):
+            raise UserError(f"--required-depth-m {required_depth_m:g}: give the working depth in metres (0-1000)")
+        th = dataclasses.replace(th, required_depth_mm=1000.0 * required_depth_m)
+    return acceptance_table(th)
+
+
 def cmd_session_new(args) -> int:
     from workbench.sessions.session import new_session
 
     path = new_session(args.folder, args.camera, args.marker, images=args.images, video=args.video,
+                       acceptance=_acceptance(args.thresholds, args.required_depth_m),
                        force=args.force, name=args.name, site=args.site, machine=args.machine,
                        operator=args.operator, notes=args.notes, reference_frame=args.reference_frame,
                        frame_rate_hz=args.frame_rate_hz)
-    print(f"wrote {path}; add frames (workbench capture) and ground_truth.csv, then `workbench run "
+    print(f"wrote {path} and a ground_truth.csv template; add frames (workbench capture --config NAME "
+          "--true-depth-mm D --true-pitch-deg P appends one configuration with its truth), then `workbench run "
           f"{args.folder}`")
     return 0

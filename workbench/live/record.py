@@ -15,6 +15,7 @@ gets one (with copies of the camera file and marker layout when given).
 
 from __future__ import annotations
 
+import contextlib
 import fnmatch
 import math
 import queue
@@ -31,6 +32,7 @@ from workbench.fileio import atomic_output, write_text_atomic
 from workbench.live.source import Grab
 from workbench.sessions.config import SESSION_FILE, load_session_config
 from workbench.sessions.frames import TIMESTAMPS_FILE
+from workbench.sessions.lock import session_lock
 from workbench.sessions.truth import TruthRow, check_label, put_truth_row
 
 _NUMBERED = re.compile(r"^(\d+)")
@@ -114,6 +116,16 @@ class SessionRecorder:
             from workbench.sessions.session import new_session
             new_session(self.folder, camera_file, marker_file, images="frames/*.png")
         cfg = load_session_config(self.folder)
+        # held until close(): a `run` or a second recorder must not read or write half-recorded frames
+        self._session_lock = contextlib.ExitStack()
+        self._session_lock.enter_context(session_lock(self.folder, "live --record"))
+        try:
+            self._open(cfg)
+        except BaseException:
+            self._session_lock.close()
+            raise
+
+    def _open(self, cfg) -> None:
         if cfg.video or not fnmatch.fnmatchcase("frames/00000.png", cfg.images):
             raise UserError(f"{self.folder / SESSION_FILE}: frames come from {cfg.video or cfg.images!r}; "
                             "recording appends frames/NNNNN.png, so set images = \"frames/*.png\"")
@@ -178,6 +190,7 @@ class SessionRecorder:
         configuration cut short keeps the frames it has, and says so)."""
         self._queue.put(None)
         self._writer.join()
+        self._session_lock.close()
         c = self.current
         if c is not None and c.written and not c.done and c not in self.finished:
             self.finished.append(c)
@@ -234,3 +247,20 @@ def _labels(truth_path: Path) -> set[str]:
     rows = [ln for ln in truth_path.read_text(encoding="utf-8").splitlines()
             if ln.strip() and not ln.lstrip().startswith("#")]
     return {r[0].strip() for r in list(csv.reader(rows))[1:] if r}
+
+
+def record_configuration(source, recorder: SessionRecorder, request: ConfigRequest) -> Labelled:
+    """``workbench capture --config``: the next ``request.n_frames`` frames of ``source`` (a
+    :class:`workbench.live.source.LiveSource`) recorded as one configuration with its truth row.
+    Closes the source and the recorder (every frame on disk); returns the configuration, cut short
+    (``done`` False) when the source ended first."""
+    labelled = recorder.start(request)
+    try:
+        for grab in source:
+            recorder.offer(grab)
+            if not recorder.recording:
+                break
+    finally:
+        source.close()
+        recorder.close()
+    return labelled

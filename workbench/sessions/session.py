@@ -73,7 +73,8 @@ def new_session(folder: str | Path, camera_file: str | Path, marker_file: str | 
     """Create a session folder: validated copies of the camera (``camera.yaml``) and the marker
     layout (``marker.json``; a ``.mat`` pattern is converted) and a ``session.toml``.
 
-    ``meta``: name, site, machine, operator, notes, frame_rate_hz, reference_frame.
+    ``meta``: name, site, machine, operator, notes, frame_rate_hz, reference_frame, acceptance
+    (the ``[acceptance]`` table). A ``ground_truth.csv`` template is written when there is none.
     Refuses to replace an existing ``session.toml`` unless ``force``.
     """
     from workbench.camera import save_camera
@@ -90,4 +91,9 @@ def new_session(folder: str | Path, camera_file: str | Path, marker_file: str | 
     save_layout(layout, folder / "marker.json", force=True)
     cfg = new_session_config(folder, images=images, video=video,
                              **{k: v for k, v in meta.items() if v is not None})
-    return save_session_config(cfg, force=force)
+    path = save_session_config(cfg, force=force)
+    if not cfg.truth_path.exists():  # a template to fill in (or `capture --config` appends to)
+        from workbench.fileio import write_text_atomic
+        from workbench.sessions.truth import TEMPLATE
+        write_text_atomic(cfg.truth_path, TEMPLATE)
+    return path

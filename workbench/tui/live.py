@@ -109,8 +109,8 @@ class LivePane(Pane):
         yield Sparkline([], id="live-depth")
         yield Label("pitch °, last 10 s", classes="caption", id="live-pitch-label")
         yield Sparkline([], id="live-pitch")
-        yield Label("Labelled capture: the next N frames as one configuration, its truth in "
-                    "ground_truth.csv", classes="caption")
+        yield Label("Labelled capture: the next N frames as one configuration and its truth row",
+                    classes="caption")
         with Horizontal(classes="columns pair"):
             with Vertical(classes="form"):
                 yield Field("Config", Input("", id="live-config", placeholder="d4000_p00"))
