@@ -69,12 +69,13 @@ def check_frame_size(image, camera: CameraModel, name: str, camera_path) -> None
 
 
 def new_session(folder: str | Path, camera_file: str | Path, marker_file: str | Path, *, images: str = "",
-                video: str = "", force: bool = False, **meta) -> Path:
+                video: str = "", force: bool = False, truth_template: bool = True, **meta) -> Path:
     """Create a session folder: validated copies of the camera (``camera.yaml``) and the marker
     layout (``marker.json``; a ``.mat`` pattern is converted) and a ``session.toml``.
 
     ``meta``: name, site, machine, operator, notes, frame_rate_hz, reference_frame, acceptance
-    (the ``[acceptance]`` table). A ``ground_truth.csv`` template is written when there is none.
+    (the ``[acceptance]`` table). With ``truth_template`` a ``ground_truth.csv`` template is written
+    when there is none (the caller about to write its own file passes False).
     Refuses to replace an existing ``session.toml`` unless ``force``.
     """
     from workbench.camera import save_camera
@@ -92,7 +93,7 @@ def new_session(folder: str | Path, camera_file: str | Path, marker_file: str | 
     cfg = new_session_config(folder, images=images, video=video,
                              **{k: v for k, v in meta.items() if v is not None})
     path = save_session_config(cfg, force=force)
-    if not cfg.truth_path.exists():  # a template to fill in (or `capture --config` appends to)
+    if truth_template and not cfg.truth_path.exists():  # a template to fill in (or `capture --config` appends to)
         from workbench.fileio import write_text_atomic
         from workbench.sessions.truth import TEMPLATE
         write_text_atomic(cfg.truth_path, TEMPLATE)

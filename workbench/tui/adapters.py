@@ -151,7 +151,8 @@ def create_session(folder: Path, camera: str, marker: str, frames: str, truth: s
             truth_bytes = Path(truth).read_bytes()
         except OSError:
             raise UserError(f"{truth}: cannot read the ground-truth file; give a CSV (see docs/sessions.md)")
-    path = new_session(folder, camera, marker, images="" if video else frames, video=video)
+    path = new_session(folder, camera, marker, images="" if video else frames, video=video,
+                       truth_template=truth_bytes is None)
     if truth_bytes is not None:
         write_bytes_atomic(folder / "ground_truth.csv", truth_bytes, force=False)
     return path
