@@ -7,6 +7,7 @@ the others get the n x n :func:`sample_pattern` samples (by quadtree from n = 8)
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -65,9 +66,40 @@ def marker_box(camera: CameraModel, R, t, regions) -> tuple[int, int, int, int] 
     return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
 
+@dataclass(frozen=True)
+class SheetLayer:
+    """One printed sheet rendered alone: over the pixel ``box`` (x0, y0, x1, y1), inclusive-
+    exclusive, ``value`` the radiance it contributes, ``known`` the share of each pixel it
+    covers (0..1) and ``occluded`` the share covered by a board-frame occluder. Compositing
+    over a scene ``img`` is ``value + (1 - known) * img`` inside the box."""
+
+    box: tuple[int, int, int, int]
+    value: np.ndarray
+    known: np.ndarray
+    occluded: np.ndarray
+
+    def composite(self, img: np.ndarray) -> None:
+        """Paint the layer over ``img`` in place."""
+        j0, i0, j1, i1 = self.box
+        img[i0:i1, j0:j1] = self.value + (1.0 - self.known) * img[i0:i1, j0:j1]
+
+
 def render_sheet(img: np.ndarray, cover: np.ndarray, printed: PrintedSheet, camera: CameraModel, R, t,
                   options: SceneOptions) -> None:
-    """Composite the printed sheet (and board-frame occluders) into ``img`` in place.
+    """Composite the printed sheet (and board-frame occluders) into ``img`` in place, and
+    their occluder coverage into ``cover`` (see :func:`sheet_layer`)."""
+    layer = sheet_layer(printed, camera, R, t, options)
+    if layer is None:
+        return
+    layer.composite(img)
+    if any(o.frame == "board" for o in options.occluders):
+        j0, i0, j1, i1 = layer.box
+        cover[i0:i1, j0:j1] = np.maximum(cover[i0:i1, j0:j1], layer.occluded)
+
+
+def sheet_layer(printed: PrintedSheet, camera: CameraModel, R, t, options: SceneOptions) -> SheetLayer | None:
+    """The printed sheet (and board-frame occluders) as a :class:`SheetLayer`, or None when
+    it covers no pixel.
 
     Adaptive super-sampling, exact: the printed pattern is constant inside the
     cells of a few families of parallel lines (:func:`_cell_keys`). A pixel
@@ -80,7 +112,7 @@ def render_sheet(img: np.ndarray, cover: np.ndarray, printed: PrintedSheet, came
     board_occ = [o for o in options.occluders if o.frame == "board"]
     box = marker_box(camera, R, t, [sheet] + [o.bounds() for o in board_occ])
     if box is None:
-        return
+        return None
     j0, i0, j1, i1 = box
     n = int(options.supersample)
     scene = lambda xn, yn: _scene_at_rays(printed, R, t, options, board_occ, xn, yn)  # noqa: E731
@@ -111,9 +143,7 @@ def render_sheet(img: np.ndarray, cover: np.ndarray, printed: PrintedSheet, came
         value[py, px] = np.where(label == _BACKGROUND, 0.0, label).mean(axis=1)
         known[py, px] = (label != _BACKGROUND).mean(axis=1)
         occ_frac[py, px] = occ.mean(axis=1)
-    img[i0:i1, j0:j1] = value + (1.0 - known) * img[i0:i1, j0:j1]
-    if board_occ:
-        cover[i0:i1, j0:j1] = np.maximum(cover[i0:i1, j0:j1], occ_frac)
+    return SheetLayer(box, value, known, occ_frac)
 
 
 @lru_cache(maxsize=16)
