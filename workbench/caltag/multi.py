@@ -1,0 +1,166 @@
+"""Several CALTag layouts in one image, from one search (the markers of a rig).
+
+:func:`workbench.caltag.detect.detect` finds one layout. A rig carries several markers (one
+per link, each with its own code-set offset, so no ID appears on two of them); searching the
+image once per layout would repeat the expensive stages - binarisation, quads, lattices,
+their saddle refinement and growth, the sampling of the code dots - for every marker. Here
+they run once: every lattice is completed and its dots sampled once, then matched against
+every layout (:func:`workbench.caltag.boardmatch.match_board`, cheap) and given to the
+layout that places it unambiguously. Only the last stage, growing each placed board to all
+its grid points, is per marker. The stopping rules are the detector's, over all layouts:
+finer scales are searched until every layout is covered.
+
+A lattice accepted by two layouts (impossible with distinct code sets, but not assumed) is
+given to neither: a marker is never assigned to the wrong link by a near tie.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from workbench.caltag import detect as _det
+from workbench.caltag.codes import grid_to_code
+from workbench.caltag.boardmatch import CellBits, Placement, match_board, sample_cells
+from workbench.caltag.detect import Detection, DetectOptions
+from workbench.caltag.layout import Layout
+from workbench.caltag.quads import Lattice, Quads, find_quads, grow_lattices, merge_quads, to_uint8
+from workbench.errors import UserError
+from workbench.imageio import to_grey
+
+#: A lattice goes to the best layout only if the runner-up layout's dot errors exceed its own by
+#: this share of the dots (else it is ambiguous and goes to none).
+LAYOUT_MARGIN = 0.08
+
+
+def check_layouts(layouts: Sequence[Layout], names: Sequence[str] | None = None) -> None:
+    """Raise :class:`UserError` unless the layouts can be told apart in one image: one kind,
+    one code size and no marker ID on two layouts. ``names`` label them in the message."""
+    names = list(names) if names is not None else [f"layout {i + 1}" for i in range(len(layouts))]
+    if not layouts:
+        raise UserError("no marker layouts given; a rig needs at least one marker")
+    kinds = {lay.kind for lay in layouts}
+    if len(kinds) > 1:
+        raise UserError(f"markers {', '.join(names)} mix layout kinds ({', '.join(sorted(kinds))}); "
+                        "make every marker of a rig with the same --layout")
+    seen: dict[int, str] = {}
+    for name, lay in zip(names, layouts):
+        for i in np.unique(lay.ids).tolist():
+            if i in seen and seen[i] != name:
+                free = max(lay.offset + lay.rows * lay.cols for lay in layouts)
+                raise UserError(f"markers {seen[i]} and {name} both carry marker ID {i}; give each its own "
+                                f"code-set offset (workbench marker create --offset N; N = {free} is free)")
+            seen[i] = name
+
+
+def detect_markers(image: np.ndarray, layouts: Sequence[Layout],
+                   options: DetectOptions | None = None) -> list[Detection]:
+    """Detect every layout of ``layouts`` in ``image`` in one search; one :class:`Detection` per
+    layout, in order (empty when that marker is not found). Conventions as
+    :func:`workbench.caltag.detect.detect` (OpenCV pixels, board-frame mm)."""
+    opts = options or DetectOptions()
+    layouts = list(layouts)
+    check_layouts(layouts)
+    if layouts[0].kind != "checker":
+        raise UserError(f"the detector reads checker layouts only (these are {layouts[0].kind!r}); "
+                        "make the markers with `workbench marker create --layout checker`")
+    grey = to_grey(image)
+    grey8 = to_uint8(grey, np.asarray(image))
+    found = _placements(grey, grey8, layouts, opts)
+    return [_det._grid_points(grey, lay, pl, opts) if pl else Detection() for lay, pl in zip(layouts, found)]
+
+
+def _covered(placements: list[Placement]) -> int:
+    return len({(int(r), int(c)) for p in placements if not p.weak for r, c in zip(p.rows, p.cols)})
+
+
+def _has_strong(placements: list[Placement]) -> bool:
+    return any(not p.weak for p in placements)
+
+
+def _placements(grey, grey8, layouts: list[Layout], opts: DetectOptions) -> list[list[Placement]]:
+    """Per layout, its accepted placements (best first), from one pass over the scales."""
+    found: list[list[Placement]] = [[] for _ in layouts]
+    full_res: list[Quads] = []
+    growth = _growth_layout(layouts)
+    passes = [p for s in opts.scales for p in ([(s, True, True)] if s > 1 else [(1, True, False), (1, False, True)])]
+    for s, dark, light in passes:
+        if s == 1 and not dark and all(_has_strong(f) for f in found):
+            break
+        small = grey8 if s == 1 else cv2.resize(grey8, None, fx=1 / s, fy=1 / s, interpolation=cv2.INTER_AREA)
+        if min(small.shape) < 16:
+            continue
+        quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark, light=light)
+        if s == 1:
+            full_res.append(quads)
+        _place_lattices(grey, grow_lattices(quads), layouts, range(len(layouts)), growth, opts, found)
+        if all(_covered(f) >= 0.8 * lay.n_points for f, lay in zip(found, layouts)):
+            break
+    missing = [k for k, f in enumerate(found) if not _has_strong(f)]
+    if missing and full_res:
+        seeds = _det._single_seeds(grey, merge_quads(full_res), opts)
+        _place_lattices(grey, seeds, layouts, missing, growth, opts, found)
+    out = []
+    for f, lay in zip(found, layouts):
+        strong = [p for p in f if not p.weak] or _det._agreeing_weak(f, lay)
+        out.append(sorted(strong, key=lambda p: p.errors - p.n_dots))
+    return out
+
+
+def _growth_layout(layouts: list[Layout]) -> Layout:
+    """The layout whose grid bounds a lattice's growth: the largest (growth stops at a board's size)."""
+    return max(layouts, key=lambda lay: (max(lay.rows, lay.cols), min(lay.rows, lay.cols)))
+
+
+def _place_lattices(grey, lattices: list[Lattice], layouts: list[Layout], candidates, growth: Layout,
+                    opts: DetectOptions, found: list[list[Placement]]) -> None:
+    """Complete each lattice once, sample its dots once, match it against the ``candidates``
+    layouts and append its placement to the one layout that places it unambiguously."""
+    done_px = np.zeros((0, 2))
+    candidates = list(candidates)
+    for lat in lattices:
+        if len(done_px):
+            d = np.min(np.hypot(*(lat.points_px[:, None, :] - done_px[None, :, :]).transpose(2, 0, 1)), axis=1)
+            if np.all(d < 0.25 * lat.cell_px):
+                continue
+        lat = _det._complete_lattice(grey, lat, growth, opts)
+        if lat is None:
+            continue
+        done_px = np.concatenate([done_px, lat.points_px])
+        bits: dict[int, CellBits] = {}
+        placed = []
+        for k in _by_exact_reads(lat, layouts, candidates, grey, bits):
+            side = layouts[k].spec.side
+            p = match_board(lat, bits[side], layouts[k], max_error_rate=opts.max_error_rate,
+                            z_chance=opts.z_chance, joint=opts.joint)
+            if p is not None and len(p.rows):
+                placed.append((p.errors / p.n_dots, k, p))
+                if len(p.exact_ids) >= 2 and not placed[:-1]:
+                    break  # two exact codes of this layout: no other layout's code reads exactly
+        placed.sort(key=lambda e: e[0])
+        if len(placed) > 1 and placed[1][0] - placed[0][0] < LAYOUT_MARGIN:
+            continue  # two markers read this lattice about equally well: trust neither
+        if placed:
+            found[placed[0][1]].append(placed[0][2])
+
+
+def _by_exact_reads(lat: Lattice, layouts: list[Layout], candidates: list[int], grey,
+                    bits: dict[int, CellBits]) -> list[int]:
+    """The candidate layouts, those with the most cells read exactly as one of their codes (in
+    any rotation) first; fills ``bits`` (sampled dots per code size) on the way. Codes of
+    distinct IDs differ in every rotation, so a cell read exactly belongs to one layout only."""
+    reads = {}
+    for k in candidates:
+        side = layouts[k].spec.side
+        if side not in bits:
+            bits[side] = sample_cells(grey, lat, side)
+        hard = (bits[side].soft > 0).astype(np.uint8)
+        words = np.stack([grid_to_code(np.rot90(hard, q, axes=(1, 2))) for q in range(4)], axis=1)
+        reads[k] = int(np.isin(words, _codes_of(layouts[k])).any(axis=1).sum())
+    return sorted(candidates, key=lambda k: -reads[k])
+
+
+def _codes_of(layout: Layout) -> np.ndarray:
+    return np.asarray(layout.codes, np.int64).ravel()
