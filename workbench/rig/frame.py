@@ -1,0 +1,114 @@
+"""One image of a rig: every marker found in one search, each marker's own pose, then the
+kinematic fit of the whole chain (joint angles with sigmas, the tip).
+
+Used by the rig run loop (one call per frame, in a worker) and by ``workbench pose --rig``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from workbench.camera import CameraModel
+from workbench.caltag.detect import Detection, DetectOptions
+from workbench.caltag.multi import detect_markers
+from workbench.pose.estimate import PoseEstimate, estimate_pose, failed_pose
+from workbench.pose.image import _refined_pose, whole_marker_refiner
+from workbench.rig.chain import MIN_MARKER_POINTS, ChainFit, MarkerPoints, RigParameters, calibration_parameters, fit_frame
+from workbench.rig.model import Rig
+from workbench.rig.transforms import transform
+
+
+@dataclass
+class MarkerResult:
+    """One rig marker in one frame: what the detector found and the marker's own pose
+    (board -> camera, angles relative to the board facing the camera)."""
+
+    name: str
+    link: str
+    pose: PoseEstimate
+    n_ids: int = 0
+    refined: bool = False
+    rows: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    cols: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    image_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+@dataclass
+class RigFrame:
+    """A frame of a rig: per marker its result (rig order), the chain fit, and per joint its
+    angle (deg) and 1-sigma (deg), NaN for a gap with the reason in ``gaps``."""
+
+    markers: list[MarkerResult]
+    fit: ChainFit
+    angles_deg: dict[str, float]
+    sigma_deg: dict[str, float]
+    gaps: dict[str, str]
+
+    @property
+    def tip_mm(self) -> np.ndarray:
+        return self.fit.tip_mm
+
+    @property
+    def sigma_tip_mm(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(self.fit.cov_tip), 0, None))
+
+
+def marker_pose(image, det: Detection, layout, camera: CameraModel, *, robust: bool = False,
+                refine: str = "off") -> tuple[PoseEstimate, bool]:
+    """The marker's own pose from its detection (corner pose, then the whole-marker
+    refinement unless ``refine`` is "off"); ``(pose, refined)``."""
+    if not det.ok:
+        return failed_pose("not found"), False
+    board = layout.point_mm(det.rows, det.cols)
+    img = np.asarray(det.image_px, float).reshape(-1, 2)
+    pose = estimate_pose(board, img, camera, robust=robust, centre_mm=layout.centre_mm())
+    fn = whole_marker_refiner(refine)
+    if pose.ok and fn is not None:
+        better = _refined_pose(pose, fn(image, layout, camera, pose.R, pose.t_mm), board, img, camera, None,
+                               layout.centre_mm())
+        if better is not None:
+            return better, True
+    return pose, False
+
+
+def rig_frame(image: np.ndarray, rig: Rig, camera: CameraModel, *, robust: bool = False, refine: str = "off",
+              detect_options: DetectOptions | None = None) -> RigFrame:
+    """Everything about one image of ``rig`` (grey, of the camera's size); a frame without
+    markers gives gaps with reasons, not an exception."""
+    dets = detect_markers(image, rig.layouts, detect_options)
+    results = []
+    for m, det in zip(rig.markers, dets):
+        pose, refined = marker_pose(image, det, m.layout, camera, robust=robust, refine=refine)
+        results.append(MarkerResult(m.name, m.link, pose, len(det.ids), refined, np.asarray(det.rows, int),
+                                    np.asarray(det.cols, int), np.asarray(det.image_px, float).reshape(-1, 2)))
+    return frame_from_markers(rig, results, camera)
+
+
+def frame_from_markers(rig: Rig, results: list[MarkerResult], camera: CameraModel) -> RigFrame:
+    """The chain fit and joint angles of a frame from its markers' results."""
+    observed = []
+    for m, res in zip(rig.markers, results):
+        if res.pose.ok and len(res.rows) >= MIN_MARKER_POINTS:
+            board = np.column_stack([m.layout.point_mm(res.rows, res.cols), np.zeros(len(res.rows))])
+            observed.append(MarkerPoints(m.name, board, res.image_px, transform(res.pose.R, res.pose.t_mm)))
+    cal = calibration_parameters(rig)
+    params, cov = cal if cal is not None else (RigParameters(rig, [], []), None)
+    fit = fit_frame(rig, observed, camera, params, cov)
+    return RigFrame(results, fit, *_joint_values(rig, fit, results))
+
+
+def _joint_values(rig: Rig, fit: ChainFit, results: list[MarkerResult]):
+    seen = {r.link for r in results if r.pose.ok and len(r.rows) >= MIN_MARKER_POINTS}
+    angles, sigmas, gaps = {}, {}, {}
+    for j in rig.joints:
+        if fit.ok and j.name in fit.angles_rad:
+            angles[j.name] = math.degrees(fit.angles_rad[j.name])
+            sigmas[j.name] = fit.sigma_deg(j.name)
+            continue
+        angles[j.name] = sigmas[j.name] = math.nan
+        unseen = [link for link in (j.parent, j.child) if link not in seen]
+        gaps[j.name] = (f"no marker seen on link {', '.join(unseen)}" if unseen else fit.error or "not fitted")
+    return angles, sigmas, gaps

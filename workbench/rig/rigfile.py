@@ -1,0 +1,241 @@
+"""The rig file (TOML, ``"type" = "workbench-rig"``, format 1): read, validate, write.
+
+Layout paths are relative to the rig file. The format is in docs/formats.md and docs/rig.md;
+every error names the file, the table and the key, and says what to write instead. Writing
+is atomic and refuses to overwrite without ``force``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from workbench.caltag.layout import load_marker
+from workbench.caltag.multi import check_layouts
+from workbench.errors import UserError
+from workbench.fileio import write_text_atomic
+from workbench.rig.model import Joint, Mount, Rig, RigCalibration, RigMarker, Tip
+from workbench.rig.transforms import rotation, rotation_vector
+
+RIG_FORMAT = 1
+RIG_TYPE = "workbench-rig"
+
+
+class _Reader:
+    """Typed access to one table of the file, with errors that say where."""
+
+    def __init__(self, path: Path, where: str, table: dict):
+        self.path, self.where, self.table = path, where, table
+
+    def error(self, key: str, why: str) -> UserError:
+        return UserError(f"{self.path}: {self.where} {key} {why}")
+
+    def string(self, key: str, default: str | None = None) -> str:
+        v = self.table.get(key, default)
+        if not isinstance(v, str) or not v.strip():
+            raise self.error(key, "must be a non-empty quoted string")
+        return v.strip()
+
+    def number(self, key: str, default: float = math.nan, positive: bool = False) -> float:
+        v = self.table.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (key in self.table and not math.isfinite(v)):
+            raise self.error(key, "must be a finite number")
+        if positive and key in self.table and v < 0:
+            raise self.error(key, "must be >= 0")
+        return float(v)
+
+    def vector(self, key: str, n: int = 3, required: bool = True) -> np.ndarray | None:
+        if key not in self.table:
+            if required:
+                raise self.error(key, f"is missing; give {n} numbers, e.g. {key} = [0.0, 0.0, 0.0]")
+            return None
+        v = self.table[key]
+        if not (isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                             and math.isfinite(x) for x in v)):
+            raise self.error(key, f"must be a list of {n} finite numbers")
+        return np.array(v, float)
+
+
+def load_rig(path: str | Path) -> Rig:
+    """Read and validate a rig file (layout files are loaded and checked for clashing IDs)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such rig file; create one with `workbench rig new`")
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise UserError(f"{path}: invalid TOML ({exc}); fix that line")
+    if data.get("type") != RIG_TYPE or data.get("format") != RIG_FORMAT:
+        raise UserError(f"{path}: not a workbench rig file (type = \"{RIG_TYPE}\", format = {RIG_FORMAT}); "
+                        "create one with `workbench rig new`")
+    top = _Reader(path, "", data)
+    markers = tuple(_marker(path, i, t) for i, t in enumerate(_tables(path, data, "marker")))
+    joints = tuple(_joint(path, i, t) for i, t in enumerate(_tables(path, data, "joint", required=False)))
+    tip = _tip(path, data["tip"]) if "tip" in data else None
+    calibration = _calibration(path, data["calibration"]) if "calibration" in data else None
+    rig = Rig(top.string("name", path.stem), markers, joints, tip, calibration, path.parent)
+    _check_structure(path, rig)
+    return rig
+
+
+def _tables(path: Path, data: dict, key: str, required: bool = True) -> list[dict]:
+    v = data.get(key, [])
+    if not isinstance(v, list) or not all(isinstance(t, dict) for t in v):
+        raise UserError(f"{path}: {key} must be an array of tables [[{key}]]")
+    if required and not v:
+        raise UserError(f"{path}: no [[{key}]] tables; add one per {key}")
+    return v
+
+
+def _marker(path: Path, i: int, table: dict) -> RigMarker:
+    r = _Reader(path, f"[[marker]] {i + 1}", table)
+    name = r.string("name")
+    r.where = f"[[marker]] {name!r}"
+    layout_file = r.string("layout")
+    layout_path = Path(layout_file) if Path(layout_file).is_absolute() else path.parent / layout_file
+    try:
+        layout = load_marker(layout_path)
+    except UserError as exc:
+        raise UserError(f"{path}: [[marker]] {name!r} layout: {exc}")
+    rvec_deg, t = r.vector("rotation_deg", required=False), r.vector("t_mm", required=False)
+    if (rvec_deg is None) != (t is None):
+        raise r.error("rotation_deg and t_mm", "go together: give both (the mount) or neither")
+    mount = None
+    if rvec_deg is not None:
+        mount = Mount(rotation(np.radians(rvec_deg)), t, r.number("sigma_deg", positive=True),
+                      r.number("sigma_mm", positive=True))
+    return RigMarker(name, r.string("link"), layout, layout_file, mount)
+
+
+def _joint(path: Path, i: int, table: dict) -> Joint:
+    r = _Reader(path, f"[[joint]] {i + 1}", table)
+    name = r.string("name")
+    r.where = f"[[joint]] {name!r}"
+    axis = r.vector("axis")
+    if not np.linalg.norm(axis) > 1e-9:
+        raise r.error("axis", "must not be zero; give the hinge direction in the parent link frame")
+    rng = r.vector("range_deg", 2, required=False)
+    if rng is not None and not rng[0] < rng[1]:
+        raise r.error("range_deg", "must be [min, max] with min < max")
+    parent, child = r.string("parent"), r.string("child")
+    if parent == child:
+        raise r.error("child", "must differ from parent")
+    return Joint(name, parent, child, r.vector("point_mm"), axis / np.linalg.norm(axis),
+                 None if rng is None else (float(rng[0]), float(rng[1])))
+
+
+def _tip(path: Path, table) -> Tip:
+    if not isinstance(table, dict):
+        raise UserError(f"{path}: tip must be a table [tip] with link and point_mm")
+    r = _Reader(path, "[tip]", table)
+    return Tip(r.string("link"), r.vector("point_mm"))
+
+
+def _calibration(path: Path, table) -> RigCalibration:
+    if not isinstance(table, dict):
+        raise UserError(f"{path}: calibration must be a table [calibration]")
+    r = _Reader(path, "[calibration]", table)
+    names = table.get("names", [])
+    cov = np.asarray(table.get("covariance", []), float)
+    if not (isinstance(names, list) and all(isinstance(n, str) for n in names)) or \
+            cov.shape != (len(names), len(names)) or not np.all(np.isfinite(cov)):
+        raise r.error("covariance", "must be a square matrix over names (rerun `workbench rig calibrate`)")
+    return RigCalibration(str(table.get("session", "")), str(table.get("date", "")),
+                          int(r.number("n_frames", 0)), r.number("rms_px"), tuple(names), cov,
+                          str(table.get("angle_source", "")))
+
+
+def _check_structure(path: Path, rig: Rig) -> None:
+    """Unique names, a tree of links with one root, markers on known links, distinct IDs."""
+    for kind, names in (("marker", [m.name for m in rig.markers]), ("joint", [j.name for j in rig.joints])):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise UserError(f"{path}: [[{kind}]] name {dup[0]!r} is used twice; names must be unique")
+    children = [j.child for j in rig.joints]
+    twice = sorted({c for c in children if children.count(c) > 1})
+    if twice:
+        raise UserError(f"{path}: link {twice[0]!r} is the child of two joints; each link hangs from one hinge")
+    roots = sorted({j.parent for j in rig.joints} - set(children))
+    if rig.joints and len(roots) != 1:
+        raise UserError(f"{path}: the joints must form one chain or tree from one root link (found roots "
+                        f"{', '.join(roots) or 'none: a loop'})")
+    mentioned = {j.parent for j in rig.joints} | set(children)
+    links = set(rig.links()) if rig.joints else {rig.markers[0].link}
+    if rig.joints and links != mentioned:
+        raise UserError(f"{path}: the joints hold a loop; each link hangs from one hinge, down from the root")
+    for m in rig.markers:
+        if m.link not in links:
+            raise UserError(f"{path}: [[marker]] {m.name!r} is on link {m.link!r}, which no joint connects; "
+                            f"links are {', '.join(sorted(links))}")
+    if rig.tip is not None and rig.tip.link not in links:
+        raise UserError(f"{path}: [tip] link {rig.tip.link!r} is not a link of the rig")
+    try:
+        check_layouts(rig.layouts, [m.name for m in rig.markers])
+    except UserError as exc:
+        raise UserError(f"{path}: {exc}")
+
+
+# ---- writing ------------------------------------------------------------------------------
+def _num(v: float) -> str:
+    if not math.isfinite(v):
+        raise ValueError("the rig file holds finite numbers only")
+    return repr(float(v))
+
+
+def _vec(v) -> str:
+    return "[" + ", ".join(_num(x) for x in np.ravel(v)) + "]"
+
+
+def _str(s: str) -> str:
+    return '"' + str(s).replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+
+
+def rig_text(rig: Rig, folder: Path | None = None) -> str:
+    """The rig file's text; layout paths relative to ``folder`` (default: the rig's own)."""
+    folder = Path(folder) if folder is not None else rig.folder
+    lines = ["# workbench rig: markers on the links of a machine; see docs/rig.md",
+             "# mounts: X_link = R(rotation_deg) X_board + t_mm (rotation vector, deg); joint axes in the parent "
+             "link frame", f"format = {RIG_FORMAT}", f'type = "{RIG_TYPE}"', f"name = {_str(rig.name)}"]
+    for m in rig.markers:
+        lines += ["", "[[marker]]", f"name = {_str(m.name)}", f"link = {_str(m.link)}",
+                  f"layout = {_str(_relative(rig.folder, m.layout_file, folder))}"]
+        if m.mount is not None:
+            lines += [f"rotation_deg = {_vec(np.degrees(rotation_vector(m.mount.R)))}",
+                      f"t_mm = {_vec(m.mount.t_mm)}"]
+            lines += [f"{k} = {_num(v)}" for k, v in (("sigma_deg", m.mount.sigma_deg),
+                                                      ("sigma_mm", m.mount.sigma_mm)) if math.isfinite(v)]
+    for j in rig.joints:
+        lines += ["", "[[joint]]", f"name = {_str(j.name)}", f"parent = {_str(j.parent)}",
+                  f"child = {_str(j.child)}", f"point_mm = {_vec(j.point_mm)}", f"axis = {_vec(j.axis)}"]
+        if j.range_deg is not None:
+            lines.append(f"range_deg = {_vec(j.range_deg)}")
+    if rig.tip is not None:
+        lines += ["", "[tip]", f"link = {_str(rig.tip.link)}", f"point_mm = {_vec(rig.tip.point_mm)}"]
+    c = rig.calibration
+    if c is not None:
+        lines += ["", "# written by `workbench rig calibrate`: covariance of the calibrated parameters "
+                  "(rad and mm; names in docs/rig.md)", "[calibration]", f"session = {_str(c.session)}",
+                  f"date = {_str(c.date)}", f"n_frames = {int(c.n_frames)}", f"rms_px = {_num(c.rms_px)}",
+                  f"angle_source = {_str(c.angle_source)}",
+                  "names = [" + ", ".join(_str(n) for n in c.names) + "]",
+                  "covariance = [" + ",\n  ".join(_vec(row) for row in np.asarray(c.covariance)) + "]"]
+    return "\n".join(lines) + "\n"
+
+
+def _relative(old_folder: Path, layout_file: str, new_folder: Path) -> str:
+    p = Path(layout_file)
+    if p.is_absolute():
+        return str(p)
+    target = (Path(old_folder) / p).resolve()
+    return Path(os.path.relpath(target, Path(new_folder).resolve())).as_posix()
+
+
+def save_rig(rig: Rig, path: str | Path, force: bool = False) -> Path:
+    """Write ``rig`` to ``path`` atomically (layout paths made relative to its folder);
+    refuses to overwrite an existing file without ``force``."""
+    path = Path(path)
+    return write_text_atomic(path, rig_text(rig, path.parent), force)
