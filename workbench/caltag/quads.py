@@ -65,9 +65,10 @@ class Lattice:
 def to_uint8(grey: np.ndarray, original: np.ndarray | None = None) -> np.ndarray:
     """Contrast-stretched 8-bit copy (16-bit files often use only 10-12 bits);
     an 8-bit ``original`` that already spans most of the range is used as is. The range is
-    read at half size: at 1/8 a small marker on a plain surface averaged away, and the stretch
-    of the surface's narrow range amplified the noise past the binarisation offset."""
-    small = cv2.resize(grey, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if min(grey.shape) > 64 else grey
+    read on every second pixel: on an 1/8 size copy a small marker on a plain surface averaged
+    away, and the stretch of the surface's narrow range amplified the noise past the
+    binarisation offset."""
+    small = grey[::2, ::2] if min(grey.shape) > 64 else grey
     lo, hi, _, _ = cv2.minMaxLoc(small)
     if original is not None and original.dtype == np.uint8 and original.ndim == 2 and hi - lo > 0.6:
         return original

@@ -12,7 +12,7 @@ import os
 import sys
 
 from workbench import __version__
-from workbench.cli import calibrate, camera, detect, marker, report, session, simulate, tui
+from workbench.cli import calibrate, camera, detect, marker, report, rig, session, simulate, tui
 from workbench.cli.common import HelpFormatter
 from workbench.errors import UserError
 
@@ -44,6 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     session.register(sub)
     simulate.register(sub)
     report.register(sub)
+    rig.register(sub)
     tui.register(sub)
     return parser
 

@@ -82,6 +82,11 @@ def _print_analysis(analysis, files) -> None:
 
 
 def cmd_report(args) -> int:
+    from workbench.sessions.rig_run import session_rig_file
+
+    if session_rig_file(args.session):
+        from workbench.cli.rig import cmd_report as cmd_rig_report
+        return cmd_rig_report(args)
     from workbench.reports.acceptance import write_session_report
 
     bar = Progress(4, "report")

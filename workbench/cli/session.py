@@ -18,7 +18,9 @@ def register(sub) -> None:
         func=cmd_pose)
     p.add_argument("images", nargs="+", metavar="IMAGE")
     p.add_argument("--camera", required=True, metavar="CAM.yaml", help="camera file (OpenCV YAML)")
-    p.add_argument("--marker", required=True, metavar="LAYOUT", help="layout .json or original .mat")
+    p.add_argument("--marker", metavar="LAYOUT", help="layout .json or original .mat")
+    p.add_argument("--rig", metavar="RIG.toml", help="instead of --marker: every marker of a rig, its joint "
+                   "angles and tip (docs/rig.md)")
     p.add_argument("--robust", action="store_true", help="Huber-loss refinement (outlier points)")
     p.add_argument("--refine", choices=("auto", "on", "off"), default="auto",
                    help="whole-marker refinement (default: when available)")
@@ -89,6 +91,13 @@ def _pose_line(name: str, res=None, error: str | None = None) -> dict:
 def cmd_pose(args) -> int:
     import sys
 
+    if args.rig:
+        from workbench.cli.rig import cmd_pose_rig
+        return cmd_pose_rig(args)
+    if not args.marker:
+        from workbench.errors import UserError
+        raise UserError("pose needs --marker LAYOUT (one marker) or --rig RIG.toml (a rig)")
+
     from workbench.camera import load_camera
     from workbench.caltag.layout import load_marker
     from workbench.pose.image import pose_files
@@ -125,7 +134,12 @@ def _pose_text(line: dict) -> str:
 
 
 def cmd_run(args) -> int:
+    from workbench.sessions.rig_run import session_rig_file
     from workbench.sessions.run import run_session
+
+    if session_rig_file(args.session):
+        from workbench.cli.rig import cmd_run_rig
+        return cmd_run_rig(args)
 
     bar = Progress(0, "run")
     try:

@@ -13,12 +13,16 @@ def register(sub) -> None:
         "marker.json, frames/*.png and ground_truth.csv. Preset paper-2021: the paper's camera and "
         "228 mm 4 x 4 marker; parts depth (1963-7558 mm, 12 steps, pitch 0 and 45 deg), pitch "
         "(0-60 deg at 4 m) and range (2-16 m, pitch 0 and 45 deg). Preset smoke: 3 configurations. "
+        "Preset excavator-rig: the excavator twin (boom, stick, bucket, cab; a 228 mm marker on each) driven "
+        "through a joint trajectory, tripod stations as parts d08, d11, d15 (default d08), "
+        "--frames-per-config frames each (default 60); see docs/rig.md. "
         "Noise: the detector benchmark's (blur 0.6 px, noise 1.2 %, JPEG 90, clutter).",
         example="workbench simulate session --preset paper-2021 --out sessions/paper --parts depth\n"
+        "workbench simulate session --preset excavator-rig --out sessions/rig-cal --seed 1\n"
         "workbench simulate session --spec my_setup.toml --out sessions/custom --seed 3",
         func=run)
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--preset", default=None, help="paper-2021 (default) or smoke")
+    src.add_argument("--preset", default=None, help="paper-2021 (default), smoke or excavator-rig")
     src.add_argument("--spec", metavar="SETUP.toml", help="a set-up file (docs/sessions.md)")
     p.add_argument("--out", required=True, metavar="SESSION", help="session folder to write")
     p.add_argument("--frames-per-config", type=int, help="frames per configuration (default 5; smoke 2)")
@@ -31,7 +35,11 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from workbench.simulate.presets import load_spec, preset
+    from workbench.simulate.rig_session import RIG_PRESET
     from workbench.simulate.session import simulate_session
+
+    if args.preset == RIG_PRESET:
+        return run_rig(args)
 
     parts = [s.strip() for s in args.parts.split(",") if s.strip()] if args.parts else None
     spec = load_spec(args.spec) if args.spec else preset(args.preset or "paper-2021", parts)
@@ -51,3 +59,25 @@ def run(args) -> int:
         print(f"wrote {out}: {len(spec.configs)} configurations x {fpc} frames = {n} frames; "
               f"next: workbench run {out}")
     return 0
+
+
+def run_rig(args) -> int:
+    """``simulate session --preset excavator-rig``."""
+    from workbench.simulate.rig_session import rig_preset, simulate_rig_session
+
+    parts = [s.strip() for s in args.parts.split(",") if s.strip()] if args.parts else None
+    spec = rig_preset(parts, args.frames_per_config)
+    n = len(spec.stations) * spec.frames_per_station
+    bar = Progress(n, "render")
+    try:
+        out = simulate_rig_session(spec, args.out, seed=args.seed, force=args.force, workers=args.workers,
+                                   progress=bar.callback)
+    finally:
+        bar.close()
+    if args.json:
+        print_json({"session": str(out), "stations": list(spec.stations), "frames": n, "seed": args.seed})
+    else:
+        print(f"wrote {out}: {len(spec.stations)} stations x {spec.frames_per_station} frames = {n} frames; next: "
+              f"workbench rig calibrate {out}/rig.toml --session {out} --force, then workbench run {out}")
+    return 0
+

@@ -32,7 +32,7 @@ import numpy as np
 from workbench.camera import CameraModel
 from workbench.errors import UserError
 from workbench.pose.estimate import SIGMA_FLOOR_PX
-from workbench.rig.chain import FrameModel, MarkerPoints, RigParameters, fit_frame
+from workbench.rig.chain import FrameModel, MarkerPoints, RigParameters, fit_frame, prior_parameters, reference_marker
 from workbench.rig.model import Mount, Rig, RigCalibration
 from workbench.rig.transforms import invert, rotation_vector
 
@@ -265,8 +265,8 @@ def _step(A, b_g, frames, lam, offsets) -> np.ndarray:
 
 def _fixed_markers(rig: Rig) -> list[str]:
     """The reference marker (first on the root link) and markers measured exactly."""
-    root_markers = rig.markers_on(rig.root)
-    fixed = [root_markers[0].name] if root_markers else []
+    ref = reference_marker(rig)
+    fixed = [ref] if ref else []
     fixed += [m.name for m in rig.markers if m.mount is not None and m.mount.sigma_deg == 0 and
               m.mount.sigma_mm == 0 and m.name not in fixed]
     return fixed
@@ -350,15 +350,31 @@ def _result(rig, params: RigParameters, g, cov_g, problem: _Problem, x, joint_fr
         s = sd[6 * i:6 * i + 6]
         M = mounts_T[name]
         new_mounts[name] = Mount(M[:3, :3], M[:3, 3], float(np.degrees(s[:3].max())), float(s[3:].max()))
+    out = rig.with_mounts(new_mounts, {j: joints[j] for j in params.joints})
+    names, cov = _with_priors(out, params, cov_g)
     n_pts = sum(len(o.board_mm) for m in problem.models for o in m.observed)
     source = ("true joint angles (ground_truth.csv)" if any(truth_deg.values()) else
               "measured mounts of the rig file")
     cal = RigCalibration(session, _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
-                         sum(1 for m in problem.models if m.n), problem.pixel_rms(x) * math.sqrt(2), params.names,
-                         cov_g, source)
-    out = rig.with_mounts(new_mounts, {j: joints[j] for j in params.joints}, cal)
+                         sum(1 for m in problem.models if m.n), problem.pixel_rms(x) * math.sqrt(2), names, cov,
+                         source)
+    out = out.with_mounts({}, calibration=cal)
     estimates = [ParameterEstimate(n, float(v), float(s)) for n, v, s in zip(params.names, g, sd)]
     return CalibrationResult(out, cal.n_frames, n_pts, cal.rms_px, estimates, joint_frames, span, fixed, source)
+
+
+def _with_priors(rig: Rig, params: RigParameters, cov_g: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
+    """The covariance over every uncertain parameter of the rig: the calibrated block, and for
+    what the session could not calibrate (a hinge seen in too few frames) its prior."""
+    prior, cov = prior_parameters(rig)
+    index = {n: i for i, n in enumerate(prior.names)}
+    where = np.array([index[n] for n in params.names], int)
+    cov = cov.copy()
+    if len(where):
+        cov[where, :] = 0.0
+        cov[:, where] = 0.0
+        cov[np.ix_(where, where)] = cov_g
+    return prior.names, cov
 
 
 def check_calibration(rig: Rig, frames: list[list[MarkerPoints]], camera: CameraModel) -> list:

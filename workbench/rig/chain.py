@@ -143,6 +143,41 @@ def calibration_parameters(rig: Rig) -> tuple[RigParameters, np.ndarray] | None:
     return params, np.asarray(c.covariance, float)
 
 
+#: Uncertainty assumed for what an uncalibrated rig file does not state: a mount measured by
+#: tape and protractor (deg, mm) and a hinge taken from drawings (axis deg, point mm).
+DEFAULT_MOUNT_SIGMA = (2.0, 10.0)
+DRAWN_HINGE_SIGMA = (3.0, 50.0)
+
+
+def reference_marker(rig: Rig) -> str | None:
+    """The first marker on the root link: its mount defines the machine frame."""
+    on_root = rig.markers_on(rig.root)
+    return on_root[0].name if on_root else None
+
+
+def prior_parameters(rig: Rig) -> tuple[RigParameters, np.ndarray]:
+    """The uncertainty of an uncalibrated rig as parameters and a diagonal covariance: each
+    mount's stated sigmas (else :data:`DEFAULT_MOUNT_SIGMA`; exact when both are 0; the
+    reference marker defines the frame) and :data:`DRAWN_HINGE_SIGMA` for every hinge."""
+    ref = reference_marker(rig)
+    markers, var = [], []
+    for m in rig.markers:
+        if m.name == ref or m.mount is None or (m.mount.sigma_deg == 0 and m.mount.sigma_mm == 0):
+            continue
+        sd = m.mount.sigma_deg if math.isfinite(m.mount.sigma_deg) else DEFAULT_MOUNT_SIGMA[0]
+        sm = m.mount.sigma_mm if math.isfinite(m.mount.sigma_mm) else DEFAULT_MOUNT_SIGMA[1]
+        markers.append(m.name)
+        var += [math.radians(sd) ** 2] * 3 + [sm ** 2] * 3
+    for _ in rig.joints:
+        var += [math.radians(DRAWN_HINGE_SIGMA[0]) ** 2] * 2 + [DRAWN_HINGE_SIGMA[1] ** 2] * 2
+    return RigParameters(rig, markers, [j.name for j in rig.joints]), np.diag(var)
+
+
+def uncertain_parameters(rig: Rig) -> tuple[RigParameters, np.ndarray]:
+    """The rig's calibration (parameters and covariance) when it has one, else its priors."""
+    return calibration_parameters(rig) or prior_parameters(rig)
+
+
 # ---- one frame's model --------------------------------------------------------------------
 class FrameModel:
     """The unknowns of one frame (a base pose per group, then the fitted angles) and its residuals."""

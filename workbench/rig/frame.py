@@ -16,7 +16,7 @@ from workbench.caltag.detect import Detection, DetectOptions
 from workbench.caltag.multi import detect_markers
 from workbench.pose.estimate import PoseEstimate, estimate_pose, failed_pose
 from workbench.pose.image import _refined_pose, whole_marker_refiner
-from workbench.rig.chain import MIN_MARKER_POINTS, ChainFit, MarkerPoints, RigParameters, calibration_parameters, fit_frame
+from workbench.rig.chain import MIN_MARKER_POINTS, ChainFit, MarkerPoints, fit_frame, uncertain_parameters
 from workbench.rig.model import Rig
 from workbench.rig.transforms import transform
 
@@ -74,29 +74,40 @@ def marker_pose(image, det: Detection, layout, camera: CameraModel, *, robust: b
     return pose, False
 
 
-def rig_frame(image: np.ndarray, rig: Rig, camera: CameraModel, *, robust: bool = False, refine: str = "off",
-              detect_options: DetectOptions | None = None) -> RigFrame:
-    """Everything about one image of ``rig`` (grey, of the camera's size); a frame without
-    markers gives gaps with reasons, not an exception."""
+def rig_markers(image: np.ndarray, rig: Rig, camera: CameraModel, *, robust: bool = False, refine: str = "off",
+                detect_options: DetectOptions | None = None) -> list[MarkerResult]:
+    """Every rig marker in one image (one search) with its own pose, in rig order."""
     dets = detect_markers(image, rig.layouts, detect_options)
     results = []
     for m, det in zip(rig.markers, dets):
         pose, refined = marker_pose(image, det, m.layout, camera, robust=robust, refine=refine)
         results.append(MarkerResult(m.name, m.link, pose, len(det.ids), refined, np.asarray(det.rows, int),
                                     np.asarray(det.cols, int), np.asarray(det.image_px, float).reshape(-1, 2)))
+    return results
+
+
+def rig_frame(image: np.ndarray, rig: Rig, camera: CameraModel, *, robust: bool = False, refine: str = "off",
+              detect_options: DetectOptions | None = None) -> RigFrame:
+    """Everything about one image of ``rig`` (grey, of the camera's size); a frame without
+    markers gives gaps with reasons, not an exception."""
+    results = rig_markers(image, rig, camera, robust=robust, refine=refine, detect_options=detect_options)
     return frame_from_markers(rig, results, camera)
+
+
+def observations(rig: Rig, results: list[MarkerResult]) -> list[MarkerPoints]:
+    """The chain fit's input: the points and own pose of every marker seen well enough."""
+    out = []
+    for m, res in zip(rig.markers, results):
+        if res.pose.ok and len(res.rows) >= MIN_MARKER_POINTS:
+            board = np.column_stack([m.layout.point_mm(res.rows, res.cols), np.zeros(len(res.rows))])
+            out.append(MarkerPoints(m.name, board, res.image_px, transform(res.pose.R, res.pose.t_mm)))
+    return out
 
 
 def frame_from_markers(rig: Rig, results: list[MarkerResult], camera: CameraModel) -> RigFrame:
     """The chain fit and joint angles of a frame from its markers' results."""
-    observed = []
-    for m, res in zip(rig.markers, results):
-        if res.pose.ok and len(res.rows) >= MIN_MARKER_POINTS:
-            board = np.column_stack([m.layout.point_mm(res.rows, res.cols), np.zeros(len(res.rows))])
-            observed.append(MarkerPoints(m.name, board, res.image_px, transform(res.pose.R, res.pose.t_mm)))
-    cal = calibration_parameters(rig)
-    params, cov = cal if cal is not None else (RigParameters(rig, [], []), None)
-    fit = fit_frame(rig, observed, camera, params, cov)
+    params, cov = uncertain_parameters(rig)
+    fit = fit_frame(rig, observations(rig, results), camera, params, cov)
     return RigFrame(results, fit, *_joint_values(rig, fit, results))
 
 
@@ -112,3 +123,81 @@ def _joint_values(rig: Rig, fit: ChainFit, results: list[MarkerResult]):
         unseen = [link for link in (j.parent, j.child) if link not in seen]
         gaps[j.name] = (f"no marker seen on link {', '.join(unseen)}" if unseen else fit.error or "not fitted")
     return angles, sigmas, gaps
+
+
+# ---- image files ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RigImageJob:
+    """One image file for :func:`rig_image` (picklable)."""
+
+    path: str
+    rig: Rig
+    camera: CameraModel
+    robust: bool = False
+    refine: str = "off"
+
+
+@dataclass
+class RigImageResult:
+    """``frame`` (None when the file failed) or the one-line ``error``; ``readable``: whether
+    the file could be read as an image at all."""
+
+    path: str
+    frame: RigFrame | None
+    error: str | None = None
+    readable: bool = True
+
+
+def rig_image(job: RigImageJob) -> RigImageResult:
+    """The :class:`RigFrame` of one image file; bad files give the error instead of raising."""
+    from workbench.errors import UserError
+    from workbench.imageio import grey8, read_image
+
+    try:
+        image = grey8(read_image(job.path))
+    except UserError as exc:
+        return RigImageResult(job.path, None, str(exc), readable=False)
+    h, w = image.shape[:2]
+    if (w, h) != job.camera.size:
+        return RigImageResult(job.path, None, f"{job.path}: image is {w} x {h} px but the camera is "
+                              f"{job.camera.width} x {job.camera.height}; pass the camera file calibrated for it")
+    return RigImageResult(job.path, rig_frame(image, job.rig, job.camera, robust=job.robust, refine=job.refine))
+
+
+def rig_images(paths, rig: Rig, camera: CameraModel, *, robust: bool = False, refine: str = "off",
+               workers: int | None = None, progress=None):
+    """Yield :func:`rig_image` of each path in order, on ``workers`` processes (default: every
+    core), reporting ``progress(done, total)``."""
+    from workbench.parallel import imap_ordered
+
+    whole_marker_refiner(refine)
+    jobs = [RigImageJob(str(p), rig, camera, robust, refine) for p in paths]
+    yield from imap_ordered(rig_image, jobs, workers=workers, progress=progress)
+
+
+def frame_dict(frame: RigFrame, rig: Rig, camera: CameraModel) -> dict:
+    """JSON-ready content of a frame: joints (angle, sigma, gap), tip, every marker's own pose
+    and the relative pose of the first markers on the two links of every joint."""
+    from workbench.rig.relative import camera_sensitivity, relative_pose
+
+    joints = {j.name: {"angle_deg": frame.angles_deg[j.name], "sigma_deg": frame.sigma_deg[j.name],
+                       "gap": frame.gaps.get(j.name)} for j in rig.joints}
+    markers = {}
+    for m in frame.markers:
+        d = m.pose.to_dict()
+        d.update(link=m.link, n_ids=m.n_ids, refined=m.refined)
+        markers[m.name] = d
+    by_link = {}
+    for rm, res in zip(rig.markers, frame.markers):
+        if res.pose.ok and rm.link not in by_link:
+            board = rm.layout.point_mm(res.rows, res.cols)
+            by_link[rm.link] = (res, camera_sensitivity(res.pose, board, res.image_px, camera))
+    relative = []
+    for j in rig.joints:
+        if j.parent in by_link and j.child in by_link:
+            (a, sa), (b, sb) = by_link[j.parent], by_link[j.child]
+            rel = relative_pose(a.pose, b.pose, camera, sa, sb)
+            relative.append({"joint": j.name, "from": a.name, "to": b.name, **rel.to_dict()})
+    return {"ok": bool(frame.fit.ok), "error": frame.fit.error or None, "joints": joints,
+            "tip_mm": frame.tip_mm.tolist(), "sigma_tip_mm": frame.sigma_tip_mm.tolist(),
+            "rms_px": frame.fit.rms_px, "markers": markers, "relative": relative}

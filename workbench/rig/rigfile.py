@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import tomllib
 from pathlib import Path
 
@@ -23,6 +24,8 @@ from workbench.rig.transforms import rotation, rotation_vector
 
 RIG_FORMAT = 1
 RIG_TYPE = "workbench-rig"
+#: Marker, link and joint names: they name columns and calibration parameters ("boom.mount.rx").
+NAME_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
 
 
 class _Reader:
@@ -39,6 +42,12 @@ class _Reader:
         if not isinstance(v, str) or not v.strip():
             raise self.error(key, "must be a non-empty quoted string")
         return v.strip()
+
+    def name(self, key: str) -> str:
+        v = self.string(key)
+        if not NAME_PATTERN.match(v):
+            raise self.error(key, f"= {v!r}: use letters, digits, _ and - only, starting with a letter")
+        return v
 
     def number(self, key: str, default: float = math.nan, positive: bool = False) -> float:
         v = self.table.get(key, default)
@@ -93,7 +102,7 @@ def _tables(path: Path, data: dict, key: str, required: bool = True) -> list[dic
 
 def _marker(path: Path, i: int, table: dict) -> RigMarker:
     r = _Reader(path, f"[[marker]] {i + 1}", table)
-    name = r.string("name")
+    name = r.name("name")
     r.where = f"[[marker]] {name!r}"
     layout_file = r.string("layout")
     layout_path = Path(layout_file) if Path(layout_file).is_absolute() else path.parent / layout_file
@@ -108,12 +117,12 @@ def _marker(path: Path, i: int, table: dict) -> RigMarker:
     if rvec_deg is not None:
         mount = Mount(rotation(np.radians(rvec_deg)), t, r.number("sigma_deg", positive=True),
                       r.number("sigma_mm", positive=True))
-    return RigMarker(name, r.string("link"), layout, layout_file, mount)
+    return RigMarker(name, r.name("link"), layout, layout_file, mount)
 
 
 def _joint(path: Path, i: int, table: dict) -> Joint:
     r = _Reader(path, f"[[joint]] {i + 1}", table)
-    name = r.string("name")
+    name = r.name("name")
     r.where = f"[[joint]] {name!r}"
     axis = r.vector("axis")
     if not np.linalg.norm(axis) > 1e-9:
@@ -121,7 +130,7 @@ def _joint(path: Path, i: int, table: dict) -> Joint:
     rng = r.vector("range_deg", 2, required=False)
     if rng is not None and not rng[0] < rng[1]:
         raise r.error("range_deg", "must be [min, max] with min < max")
-    parent, child = r.string("parent"), r.string("child")
+    parent, child = r.name("parent"), r.name("child")
     if parent == child:
         raise r.error("child", "must differ from parent")
     return Joint(name, parent, child, r.vector("point_mm"), axis / np.linalg.norm(axis),

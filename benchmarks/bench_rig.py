@@ -1,0 +1,191 @@
+"""Rig benchmark on the excavator twin: joint angles, tip, sigma honesty, link assignment, and the
+cost of detecting every marker of the rig in one search.
+
+Two sessions of the twin (docs/rig.md) at a tripod station (default 8 m to the boom's side
+face): a calibration session (trajectory seed 1) and a test session (seed 2), 60 frames each.
+The as-measured rig (mounts ~1° and 5 mm off, hinges 3 mm and 0.3° off) is calibrated on the
+first with its true joint angles (the machine's inclinometers), then every test frame goes
+through the run's own path (one search for all markers, each marker's pose, the chain fit).
+
+Prints, per joint: frames with an angle, gaps, mean / max error, share within 3 sigma; the tip
+error; frames in which a marker is hidden by another link and what was reported for them;
+markers assigned to the wrong link (a detected point more than 1/4 square from its own truth);
+and detection CPU time per frame: ``detect_markers`` of 3 (and 4) layouts against ``detect``
+of one layout on the same frames (the target: <= 1.3x), and against 3 separate searches.
+
+    nice .venv/bin/python benchmarks/bench_rig.py [--frames 60] [--station d08] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from workbench.caltag.detect import detect
+from workbench.caltag.multi import detect_markers
+from workbench.parallel import map_ordered
+from workbench.rig.calibrate import calibrate_rig
+from workbench.rig.frame import frame_from_markers, observations, rig_markers
+from workbench.rig.transforms import rotation_vector
+from workbench.simulate.excavator import JOINTS, LINKS, joint_trajectory, render_twin, site_camera, tripod_view, twin
+from workbench.simulate.presets import SESSION_OPTIONS
+from workbench.simulate.rig_session import STATIONS_MM
+
+HIDDEN_BELOW = 13  # a marker with fewer visible saddle points (of 25) counts as hidden
+
+
+@dataclass
+class FrameOut:
+    angles_deg: dict
+    tip_mm: np.ndarray
+    markers: list           # MarkerResult per rig marker (the measured rig's order)
+    n_visible: dict         # true visible points per marker
+    wrong: int              # markers whose points are not their own
+    t_multi3: float
+    t_multi4: float
+    t_single: float
+    t_three: float
+
+
+def _frame(args) -> FrameOut:
+    cv2.setNumThreads(1)
+    k, angles, slew, seed, distance, time_it = args
+    true, measured = twin()
+    camera = site_camera()
+    f = render_twin(true, camera, tripod_view(distance), dict(zip(JOINTS, angles)), slew, SESSION_OPTIONS, seed)
+    image = f.render.image
+    results = rig_markers(image, measured, camera)
+    wrong = 0
+    for i, res in enumerate(results):
+        if len(res.rows):
+            truth = f.render.points_px[len(LINKS) + i][res.rows * (measured.markers[i].layout.cols + 1) + res.cols]
+            sq = measured.markers[i].layout.square_mm * camera.fx / (distance + 1000.0)  # a square, px (at most)
+            wrong += int(np.nanmax(np.hypot(*(res.image_px - truth).T)) > 0.25 * sq)
+    times = [math.nan] * 4
+    if time_it:
+        lays = [m.layout for m in measured.markers]
+        t = []
+        for fn in (lambda: detect_markers(image, lays[1:]), lambda: detect_markers(image, lays),
+                   lambda: detect(image, lays[1]), lambda: [detect(image, la) for la in lays[1:]]):
+            t0 = time.process_time()
+            fn()
+            t.append(1000 * (time.process_time() - t0))
+        times = t
+    return FrameOut(dict(f.angles_deg), f.tip_mm, results, f.n_visible, wrong, *times)
+
+
+def render_session(n: int, seed: int, distance: float, workers: int, time_every: int) -> list[FrameOut]:
+    angles, slew = joint_trajectory(n, seed)
+    jobs = [(k, tuple(angles[k]), float(slew[k]), 1000 * seed + k, distance, time_every and k % time_every == 0)
+            for k in range(n)]
+    return map_ordered(_frame, jobs, workers=workers)
+
+
+def _stats(errors, sigmas):
+    e, s = np.abs(np.array(errors)), np.array(sigmas)
+    return (len(e), float(e.mean()) if len(e) else math.nan, float(e.max()) if len(e) else math.nan,
+            float(np.mean(e <= 3 * s)) if len(e) else math.nan)
+
+
+def evaluate(rig, frames: list[FrameOut], camera, label: str) -> dict:
+    """Joint, tip and hidden-marker figures of ``rig`` on ``frames``; prints a table."""
+    err = {j: [] for j in JOINTS}
+    sig = {j: [] for j in JOINTS}
+    gaps = {j: 0 for j in JOINTS}
+    tip, hidden_frames, hidden_reported, hidden_max = [], 0, 0, 0.0
+    for fr in frames:
+        rf = frame_from_markers(rig, fr.markers, camera)
+        hidden = [m for m in LINKS if fr.n_visible[m] < HIDDEN_BELOW]
+        hidden_frames += bool(hidden)
+        for j in JOINTS:
+            a = rf.angles_deg[j]
+            if not math.isfinite(a):
+                gaps[j] += 1
+                continue
+            e = (a - fr.angles_deg[j] + 180) % 360 - 180
+            err[j].append(e)
+            sig[j].append(rf.sigma_deg[j])
+            joint = rig.joint(j)
+            if joint.parent in hidden or joint.child in hidden:
+                hidden_reported += 1
+                hidden_max = max(hidden_max, abs(e))
+        if np.all(np.isfinite(rf.tip_mm)):
+            tip.append(float(np.linalg.norm(rf.tip_mm - fr.tip_mm)))
+    print(f"\n{label}")
+    print("| joint | frames | gaps | mean error deg | max error deg | within 3 sigma | mean sigma deg |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    out = {}
+    for j in JOINTS:
+        n, mean, mx, within = _stats(err[j], sig[j])
+        out[j] = (n, mean, mx, within)
+        print(f"| {j} | {n} | {gaps[j]} | {mean:.4f} | {mx:.4f} | {100 * within:.0f} % | "
+              f"{np.mean(sig[j]) if sig[j] else math.nan:.4f} |")
+    tip_mean = float(np.mean(tip)) if tip else math.nan
+    print(f"tip error: {len(tip)} frames, mean {tip_mean:.2f} mm, max {max(tip) if tip else math.nan:.2f} mm")
+    print(f"frames with a marker hidden by another link: {hidden_frames}; joint angles reported there with a "
+          f"hidden marker on one of their links: {hidden_reported} (max error {hidden_max:.3f} deg)")
+    out["tip"] = (len(tip), tip_mean)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--station", default="d08", choices=sorted(STATIONS_MM))
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--time-every", type=int, default=3, help="time detection on every N-th test frame")
+    args = ap.parse_args()
+    distance = STATIONS_MM[args.station]
+    camera = site_camera()
+    true, measured = twin()
+    t0 = time.time()
+    cal = render_session(args.frames, 1, distance, args.workers, 0)
+    test = render_session(args.frames, 2, distance, args.workers, args.time_every)
+    print(f"rendered and detected {2 * args.frames} frames at {distance / 1000:g} m in {time.time() - t0:.0f} s wall; "
+          f"camera {camera.width} x {camera.height}, fx {camera.fx:g} px; markers 228 mm (45.6 mm squares)")
+    seen = {m: sum(len(r.rows) > 0 for fr in cal + test for r in fr.markers if r.name == m) for m in LINKS}
+    visible = {m: sum(fr.n_visible[m] >= HIDDEN_BELOW for fr in cal + test) for m in LINKS}
+    print(f"markers found / visible (>= {HIDDEN_BELOW} true points): " +
+          ", ".join(f"{m} {seen[m]}/{visible[m]}" for m in LINKS))
+    print(f"markers assigned to the wrong link: {sum(fr.wrong for fr in cal + test)} in {2 * args.frames} frames")
+    t1 = time.process_time()
+    res = calibrate_rig(measured, [observations(measured, fr.markers) for fr in cal], camera,
+                        {k: fr.angles_deg for k, fr in enumerate(cal)}, session="bench calibration")
+    print(f"\nmount calibration: {res.n_frames} frames, {res.n_points} points, RMS {res.rms_px:.3f} px, "
+          f"{time.process_time() - t1:.1f} s CPU; joint frames {res.joint_frames}")
+    print("| marker | rotation error before / after deg | in-plane position error before / after mm | sigma deg, mm |")
+    print("| --- | --- | --- | --- |")
+    for t, m, c in zip(true.markers[1:], measured.markers[1:], res.rig.markers[1:]):
+        rot = [math.degrees(np.linalg.norm(rotation_vector(x.mount.R @ t.mount.R.T))) for x in (m, c)]
+        pos = [float(np.hypot(*(x.mount.t_mm - t.mount.t_mm)[[0, 2]])) for x in (m, c)]
+        print(f"| {t.name} | {rot[0]:.3f} / {rot[1]:.3f} | {pos[0]:.2f} / {pos[1]:.2f} | "
+              f"{c.mount.sigma_deg:.3f}, {c.mount.sigma_mm:.2f} |")
+    evaluate(measured, test, camera, "test session, as-measured rig (no calibration)")
+    figures = evaluate(res.rig, test, camera, "test session, calibrated rig")
+    timed = [fr for fr in test if math.isfinite(fr.t_single)]
+    if timed:
+        med = lambda xs: statistics.median(xs)  # noqa: E731
+        r3 = med([fr.t_multi3 / fr.t_single for fr in timed])
+        r4 = med([fr.t_multi4 / fr.t_single for fr in timed])
+        rs = med([fr.t_three / fr.t_single for fr in timed])
+        print(f"\ndetection CPU per frame ({len(timed)} frames, medians): one layout {med([f.t_single for f in timed]):.0f} ms;"
+              f" one search for 3 layouts {med([f.t_multi3 for f in timed]):.0f} ms (ratio {r3:.2f}), for 4 "
+              f"{med([f.t_multi4 for f in timed]):.0f} ms (ratio {r4:.2f}); three separate searches "
+              f"{med([f.t_three for f in timed]):.0f} ms (ratio {rs:.2f})")
+    print("\ntargets: boom/stick mean <= 0.1 deg, max <= 0.5 deg; tip mean <= 10 mm; within 3 sigma >= 90 %; "
+          "detection ratio <= 1.3")
+    for j in ("boom", "stick"):
+        n, mean, mx, within = figures[j]
+        print(f"  {j}: mean {mean:.4f}, max {mx:.4f}, within 3 sigma {100 * within:.0f} % -> "
+              f"{'PASS' if mean <= 0.1 and mx <= 0.5 and within >= 0.9 else 'FAIL'}")
+    print(f"  tip: mean {figures['tip'][1]:.2f} mm -> {'PASS' if figures['tip'][1] <= 10 else 'FAIL'}")
+
+
+if __name__ == "__main__":
+    main()

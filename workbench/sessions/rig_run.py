@@ -1,0 +1,416 @@
+"""Sessions with a rig: every frame's markers, joint angles and tip, on every core, resumable.
+
+A session is a rig session when its ``session.toml`` names a rig file (``rig = "rig.toml"``,
+docs/rig.md); ``workbench run`` then calls :func:`run_rig_session`, which writes in the folder:
+
+* ``results.csv`` - one row per frame (:func:`result_columns`): per joint the angle, its
+  sigma, truth, error and, for a gap, the reason; the tip; per marker its own pose;
+* ``points.csv`` - every marker's detected saddle points per frame (``frame,marker,row,col,
+  board_x_mm,board_y_mm,u_px,v_px``), for resuming and for ``workbench rig calibrate``;
+* ``summary.json`` - ``"type": "workbench-rig-session-summary"`` with ``"joints"``, ``"tip"``,
+  per-distance statistics and the verdict against ``[acceptance] joint_deg`` / ``tip_mm``
+  (:mod:`workbench.analysis.joints`).
+
+Both CSVs are checkpointed atomically every few frames; a rerun keeps the frames done (and
+re-applies an edited ground truth) unless ``force``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import threading
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from workbench.analysis.joints import rig_accuracy
+from workbench.camera import CameraModel, load_camera
+from workbench.errors import UserError
+from workbench.fileio import write_text_atomic
+from workbench.parallel import default_workers, imap_ordered
+from workbench.pose.image import whole_marker_refiner
+from workbench.rig.chain import MarkerPoints
+from workbench.rig.frame import RigFrame, observations, rig_frame, rig_markers
+from workbench.rig.model import Rig
+from workbench.rig.rigfile import load_rig
+from workbench.rig.transforms import transform
+from workbench.rig.truth import JointTruth, load_joint_truth
+from workbench.sessions.config import SESSION_FILE, SessionConfig, load_session_config
+from workbench.sessions.frames import FrameSource, image_source, read_frame_file, video_source
+from workbench.sessions.session import check_frame_size
+
+RESULTS_FILE, POINTS_FILE, SUMMARY_FILE = "results.csv", "points.csv", "summary.json"
+POINT_COLUMNS = ("frame", "marker", "row", "col", "board_x_mm", "board_y_mm", "u_px", "v_px")
+HEADER = ("# workbench rig results: joint angles deg (rig convention, docs/rig.md), errors |true - est|; "
+          "tip mm in the root link frame; marker poses X_cam = R X_board + t (mm), angles as workbench.pose.angles")
+MARKER_FIELDS = ("ok", "n_points", "n_ids", "rms_px", "ambiguous", "rvec_x", "rvec_y", "rvec_z", "t_x_mm", "t_y_mm",
+                 "t_z_mm", "roll_deg", "pitch_deg", "yaw_deg", "depth_mm", "sigma_roll_deg", "sigma_pitch_deg",
+                 "sigma_yaw_deg", "sigma_depth_mm")
+
+
+# ---- the session ---------------------------------------------------------------------------
+def session_rig_file(folder: str | Path) -> Path | None:
+    """The rig file a session folder's session.toml names, or None for a one-marker session."""
+    path = Path(folder) / SESSION_FILE
+    try:
+        rig = tomllib.loads(path.read_text(encoding="utf-8")).get("rig", "")
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return None  # load_session_config gives the error
+    if not isinstance(rig, str) or not rig:
+        return None
+    p = Path(rig)
+    return p if p.is_absolute() else Path(folder) / p
+
+
+@dataclass
+class RigSession:
+    """A loaded rig session: config, rig, camera, frames and per-frame joint truth."""
+
+    config: SessionConfig
+    rig: Rig
+    camera: CameraModel
+    frames: FrameSource
+    truth: dict[int, JointTruth]
+
+    @property
+    def folder(self) -> Path:
+        return self.config.folder
+
+
+def load_rig_session(folder: str | Path) -> RigSession:
+    """Load and validate a rig session folder (the first frame's size is checked)."""
+    cfg = load_session_config(folder)
+    rig_path = session_rig_file(cfg.folder)
+    if rig_path is None:
+        raise UserError(f"{cfg.folder / SESSION_FILE}: names no rig file; add rig = \"rig.toml\" "
+                        "(see docs/rig.md) or run it as a one-marker session")
+    rig = load_rig(rig_path)
+    camera = load_camera(cfg.camera_path)
+    frames = video_source(cfg.path(cfg.video), cfg.frame_rate_hz) if cfg.video else \
+        image_source(cfg.folder, cfg.images, cfg.frame_rate_hz)
+    truth = load_joint_truth(cfg.truth_path, frames.names, rig) if cfg.truth_path.is_file() else {}
+    check_frame_size(frames.read(0), camera, frames.names[0], cfg.camera_path)
+    return RigSession(cfg, rig, camera, frames, truth)
+
+
+# ---- one frame (in the workers) --------------------------------------------------------------
+@dataclass(frozen=True)
+class RigFrameJob:
+    """What one worker needs for one frame (picklable)."""
+
+    index: int
+    name: str
+    rig: Rig
+    camera: CameraModel
+    camera_path: str
+    robust: bool
+    refine: str
+    path: str = ""
+    image: np.ndarray | None = None
+
+
+def process_rig_frame(job: RigFrameJob) -> tuple[int, RigFrame]:
+    """Detect the rig's markers in one frame and fit the chain."""
+    image = job.image if job.image is not None else read_frame_file(Path(job.path))
+    check_frame_size(image, job.camera, job.name, job.camera_path)
+    return job.index, rig_frame(image, job.rig, job.camera, robust=job.robust, refine=job.refine)
+
+
+# ---- rows ------------------------------------------------------------------------------------
+def result_columns(rig: Rig) -> list[str]:
+    """The columns of a rig session's results.csv, in order."""
+    cols = ["frame", "image", "timestamp_s", "config", "ok", "n_markers", "rms_px", "error"]
+    for j in rig.joints:
+        cols += [f"{j.name}_deg", f"sigma_{j.name}_deg", f"true_{j.name}_deg", f"err_{j.name}_deg",
+                 f"depth_{j.name}_mm", f"gap_{j.name}"]
+    cols += ["tip_x_mm", "tip_y_mm", "tip_z_mm", "sigma_tip_x_mm", "sigma_tip_y_mm", "sigma_tip_z_mm",
+             "true_tip_x_mm", "true_tip_y_mm", "true_tip_z_mm", "err_tip_mm"]
+    for m in rig.markers:
+        cols += [f"{m.name}_{f}" for f in MARKER_FIELDS]
+    return cols
+
+
+def frame_row(index: int, name: str, timestamp_s: float, frame: RigFrame, rig: Rig) -> dict:
+    """One results.csv row without truth (see :func:`apply_truth`)."""
+    row: dict = {c: math.nan for c in result_columns(rig)}
+    fit = frame.fit
+    seen = [m for m in frame.markers if m.pose.ok]
+    row.update(frame=index, image=name, timestamp_s=timestamp_s, config="", ok=int(fit.ok), n_markers=len(seen),
+               rms_px=fit.rms_px, error=fit.error)
+    depth = {m.link: m.pose.depth_mm for m in frame.markers if m.pose.ok}
+    for j in rig.joints:
+        row[f"{j.name}_deg"] = frame.angles_deg[j.name]
+        row[f"sigma_{j.name}_deg"] = frame.sigma_deg[j.name]
+        row[f"depth_{j.name}_mm"] = depth.get(j.child, math.nan) if j.name in fit.angles_rad else math.nan
+        row[f"gap_{j.name}"] = frame.gaps.get(j.name, "")
+    for a, v, s in zip("xyz", frame.tip_mm, frame.sigma_tip_mm):
+        row[f"tip_{a}_mm"], row[f"sigma_tip_{a}_mm"] = float(v), float(s)
+    for m in frame.markers:
+        p = m.pose
+        row[f"{m.name}_ok"], row[f"{m.name}_n_points"], row[f"{m.name}_n_ids"] = int(p.ok), len(m.rows), m.n_ids
+        if p.ok:
+            vals = [p.rms_px, int(p.ambiguous), *p.rvec, *p.t_mm, p.roll_deg, p.pitch_deg, p.yaw_deg, p.depth_mm,
+                    p.sigma["roll_deg"], p.sigma["pitch_deg"], p.sigma["yaw_deg"], p.sigma["depth_mm"]]
+            row.update({f"{m.name}_{f}": v for f, v in zip(MARKER_FIELDS[3:], vals)})
+    return row
+
+
+def apply_truth(row: dict, truth: JointTruth | None, rig: Rig) -> dict:
+    """Set ``config``, the true values and the errors of a row (also on resumed rows)."""
+    row["config"] = truth.config if truth else ""
+    for j in rig.joints:
+        t = truth.angles_deg.get(j.name, math.nan) if truth else math.nan
+        row[f"true_{j.name}_deg"] = t
+        e = abs((row[f"{j.name}_deg"] - t + 180.0) % 360.0 - 180.0)
+        row[f"err_{j.name}_deg"] = e if math.isfinite(e) else math.nan
+    tip_true = np.array(truth.tip_mm if truth else (math.nan,) * 3, float)
+    for a, v in zip("xyz", tip_true):
+        row[f"true_tip_{a}_mm"] = float(v)
+    est = np.array([row[f"tip_{a}_mm"] for a in "xyz"], float)
+    d = float(np.linalg.norm(est - tip_true))
+    row["err_tip_mm"] = d if math.isfinite(d) else math.nan
+    return row
+
+
+# ---- files -----------------------------------------------------------------------------------
+def write_results(rows: dict[int, dict], rig: Rig, path: Path) -> Path:
+    df = pd.DataFrame([rows[k] for k in sorted(rows)], columns=result_columns(rig))
+    return write_text_atomic(path, HEADER + "\n" + df.to_csv(index=False), force=True)
+
+
+def read_results(path: Path, rig: Rig) -> pd.DataFrame:
+    """A rig results.csv as a DataFrame (the header comment skipped); empty when absent."""
+    if not path.is_file():
+        return pd.DataFrame(columns=result_columns(rig))
+    try:
+        df = pd.read_csv(path, comment=None, skiprows=1, keep_default_na=True)
+    except (pd.errors.EmptyDataError, pd.errors.ParserError) as exc:
+        raise UserError(f"{path}: not a rig results file ({exc}); rerun with --force")
+    if list(df.columns) != result_columns(rig):
+        raise UserError(f"{path}: its columns do not match the rig (markers or joints changed); rerun with --force")
+    for c in ("config", "error") + tuple(f"gap_{j.name}" for j in rig.joints):
+        df[c] = df[c].fillna("").astype(str)
+    return df
+
+
+PointRows = list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]  # marker, rows, cols, board, px
+
+
+def write_points(points: dict[int, PointRows], path: Path) -> Path:
+    buf = io.StringIO()
+    buf.write(",".join(POINT_COLUMNS) + "\n")
+    for f in sorted(points):
+        for marker, rows, cols, board, img in points[f]:
+            for r, c, bxy, u in zip(rows, cols, board, img):
+                buf.write(f"{f},{marker},{r},{c},{bxy[0]:.6g},{bxy[1]:.6g},{u[0]:.4f},{u[1]:.4f}\n")
+    return write_text_atomic(path, buf.getvalue(), force=True)
+
+
+def _read_point_rows(path: Path) -> dict[int, PointRows]:
+    if not path.is_file():
+        return {}
+    try:
+        df = pd.read_csv(path)
+    except (pd.errors.EmptyDataError, pd.errors.ParserError):
+        return {}
+    if list(df.columns) != list(POINT_COLUMNS):
+        return {}
+    out: dict[int, PointRows] = {}
+    for (f, marker), g in df.groupby(["frame", "marker"], sort=True):
+        out.setdefault(int(f), []).append((str(marker), g["row"].to_numpy(int), g["col"].to_numpy(int),
+                                           g[["board_x_mm", "board_y_mm"]].to_numpy(float),
+                                           g[["u_px", "v_px"]].to_numpy(float)))
+    return out
+
+
+def read_points(path: Path, rig: Rig) -> dict[int, list[MarkerPoints]]:
+    """Frame -> the rig markers' points of a rig run's points.csv (no poses); {} when absent."""
+    names = {m.name for m in rig.markers}
+    return {f: [MarkerPoints(m, np.column_stack([b, np.zeros(len(b))]), u) for m, _, _, b, u in items if m in names]
+            for f, items in _read_point_rows(path).items()}
+
+
+def frame_points(frame: RigFrame, rig: Rig):
+    """The points of a frame's seen markers, for points.csv."""
+    out = []
+    for m, res in zip(rig.markers, frame.markers):
+        if res.pose.ok:
+            out.append((m.name, res.rows, res.cols, m.layout.point_mm(res.rows, res.cols), res.image_px))
+    return out
+
+
+# ---- the loop ------------------------------------------------------------------------------
+@dataclass
+class RigRunResult:
+    """What a rig run did: files, frames done, whether cancelled, and the summary."""
+
+    results_path: Path
+    summary_path: Path
+    n_frames: int
+    n_done: int
+    n_new: int
+    cancelled: bool
+    summary: dict
+
+
+def _job(session: RigSession, index: int, image=None) -> RigFrameJob:
+    cfg = session.config
+    path = str(session.frames.paths[index]) if session.frames.kind == "images" else ""
+    return RigFrameJob(index, session.frames.names[index], session.rig, session.camera, str(cfg.camera_path),
+                       cfg.robust, cfg.refine, path, image)
+
+
+def _previous_rows(session: RigSession, path: Path) -> dict[int, dict]:
+    rows = {}
+    for rec in read_results(path, session.rig).to_dict("records"):
+        f = int(rec["frame"])
+        if f >= len(session.frames) or rec["image"] != session.frames.names[f]:
+            raise UserError(f"{path}: frame {f} is {rec['image']!r} but the session now has "
+                            f"{session.frames.names[f] if f < len(session.frames) else 'no such frame'}; "
+                            f"rerun with `workbench run {session.folder} --force`")
+        rows[f] = rec
+    return rows
+
+
+def run_rig_session(session_dir, workers: int | None = None, force: bool = False,
+                    progress: Callable[[int, int], None] | None = None, cancel: threading.Event | None = None,
+                    on_row: Callable[[dict], None] | None = None) -> RigRunResult:
+    """Run every frame of the rig session at ``session_dir`` (module doc); arguments as
+    :func:`workbench.sessions.run.run_session`."""
+    session = load_rig_session(session_dir)
+    whole_marker_refiner(session.config.refine)
+    folder, rig = session.folder, session.rig
+    results_path, points_path = folder / RESULTS_FILE, folder / POINTS_FILE
+    rows: dict[int, dict] = {}
+    points: dict[int, PointRows] = {}
+    if results_path.exists() and not force:
+        rows = _previous_rows(session, results_path)
+        points = {f: v for f, v in _read_point_rows(points_path).items() if f in rows}
+    for f, row in rows.items():
+        apply_truth(row, session.truth.get(f), rig)
+    n = len(session.frames)
+    pending = [i for i in range(n) if i not in rows]
+    workers = default_workers() if workers is None else max(1, int(workers))
+    size = max(8, 4 * workers)
+    done, n_new, cancelled = n - len(pending), 0, False
+    if progress:
+        progress(done, n)
+    decoded = session.frames.iter_frames(pending) if session.frames.kind == "video" else None
+    for k in range(0, len(pending), size):
+        chunk = pending[k:k + size]
+        jobs = [_job(session, i) for i in chunk] if decoded is None else \
+            [_job(session, i, img) for i, img in (next(decoded) for _ in chunk)]
+        try:
+            for index, frame in imap_ordered(process_rig_frame, jobs, workers=min(workers, len(jobs))):
+                row = frame_row(index, session.frames.names[index], session.frames.timestamps_s[index], frame, rig)
+                rows[index] = apply_truth(row, session.truth.get(index), rig)
+                points[index] = frame_points(frame, rig)
+                done, n_new = done + 1, n_new + 1
+                if on_row:
+                    on_row(row)
+                if progress:
+                    progress(done, n)
+                if cancel is not None and cancel.is_set():
+                    cancelled = True
+                    break
+        finally:
+            if n_new:
+                write_points(points, points_path)
+                write_results(rows, rig, results_path)
+        if cancelled:
+            break
+    if decoded is not None:
+        decoded.close()
+    if not rows:
+        raise UserError(f"{folder}: no frames were processed")
+    if not n_new:
+        write_results(rows, rig, results_path)
+    summary = rig_summary(session, read_results(results_path, rig), complete=len(rows) == n)
+    summary_path = write_text_atomic(folder / SUMMARY_FILE, json.dumps(_jsonable(summary), indent=1) + "\n",
+                                     force=True)
+    return RigRunResult(results_path, summary_path, n, len(rows), n_new, cancelled, summary)
+
+
+def rig_summary(session: RigSession, df: pd.DataFrame, complete: bool) -> dict:
+    """summary.json of a rig session (module doc)."""
+    rig = session.rig
+    acc = rig_accuracy(df, [j.name for j in rig.joints], session.config.acceptance)
+    markers = {m.name: {"n_seen": int(pd.to_numeric(df[f"{m.name}_ok"], errors="coerce").fillna(0).sum()),
+                        "rms_px_mean": float(pd.to_numeric(df[f"{m.name}_rms_px"], errors="coerce").mean())}
+               for m in rig.markers}
+    return {"format": 1, "type": "workbench-rig-session-summary", "session": session.config.name,
+            "site": session.config.site, "machine": session.config.machine, "rig": rig.name,
+            "calibrated": rig.calibration is not None, "complete": bool(complete),
+            "n_frames": len(session.frames), "n_processed": int(len(df)),
+            "n_ok": int(pd.to_numeric(df["ok"], errors="coerce").fillna(0).sum()), "markers": markers,
+            **acc.to_dict()}
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        return None if not math.isfinite(float(obj)) else float(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def marker_points_with_poses(points: dict[int, list[MarkerPoints]], camera: CameraModel) -> list[list[MarkerPoints]]:
+    """The frames of a points.csv with each marker's own pose added (the starts of a calibration)."""
+    from workbench.pose.estimate import estimate_pose
+
+    out = []
+    for f in sorted(points):
+        frame = []
+        for o in points[f]:
+            pose = estimate_pose(o.board_mm[:, :2], o.image_px, camera)
+            if pose.ok:
+                frame.append(MarkerPoints(o.marker, o.board_mm, o.image_px, transform(pose.R, pose.t_mm)))
+        out.append(frame)
+    return out
+
+
+# ---- frames for a mount calibration ---------------------------------------------------------
+def _detect_job(job: RigFrameJob) -> tuple[int, list[MarkerPoints]]:
+    image = job.image if job.image is not None else read_frame_file(Path(job.path))
+    check_frame_size(image, job.camera, job.name, job.camera_path)
+    return job.index, observations(job.rig, rig_markers(image, job.rig, job.camera, robust=job.robust))
+
+
+def calibration_frames(session: RigSession, workers: int | None = None,
+                       progress: Callable[[int, int], None] | None = None) -> list[list[MarkerPoints]]:
+    """Every frame's seen markers (points and own pose) for :func:`workbench.rig.calibrate.calibrate_rig`:
+    from the points.csv of a complete run of this session when there is one, else detected
+    afresh on every core."""
+    n = len(session.frames)
+    points = read_points(session.folder / POINTS_FILE, session.rig)
+    done = read_results(session.folder / RESULTS_FILE, session.rig) if (session.folder / RESULTS_FILE).is_file() \
+        else None
+    if done is not None and len(done) == n:
+        frames = marker_points_with_poses({f: points.get(f, []) for f in range(n)}, session.camera)
+        if progress:
+            progress(n, n)
+        return frames
+    if session.frames.kind == "video":
+        jobs = [_job(session, i, img) for i, img in session.frames.iter_frames(range(n))]
+    else:
+        jobs = [_job(session, i) for i in range(n)]
+    out: list[list[MarkerPoints]] = [[] for _ in range(n)]
+    for index, obs in imap_ordered(_detect_job, jobs, workers=workers, progress=progress):
+        out[index] = obs
+    return out
+
+
+def truth_angles(session: RigSession) -> dict[int, dict[str, float]]:
+    """Frame -> joint -> true angle (deg), for the calibration."""
+    return {f: dict(t.angles_deg) for f, t in session.truth.items() if t.angles_deg}
+
