@@ -188,14 +188,14 @@ def read_results(path: Path, rig: Rig) -> pd.DataFrame:
     """A rig results.csv as a DataFrame (the header comment skipped); empty when absent."""
     if not path.is_file():
         return pd.DataFrame(columns=result_columns(rig))
+    text_cols = ["image", "config", "error"] + [f"gap_{j.name}" for j in rig.joints]
     try:
-        df = pd.read_csv(path, comment=None, skiprows=1, keep_default_na=True)
+        df = pd.read_csv(path, skiprows=1, dtype={c: str for c in text_cols})
     except (pd.errors.EmptyDataError, pd.errors.ParserError) as exc:
         raise UserError(f"{path}: not a rig results file ({exc}); rerun with --force")
     if list(df.columns) != result_columns(rig):
         raise UserError(f"{path}: its columns do not match the rig (markers or joints changed); rerun with --force")
-    for c in ("config", "error") + tuple(f"gap_{j.name}" for j in rig.joints):
-        df[c] = df[c].fillna("").astype(str)
+    df[text_cols] = df[text_cols].fillna("")
     return df
 
 

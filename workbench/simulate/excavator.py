@@ -10,7 +10,8 @@ folded under it and a curled bucket hides the stick's end. At zero angle every l
 along +x (rig convention, :mod:`workbench.rig.model`); the hinges turn about -y, so a positive
 angle lifts the link.
 
-:func:`twin` gives the **true** rig (exact mounts and hinges, what the renderer uses) and the
+:func:`twin` gives the **true** rig (exact mounts and hinges, what the renderer uses; its calibration record says
+"exact", with zero covariance) and the
 **as-measured** rig a site engineer would write down (mounts by tape measure: about 1° and
 5 mm off; hinge points 3 mm and axes 0.3° off the drawings), which mount calibration then
 corrects. The cab marker's mount is exact: it defines the cab frame.
@@ -24,7 +25,8 @@ import numpy as np
 
 from workbench.camera import CameraModel, from_values
 from workbench.caltag.layout import Layout, create_layout
-from workbench.rig.model import Joint, Mount, Rig, RigMarker, Tip
+from workbench.rig.chain import prior_parameters
+from workbench.rig.model import Joint, Mount, Rig, RigCalibration, RigMarker, Tip
 from workbench.rig.transforms import apply, axis_rotation, rotation, transform
 from workbench.simulate.layers import LayeredRender, Sheet, plate_sheet, render_sheets
 from workbench.simulate.options import SceneOptions
@@ -98,6 +100,9 @@ def twin(layout_files: dict[str, str] | None = None) -> tuple[Rig, Rig]:
     joints = _true_joints()
     tip = Tip("bucket", TIP_MM.copy())
     true = Rig("excavator-twin", true_markers, tuple(joints), tip)
+    names = prior_parameters(true)[0].names
+    true = true.with_mounts({}, calibration=RigCalibration("the twin's truth", "", 0, 0.0, names,
+                                                           np.zeros((len(names), len(names))), "exact"))
     measured_markers = []
     for m in true_markers:
         if m.link == "cab":

@@ -20,13 +20,14 @@ from textual.widgets import Footer, Header, ProgressBar, RichLog, TabbedContent,
 from workbench import __version__
 from workbench.errors import UserError
 from workbench.tui.calibration import CalibrationPane
+from workbench.tui.joints import JointsPane
 from workbench.tui.markers import MarkersPane
 from workbench.tui.reports import ReportsPane
 from workbench.tui.sessions import SessionsPane
 from workbench.tui.widgets import ConfirmScreen, existing
 
 TABS = (("markers", "Markers"), ("calibration", "Calibration"), ("sessions", "Sessions"),
-        ("reports", "Reports"))
+        ("reports", "Reports"), ("joints", "Joints"))
 
 
 class WorkbenchApp(App):
@@ -52,6 +53,7 @@ class WorkbenchApp(App):
         Binding("f2", "tab('calibration')", "Calibration", show=False),
         Binding("f3", "tab('sessions')", "Sessions", show=False),
         Binding("f4", "tab('reports')", "Reports", show=False),
+        Binding("f6", "tab('joints')", "Joints", show=False),
         Binding("ctrl+q", "quit", "Quit", show=False, priority=True),
     ]
 
@@ -71,6 +73,8 @@ class WorkbenchApp(App):
                 yield SessionsPane(self.start_dir, id="sessions-pane")
             with TabPane("Reports", id="reports"):
                 yield ReportsPane(self.start_dir, id="reports-pane")
+            with TabPane("Joints", id="joints"):
+                yield JointsPane(self.start_dir, id="joints-pane")
         yield RichLog(id="log", wrap=True, markup=False, highlight=False, max_lines=500)
         yield Footer()
 
@@ -112,6 +116,7 @@ class WorkbenchApp(App):
     def session_selected(self, path: str) -> None:
         """A session picked in the Sessions tab becomes the Reports tab's session."""
         self.query_one(ReportsPane).set_session(path)
+        self.query_one(JointsPane).set_session(path)
 
     # ---- services for the panes (safe from worker threads) ----------------------
     def ui(self, func: Callable, *args, **kwargs) -> None:
@@ -137,7 +142,7 @@ class WorkbenchApp(App):
     async def action_quit(self) -> None:
         """Quit; running calibrations and session runs are told to stop first
         (frames already done stay in results.csv)."""
-        for pane in self.query("#calibration-pane, #sessions-pane"):
+        for pane in self.query("#calibration-pane, #sessions-pane, #joints-pane"):
             if getattr(pane, "cancel_event", None) is not None:
                 pane.cancel_event.set()
         self.exit()

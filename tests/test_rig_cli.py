@@ -1,0 +1,140 @@
+"""The rig from the command line: a twin session simulated, calibrated, run, reported; pose --rig;
+rig new / info; bad input as one-line errors with exit 2 and nothing overwritten."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import pandas as pd
+import pytest
+
+from workbench.cli import main
+
+
+def _run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    """8 frames of the twin at 8 m (8 x 8 samples per pixel, the CLI's 16 x 16 takes twice as long)."""
+    from dataclasses import replace
+
+    from workbench.simulate.presets import SMOKE_OPTIONS
+    from workbench.simulate.rig_session import rig_preset, simulate_rig_session
+
+    folder = tmp_path_factory.mktemp("rig") / "twin"
+    return simulate_rig_session(replace(rig_preset(frames=8), options=SMOKE_OPTIONS), folder, seed=3, workers=2)
+
+
+def test_simulate_session_preset_from_the_cli(tmp_path, capsys):
+    code, out, _ = _run(capsys, "simulate", "session", "--preset", "excavator-rig", "--frames-per-config", "1",
+                        "--out", tmp_path / "one", "--json")
+    assert code == 0 and json.loads(out)["frames"] == 1
+    code, _, err = _run(capsys, "simulate", "session", "--preset", "excavator-rig", "--frames-per-config", "1",
+                        "--out", tmp_path / "one")
+    assert code == 2 and "already exists" in err
+
+
+def test_simulated_rig_session_folder(session):
+    assert (session / "rig.toml").is_file() and (session / "markers" / "stick.json").is_file()
+    assert len(list((session / "frames").glob("*.png"))) == 8
+    truth = (session / "ground_truth.csv").read_text()
+    assert "true_boom_deg" in truth and "true_tip_z_mm" in truth
+    assert 'rig = "rig.toml"' in (session / "session.toml").read_text()
+
+
+def test_rig_info_json(session, capsys):
+    code, out, _ = _run(capsys, "rig", "info", session / "rig.toml", "--json")
+    info = json.loads(out)
+    assert code == 0 and info["root"] == "cab" and info["links"] == ["cab", "boom", "stick", "bucket"]
+    assert info["calibration"] is None and info["mounted"]
+    ids = [tuple(m["ids"]) for m in info["markers"]]
+    assert all(a[1] < b[0] for a, b in zip(ids, ids[1:]))  # the code-set offsets keep the IDs apart
+
+
+def test_run_report_and_resume(session, capsys, tmp_path):
+    work = tmp_path / "s"
+    shutil.copytree(session, work)
+    code, out, _ = _run(capsys, "run", work, "--json", "--workers", "2")
+    s = json.loads(out)
+    assert code == 0 and s["type"] == "workbench-rig-session-summary" and s["n_processed"] == 8
+    assert set(s["joints"]) == {"boom", "stick", "bucket"} and {"error_mm_mean", "error_mm_max"} <= set(s["tip"])
+    for j in s["joints"].values():
+        assert {"n", "error_deg_mean", "error_deg_max", "within_3sigma"} <= set(j)
+    df = pd.read_csv(work / "results.csv", skiprows=1)
+    for col in ("boom_deg", "sigma_stick_deg", "err_bucket_deg", "gap_stick", "cab_t_z_mm", "boom_roll_deg", "tip_x_mm"):
+        assert col in df.columns
+    assert s["joints"]["boom"]["n_truth"] >= 5
+    assert s["joints"]["boom"]["error_deg_max"] < 1.5  # not calibrated yet: within the tape measure
+    assert s["joints"]["boom"]["within_3sigma"] == 1.0  # ... and its sigmas say so
+    code, out, _ = _run(capsys, "run", work, "--json")
+    assert code == 0 and json.loads(out)["n_new"] == 0
+    code, out, _ = _run(capsys, "report", work)
+    assert code == 0 and (work / "report" / "rig.pdf").stat().st_size > 20000
+    assert (work / "report" / "fig-joint-distance.png").is_file()
+    code, _, err = _run(capsys, "report", work)
+    assert code == 2 and "already exists; pass --force" in err and len(err.strip().splitlines()) == 1
+
+
+def test_calibrate_writes_a_new_rig_file_and_never_overwrites(session, capsys, tmp_path):
+    work = tmp_path / "s"
+    shutil.copytree(session, work)
+    rig = work / "rig.toml"
+    before = rig.read_text()
+    code, _, err = _run(capsys, "rig", "calibrate", rig, "--session", work)
+    assert code == 2 and "already exists; pass --force" in err and rig.read_text() == before
+    code, out, _ = _run(capsys, "rig", "calibrate", rig, "--session", work, "--out", work / "cal.toml", "--json")
+    res = json.loads(out)
+    assert code == 0 and res["fixed"] == ["cab"] and res["rms_px"] < 0.2
+    assert any(p["name"] == "boom.mount.rz" for p in res["parameters"])
+    code, out, _ = _run(capsys, "rig", "info", work / "cal.toml", "--json")
+    assert json.loads(out)["calibration"]["n_frames"] == 8
+
+
+def test_pose_rig_json(session, capsys):
+    frames = sorted((session / "frames").glob("*.png"))[:2]
+    code, out, _ = _run(capsys, "pose", *frames, "--rig", session / "rig.toml", "--camera", session / "camera.yaml",
+                        "--json", "--workers", "1")
+    lines = [json.loads(x) for x in out.splitlines()]
+    assert code == 0 and len(lines) == 2
+    for line in lines:
+        assert set(line["joints"]) == {"boom", "stick", "bucket"} and set(line["markers"]) == {"cab", "boom",
+                                                                                                 "stick", "bucket"}
+        for j in line["joints"].values():
+            assert (j["angle_deg"] is None) == (j["gap"] is not None)
+        for rel in line["relative"]:
+            assert rel["distance_mm"] > 500 and math.isfinite(rel["sigma"]["rz_deg"])
+
+
+def test_rig_new_and_its_errors(tmp_path, capsys):
+    code, out, _ = _run(capsys, "rig", "new", tmp_path / "zx", "--geometry", "excavator-13t", "--json")
+    files = json.loads(out)
+    assert code == 0 and len(files["files"]) == 8
+    code, out, _ = _run(capsys, "rig", "info", tmp_path / "zx" / "rig.toml", "--json")
+    info = json.loads(out)
+    assert code == 0 and not info["mounted"] and info["markers"][0]["mount"] is not None
+    code, _, err = _run(capsys, "rig", "new", tmp_path / "zx")
+    assert code == 2 and "already exists" in err
+    code, _, err = _run(capsys, "rig", "new", tmp_path / "y", "--links", "cab")
+    assert code == 2 and "--links" in err
+    code, _, err = _run(capsys, "rig", "new", tmp_path / "y", "--links", "a,b,c", "--geometry", "excavator-13t")
+    assert code == 2 and "--links cab,boom,stick,bucket" in err
+
+
+def test_bad_input_is_one_line_exit_2(session, capsys, tmp_path):
+    work = tmp_path / "s"
+    shutil.copytree(session, work)
+    (work / "ground_truth.csv").write_text("config,frames,true_arm_deg\na,0-3,10\n")
+    code, _, err = _run(capsys, "run", work)
+    assert code == 2 and "ground_truth.csv line 1: unknown column(s) true_arm_deg" in err
+    code, _, err = _run(capsys, "pose", work / "frames" / "00000_d08.png", "--camera", work / "camera.yaml")
+    assert code == 2 and "--marker LAYOUT" in err
+    code, _, err = _run(capsys, "rig", "info", work / "nope.toml")
+    assert code == 2 and "no such rig file" in err
+    code, _, err = _run(capsys, "simulate", "session", "--preset", "excavator-rig", "--parts", "d99", "--out", work / "x")
+    assert code == 2 and "unknown station" in err

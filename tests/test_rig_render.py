@@ -1,0 +1,130 @@
+"""Several sheets per frame (depth order, hidden points), all of a rig's markers from one
+search, and the rendered excavator twin."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from workbench.camera import paper_camera
+from workbench.caltag.detect import detect
+from workbench.caltag.layout import create_layout
+from workbench.caltag.multi import detect_markers
+from workbench.errors import UserError
+from workbench.pose.angles import pose_looking_at_centre
+from workbench.rig.frame import rig_frame
+from workbench.simulate.excavator import JOINTS, LINKS, render_twin, site_camera, tripod_view, twin
+from workbench.simulate.layers import Sheet, plate_sheet, render_sheets
+from workbench.simulate.occlusion import Occluder
+from workbench.simulate.options import BENCHMARK_OPTIONS, NOISELESS_OPTIONS
+from workbench.simulate.presets import SMOKE_OPTIONS
+from workbench.simulate.scene import render_scene
+from workbench.simulate.sheets import caltag_sheet
+
+LAYOUTS = [create_layout(4, 4, 45.6, offset=16 * k) for k in range(3)]
+
+
+def _marker_sheet(layout, depth, roll, x_mm, y_mm=0.0, options=BENCHMARK_OPTIONS):
+    R, t = pose_looking_at_centre(layout.centre_mm(), depth, roll_deg=roll, pitch_deg=10, offset_mm=(x_mm, y_mm))
+    return Sheet(caltag_sheet(layout, options), R, t, layout.points_mm())
+
+
+def test_a_nearer_plate_hides_the_marker_behind_it():
+    cam = paper_camera()
+    marker = _marker_sheet(LAYOUTS[0], 4000, 0, 0, options=NOISELESS_OPTIONS)
+    R, t = pose_looking_at_centre((0.0, 0.0), 3900, offset_mm=(60.0, 0.0))
+    plate = Sheet(plate_sheet(120, 400, 0.5, (0.0, -200.0)), R, t)  # covers x > 60 mm of the marker
+    r = render_sheets([marker, plate], cam, NOISELESS_OPTIONS, seed=1)
+    x_cam = (marker.R @ LAYOUTS[0].points_3d_mm().T).T[:, 0] + marker.t[0]
+    covered = x_cam > 70  # well inside the plate (which starts at 60 mm)
+    clear = x_cam < 40
+    assert covered.any() and clear.any()
+    assert not r.visible[0][covered].any() and r.hidden[0][covered].all()
+    assert r.visible[0][clear].all()
+    # the same plate behind the marker hides nothing of it
+    R2, t2 = pose_looking_at_centre((0.0, 0.0), 4100, offset_mm=(60.0, 0.0))
+    r2 = render_sheets([marker, Sheet(plate.printed, R2, t2)], cam, NOISELESS_OPTIONS, seed=1)
+    assert r2.visible[0].all()
+    # which sheet each pixel shows
+    px = np.round(r.points_px[0]).astype(int)
+    assert (r.front[px[clear, 1], px[clear, 0]] == 0).all() and (r.front[px[covered, 1], px[covered, 0]] == 1).all()
+
+
+def test_one_sheet_renders_as_the_scene_renderer():
+    cam = paper_camera()
+    sheet = _marker_sheet(LAYOUTS[0], 3000, 20, 100)
+    a = render_sheets([sheet], cam, BENCHMARK_OPTIONS, seed=4)
+    b = render_scene(LAYOUTS[0], cam, sheet.R, sheet.t, BENCHMARK_OPTIONS, seed=4)
+    assert np.abs(a.image.astype(int) - b.image.astype(int)).max() <= 1
+    np.testing.assert_allclose(a.points_px[0], b.points_px, atol=1e-9)
+    assert (a.visible[0] == b.visible).all()
+
+
+def test_board_frame_occluders_are_refused():
+    cam = paper_camera()
+    opts = BENCHMARK_OPTIONS.with_(occluders=(Occluder.disc((50, 50), 20, frame="board"),))
+    with pytest.raises(UserError, match="image frame"):
+        render_sheets([_marker_sheet(LAYOUTS[0], 3000, 0, 0)], cam, opts)
+
+
+@pytest.fixture(scope="module")
+def three_markers():
+    cam = paper_camera()
+    sheets = [_marker_sheet(lay, 6000, 15 * k, x, 80 * k) for k, (lay, x) in enumerate(zip(LAYOUTS, (-480, 0, 420)))]
+    return render_sheets(sheets, cam, BENCHMARK_OPTIONS, seed=2)
+
+
+def test_one_search_finds_every_marker_where_it_is(three_markers):
+    r = three_markers
+    dets = detect_markers(r.image, LAYOUTS)
+    for k, (det, lay) in enumerate(zip(dets, LAYOUTS)):
+        assert len(det) == 25
+        truth = r.points_px[k][det.rows * (lay.cols + 1) + det.cols]
+        assert np.max(np.hypot(*(det.image_px - truth).T)) < 0.1
+        assert set(det.ids) <= set(lay.ids.ravel().tolist()) and len(det.ids) >= 8
+        single = detect(r.image, lay)  # the same points as a search for this marker alone
+        np.testing.assert_allclose(single.image_px, det.image_px, atol=1e-9)
+    # a layout that is not in the image: nothing, and no other marker's points given to it
+    absent = create_layout(4, 4, 45.6, offset=200)
+    assert not detect_markers(r.image, [absent, LAYOUTS[1]])[0].ok
+
+
+def test_layouts_sharing_ids_are_refused(three_markers):
+    with pytest.raises(UserError, match="both carry marker ID"):
+        detect_markers(three_markers.image, [LAYOUTS[0], create_layout(4, 4, 45.6, offset=8)])
+
+
+def test_a_marker_on_a_plain_plate_is_found():
+    # the contrast range once came from a 1/8 size copy, where a small marker on a plain grey
+    # surface averaged away; the stretch then broke its squares apart (workbench.caltag.quads.to_uint8)
+    from workbench.simulate.scene import render_at
+    opts = SMOKE_OPTIONS.with_(clutter=False, background=0.56)
+    found = [len(detect(render_at(LAYOUTS[1], 8000, roll_deg=roll, camera=site_camera(), options=opts,
+                                  seed=0).image, LAYOUTS[1])) for roll in (20, 41)]
+    assert found == [25, 25]
+
+
+def test_twin_links_hide_markers_and_give_gaps():
+    true, measured = twin()
+    cam = site_camera()
+    # the bucket curled in front of the stick (the bucket's side plate is nearer): its marker is hidden
+    angles = {"boom": 38.0, "stick": -44.0, "bucket": -154.0}
+    f = render_twin(true, cam, tripod_view(8000), angles, 0.0, SMOKE_OPTIONS, seed=3)
+    assert f.n_visible["cab"] == 25 and f.n_visible["bucket"] == 25 and f.n_visible["stick"] < 13
+    frame = rig_frame(f.render.image, true, cam)
+    for j in ("stick", "bucket"):  # both need the stick's marker
+        assert math.isnan(frame.angles_deg[j]) and "stick" in frame.gaps[j]
+    assert abs(frame.angles_deg["boom"] - angles["boom"]) < 0.05
+    # in an open pose every marker is found, on its own link, and the angles are right
+    angles = {"boom": 20.0, "stick": -95.0, "bucket": -30.0}
+    f = render_twin(true, cam, tripod_view(8000), angles, 2.0, SMOKE_OPTIONS, seed=4)
+    frame = rig_frame(f.render.image, true, cam)
+    for i, m in enumerate(frame.markers):
+        assert len(m.rows) == 25
+        truth = f.render.points_px[len(LINKS) + i][m.rows * 5 + m.cols]
+        assert np.max(np.hypot(*(m.image_px - truth).T)) < 0.25
+    for j in JOINTS:
+        assert abs(frame.angles_deg[j] - angles[j]) < 0.05 and frame.sigma_deg[j] < 0.05
+    assert np.linalg.norm(frame.tip_mm - f.tip_mm) < 5.0
