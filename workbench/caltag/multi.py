@@ -125,9 +125,10 @@ def _place_lattices(grey, lattices: list[Lattice], layouts: list[Layout], candid
             d = np.min(np.hypot(*(lat.points_px[:, None, :] - done_px[None, :, :]).transpose(2, 0, 1)), axis=1)
             if np.all(d < 0.25 * lat.cell_px):
                 continue
-        lat = _det._complete_lattice(grey, lat, growth, opts)
-        if lat is None:
+        completed = _det._complete_lattice(grey, lat, growth, opts)
+        if completed is None:
             continue
+        lat = completed
         done_px = np.concatenate([done_px, lat.points_px])
         bits: dict[int, CellBits] = {}
         placed = []

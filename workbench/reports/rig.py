@@ -208,7 +208,7 @@ def _range_rows(summary: dict, rig: Rig) -> list:
 
 
 def _gap_rows(df: pd.DataFrame, rig: Rig) -> list:
-    rows = [["joint", "reason", "frames"]]
+    rows: list[list] = [["joint", "reason", "frames"]]
     for j in rig.joints:
         counts = df[f"gap_{j.name}"].astype(str).replace("nan", "")
         for reason, n in counts[counts != ""].value_counts().items():

@@ -86,7 +86,7 @@ def calibrate_rig(rig: Rig, frames: list[list[MarkerPoints]], camera: CameraMode
     free_joints = [j.name for j in rig.joints if joint_frames[j.name] >= MIN_JOINT_FRAMES and
                    span[j.name] >= MIN_JOINT_SPAN_DEG]
     free_markers = [m.name for m in rig.markers if m.name not in fixed and
-                    (rig.joint_to(m.link) is None or rig.joint_to(m.link).name in free_joints)]
+                    rig.joint_name_to(m.link) in [None, *free_joints]]
     _check_zero_fixed(rig, free_joints, truth_deg, models)
     params = RigParameters(rig, free_markers, free_joints)
     problem = _Problem(rig, models, params, camera, truth_deg, angle_sigma_deg)
@@ -327,14 +327,14 @@ def _mount_from_frames(rig: Rig, name: str, frames, truth_deg) -> np.ndarray | N
         for o in seen.values():  # a mounted marker on the same link
             other = rig.marker(o.marker)
             if o.marker != name and other.link == link and other.mount is not None:
-                T_link_of = invert(o.T_cam_marker @ invert(other.mount.T))
+                T_link_of = invert(o.T_cam_marker @ invert(rig.mount_of(o.marker).T))
         if T_link_of is None:
             root = [o for o in seen.values() if rig.marker(o.marker).link == rig.root and
                     rig.marker(o.marker).mount is not None]
             angles = {j.name: math.radians(truth_deg.get(k, {}).get(j.name, math.nan)) for j in rig.chain(link)}
             T_root_link = rig.link_transforms(angles).get(link)
             if root and T_root_link is not None:
-                T_cam_root = root[0].T_cam_marker @ invert(rig.marker(root[0].marker).mount.T)
+                T_cam_root = root[0].T_cam_marker @ invert(rig.mount_of(root[0].marker).T)
                 T_link_of = invert(T_cam_root @ T_root_link)
         if T_link_of is not None and (best is None or n > best[0]):
             best = (n, T_link_of @ seen[name].T_cam_marker)

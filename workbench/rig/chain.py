@@ -190,6 +190,7 @@ class FrameModel:
         self.groups = groups(rig, self.link_of)
         self.joints = [j for g in self.groups for j in g.joints]
         self.n = 6 * len(self.groups) + len(self.joints)
+        self._joint_name = {j.child: j.name for j in rig.joints}
 
     def link_poses(self, x, joints: dict[str, Joint]) -> dict[str, np.ndarray]:
         """``T_cam_link`` of every seen link for unknowns ``x``."""
@@ -198,7 +199,7 @@ class FrameModel:
         for k, g in enumerate(self.groups):
             out[g.base] = from_vector(x[6 * k:6 * k + 6])
             for link in g.links[1:]:
-                j = joints[self.rig.joint_to(link).name]
+                j = joints[self._joint_name[link]]
                 out[link] = out[j.parent] @ j.transform(angles[j.name])
         return out
 

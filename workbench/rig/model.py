@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench.caltag.layout import Layout
+from workbench.errors import UserError
 from workbench.rig.transforms import hinge, transform
 
 
@@ -131,12 +132,25 @@ class Rig:
 
     def chain(self, link: str) -> list[Joint]:
         """The joints from the root to ``link``, root side first."""
-        out = []
+        out: list[Joint] = []
         j = self.joint_to(link)
         while j is not None:
             out.insert(0, j)
             j = self.joint_to(j.parent)
         return out
+
+    def joint_name_to(self, link: str) -> str | None:
+        """The name of the joint whose child is ``link`` (None for the root)."""
+        j = self.joint_to(link)
+        return None if j is None else j.name
+
+    def mount_of(self, name: str) -> Mount:
+        """The mount of marker ``name``; :class:`UserError` when it has none."""
+        mount = self.marker(name).mount
+        if mount is None:
+            raise UserError(f"marker {name} has no mount; measure it into the rig file or run `workbench rig "
+                            "calibrate`")
+        return mount
 
     def markers_on(self, link: str) -> list[RigMarker]:
         return [m for m in self.markers if m.link == link]

@@ -57,10 +57,13 @@ class _Reader:
             raise self.error(key, "must be >= 0")
         return float(v)
 
-    def vector(self, key: str, n: int = 3, required: bool = True) -> np.ndarray | None:
+    def vector(self, key: str, n: int = 3) -> np.ndarray:
         if key not in self.table:
-            if required:
-                raise self.error(key, f"is missing; give {n} numbers, e.g. {key} = [0.0, 0.0, 0.0]")
+            raise self.error(key, f"is missing; give {n} numbers, e.g. {key} = [0.0, 0.0, 0.0]")
+        return self.optional_vector(key, n)  # type: ignore[return-value]
+
+    def optional_vector(self, key: str, n: int = 3) -> np.ndarray | None:
+        if key not in self.table:
             return None
         v = self.table[key]
         if not (isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and not isinstance(x, bool)
@@ -110,11 +113,11 @@ def _marker(path: Path, i: int, table: dict) -> RigMarker:
         layout = load_marker(layout_path)
     except UserError as exc:
         raise UserError(f"{path}: [[marker]] {name!r} layout: {exc}")
-    rvec_deg, t = r.vector("rotation_deg", required=False), r.vector("t_mm", required=False)
+    rvec_deg, t = r.optional_vector("rotation_deg"), r.optional_vector("t_mm")
     if (rvec_deg is None) != (t is None):
         raise r.error("rotation_deg and t_mm", "go together: give both (the mount) or neither")
     mount = None
-    if rvec_deg is not None:
+    if rvec_deg is not None and t is not None:
         mount = Mount(rotation(np.radians(rvec_deg)), t, r.number("sigma_deg", positive=True),
                       r.number("sigma_mm", positive=True))
     return RigMarker(name, r.name("link"), layout, layout_file, mount)
@@ -127,7 +130,7 @@ def _joint(path: Path, i: int, table: dict) -> Joint:
     axis = r.vector("axis")
     if not np.linalg.norm(axis) > 1e-9:
         raise r.error("axis", "must not be zero; give the hinge direction in the parent link frame")
-    rng = r.vector("range_deg", 2, required=False)
+    rng = r.optional_vector("range_deg", 2)
     if rng is not None and not rng[0] < rng[1]:
         raise r.error("range_deg", "must be [min, max] with min < max")
     parent, child = r.name("parent"), r.name("child")

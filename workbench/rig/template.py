@@ -66,6 +66,6 @@ def _excavator(rig: Rig, links: list[str]) -> Rig:
     if links != list(LINKS):
         raise UserError(f"--geometry excavator-13t needs --links {','.join(LINKS)} (got {','.join(links)})")
     true, _ = twin()
-    cab = true.marker(links[0]).mount
+    cab = true.mount_of(links[0])
     markers = (replace(rig.markers[0], mount=Mount(cab.R, cab.t_mm)),) + rig.markers[1:]
     return replace(rig, name="excavator-13t", markers=markers, joints=true.joints, tip=true.tip)

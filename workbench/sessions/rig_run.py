@@ -301,7 +301,7 @@ def run_rig_session(session_dir, workers: int | None = None, force: bool = False
     done, n_new, cancelled = n - len(pending), 0, False
     if progress:
         progress(done, n)
-    decoded = session.frames.iter_frames(pending) if session.frames.kind == "video" else None
+    decoded = iter(session.frames.iter_frames(pending)) if session.frames.kind == "video" else None
     for k in range(0, len(pending), size):
         chunk = pending[k:k + size]
         jobs = [_job(session, i) for i in chunk] if decoded is None else \
@@ -325,8 +325,9 @@ def run_rig_session(session_dir, workers: int | None = None, force: bool = False
                 write_results(rows, rig, results_path)
         if cancelled:
             break
-    if decoded is not None:
-        decoded.close()
+    close = getattr(decoded, "close", None)
+    if close is not None:
+        close()
     if not rows:
         raise UserError(f"{folder}: no frames were processed")
     if not n_new:

@@ -105,14 +105,15 @@ def twin(layout_files: dict[str, str] | None = None) -> tuple[Rig, Rig]:
                                                            np.zeros((len(names), len(names))), "exact"))
     measured_markers = []
     for m in true_markers:
+        mount = true.mount_of(m.name)
         if m.link == "cab":
             measured_markers.append(RigMarker(m.name, m.link, m.layout, m.layout_file,
-                                              Mount(m.mount.R, m.mount.t_mm, 0.0, 0.0)))
+                                              Mount(mount.R, mount.t_mm, 0.0, 0.0)))
             continue
         d_rot, d_t = MOUNT_ERROR[m.link]
-        R = rotation(np.radians(d_rot)) @ m.mount.R
+        R = rotation(np.radians(d_rot)) @ mount.R
         measured_markers.append(RigMarker(m.name, m.link, m.layout, m.layout_file,
-                                          Mount(R, m.mount.t_mm + d_t, 1.5, 8.0)))
+                                          Mount(R, mount.t_mm + d_t, 1.5, 8.0)))
     measured_joints = []
     for j in joints:
         dx, dz, tilt = HINGE_ERROR[j.name]
@@ -183,7 +184,7 @@ def render_twin(rig: Rig, camera: CameraModel, T_cam_world: np.ndarray, angles_d
         T = T_cam_cab @ links[link] @ T_link_plate
         sheets.append(Sheet(plate_sheet(x1 - x0, z1 - z0, PLATE_GREY[link], (x0, z0)), T[:3, :3], T[:3, 3]))
     for m in rig.markers:
-        T = T_cam_cab @ links[m.link] @ m.mount.T
+        T = T_cam_cab @ links[m.link] @ rig.mount_of(m.name).T
         poses[m.name] = T
         sheets.append(Sheet(caltag_sheet(m.layout, options), T[:3, :3], T[:3, 3], m.layout.points_mm()))
     render = render_sheets(sheets, camera, options, seed)

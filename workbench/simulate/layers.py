@@ -75,7 +75,7 @@ def render_sheets(sheets: list[Sheet], camera: CameraModel, options: SceneOption
     w, h = int(camera.width), int(camera.height)
     img = clutter_image(rng, w, h, options.distractors) if options.clutter else \
         np.full((h, w), options.background, dtype=np.float32)
-    layers = [sheet_layer(s.printed, camera, np.asarray(s.R, float), np.asarray(s.t, float).ravel(), options)
+    layers: list[SheetLayer | None] = [sheet_layer(s.printed, camera, np.asarray(s.R, float), np.asarray(s.t, float).ravel(), options)
               for s in sheets]
     depths = [None if lay is None else _plane_depth(camera, s, lay.box) for s, lay in zip(sheets, layers)]
     hidden_frac = _composite(img, layers, depths)
@@ -87,7 +87,7 @@ def render_sheets(sheets: list[Sheet], camera: CameraModel, options: SceneOption
     pts_px, visible, hidden = [], [], []
     for s, lay, hid in zip(sheets, layers, hidden_frac):
         c = cover.copy()
-        if lay is not None:
+        if lay is not None and hid is not None:
             j0, i0, j1, i1 = lay.box
             c[i0:i1, j0:j1] = np.maximum(c[i0:i1, j0:j1], hid * (lay.known > 0))
         p3 = np.column_stack([np.asarray(s.points_mm, float).reshape(-1, 2), np.zeros(len(s.points_mm))])
@@ -114,25 +114,24 @@ def _plane_depth(camera: CameraModel, sheet: Sheet, box) -> np.ndarray:
 def _composite(img: np.ndarray, layers: list[SheetLayer | None], depths) -> list[np.ndarray | None]:
     """Paint the layers over ``img`` far to near, per pixel; return per layer (over its box)
     the share of each pixel hidden by nearer layers."""
-    live = [k for k, lay in enumerate(layers) if lay is not None]
-    hidden: list[np.ndarray | None] = [None if lay is None else np.zeros(lay.value.shape, np.float32)
-                                       for lay in layers]
+    live = {k: lay for k, lay in enumerate(layers) if lay is not None}
+    own = {k: np.zeros(lay.value.shape, np.float32) for k, lay in live.items()}
     if not live:
-        return hidden
-    boxes = np.array([layers[k].box for k in live])
+        return [None] * len(layers)
+    boxes = np.array([lay.box for lay in live.values()])
     x0, y0 = boxes[:, 0].min(), boxes[:, 1].min()
     x1, y1 = boxes[:, 2].max(), boxes[:, 3].max()
     for r0 in range(y0, y1, _STRIP_ROWS):
         r1 = min(r0 + _STRIP_ROWS, y1)
-        here = [k for k in live if layers[k].box[1] < r1 and layers[k].box[3] > r0]
+        here = [k for k, lay in live.items() if lay.box[1] < r1 and lay.box[3] > r0]
         if not here:
             continue
         shape = (len(here), r1 - r0, x1 - x0)
         value, known = np.zeros(shape, np.float32), np.zeros(shape, np.float32)
         depth = np.full(shape, np.inf, np.float32)
         for m, k in enumerate(here):
-            sl, ol = _overlap(layers[k].box, r0, r1, x0)
-            value[m][ol], known[m][ol], depth[m][ol] = layers[k].value[sl], layers[k].known[sl], depths[k][sl]
+            sl, ol = _overlap(live[k].box, r0, r1, x0)
+            value[m][ol], known[m][ol], depth[m][ol] = live[k].value[sl], live[k].known[sl], depths[k][sl]
         order = np.argsort(depth, axis=0, kind="stable")  # near first
         kv = np.take_along_axis(known, order, axis=0)
         vv = np.take_along_axis(value, order, axis=0)
@@ -142,9 +141,9 @@ def _composite(img: np.ndarray, layers: list[SheetLayer | None], depths) -> list
         seen = np.empty_like(through)
         np.put_along_axis(seen, order, through, axis=0)
         for m, k in enumerate(here):
-            sl, ol = _overlap(layers[k].box, r0, r1, x0)
-            hidden[k][sl] = 1.0 - seen[m][ol]
-    return hidden
+            sl, ol = _overlap(live[k].box, r0, r1, x0)
+            own[k][sl] = 1.0 - seen[m][ol]
+    return [own.get(k) for k in range(len(layers))]
 
 
 def _overlap(box, r0: int, r1: int, x0: int):

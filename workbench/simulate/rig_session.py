@@ -98,7 +98,8 @@ def simulate_rig_session(spec: RigSessionSpec, out: str | Path, *, seed: int = 0
             old.unlink()
     frames_dir.mkdir(parents=True, exist_ok=True)
     angles, slew = joint_trajectory(spec.frames_per_station, seed)
-    jobs, labels = [], []
+    jobs: list[_FrameJob] = []
+    labels: list[str] = []
     for s, (station, distance) in enumerate(spec.stations.items()):
         view = tripod_view(distance)
         for k in range(spec.frames_per_station):

@@ -13,6 +13,7 @@ import json
 import math
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 from textual import on, work
 from textual.app import ComposeResult
@@ -21,6 +22,9 @@ from textual.widgets import Button, Checkbox, Input, Label, ProgressBar, Static
 
 from workbench.errors import UserError
 from workbench.tui.widgets import Field, SortableTable, text_value
+
+if TYPE_CHECKING:
+    from workbench.tui.app import WorkbenchApp
 
 LIVE_ROWS = 12
 GAUGE_WIDTH = 40
@@ -72,6 +76,11 @@ class JointsPane(VerticalScroll):
         yield Label("Per joint", classes="caption")
         yield SortableTable(id="joints-summary")
 
+    @property
+    def wb(self) -> "WorkbenchApp":
+        """The app, with its services (errors, log, progress bars, dialogs)."""
+        return cast("WorkbenchApp", self.app)
+
     def resolve(self, text: str) -> Path:
         path = Path(text).expanduser()
         return path if path.is_absolute() else self.start_dir / path
@@ -108,10 +117,10 @@ class JointsPane(VerticalScroll):
             if summary.get("type") != "workbench-rig-session-summary":
                 raise UserError(f"{path}: not a rig session summary; run the session again with force")
         except UserError as exc:
-            self.app.show_error(exc, "joints")
+            self.wb.show_error(exc, "joints")
             return
         self.show_summary(summary)
-        self.app.log_action(f"joints: summary of {folder}")
+        self.wb.log_action(f"joints: summary of {folder}")
 
     def show_summary(self, summary: dict) -> None:
         rows = []
@@ -123,7 +132,8 @@ class JointsPane(VerticalScroll):
         self.query_one("#joints-summary", SortableTable).fill(
             ["joint", "frames", "gaps", "mean err °", "max err °", "% in 3σ", "range °"], rows)
         acc = summary.get("acceptance") or {}
-        verdict = {True: "PASS", False: "FAIL"}.get(acc.get("passed"), "no truth")
+        passed = acc.get("passed")
+        verdict = "no truth" if passed is None else ("PASS" if passed else "FAIL")
         tip = summary["tip"]
         self.query_one("#joints-status", Label).update(
             f"{summary['n_processed']}/{summary['n_frames']} frames; tip error mean {_f(tip['error_mm_mean'], 1)} mm, "
@@ -137,11 +147,11 @@ class JointsPane(VerticalScroll):
             folder = self.folder()
             self._rig(folder)
         except UserError as exc:
-            self.app.show_error(exc, "run")
+            self.wb.show_error(exc, "run")
             return
         force = self.query_one("#joints-force", Checkbox).value
         if force:
-            self.app.confirm_overwrite([folder / "results.csv"], lambda _: self._start(folder, True))
+            self.wb.confirm_overwrite([folder / "results.csv"], lambda _: self._start(folder, True))
         else:
             self._start(folder, False)
 
@@ -179,20 +189,20 @@ class JointsPane(VerticalScroll):
     def _run(self, folder: Path, force: bool, cancel: threading.Event) -> None:
         from workbench.sessions.rig_run import run_rig_session
 
-        self.app.ui(self._busy, True, f"running {folder} ...")
+        self.wb.ui(self._busy, True, f"running {folder} ...")
         try:
             result = run_rig_session(folder, force=force, cancel=cancel,
-                                     on_row=lambda r: self.app.ui(self._add_row, r),
-                                     progress=self.app.progress_callback("joints-progress"))
+                                     on_row=lambda r: self.wb.ui(self._add_row, r),
+                                     progress=self.wb.progress_callback("joints-progress"))
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
-            self.app.show_error(exc, "run")
-            self.app.ui(self._busy, False, "")
+            self.wb.show_error(exc, "run")
+            self.wb.ui(self._busy, False, "")
             return
         state = "cancelled; Run again to resume" if result.cancelled else "done"
-        self.app.log_action(f"run: {result.n_done}/{result.n_frames} frames of {folder} ({state}); "
+        self.wb.log_action(f"run: {result.n_done}/{result.n_frames} frames of {folder} ({state}); "
                             f"wrote {result.results_path}, {result.summary_path}")
-        self.app.ui(self._busy, False, state)
-        self.app.ui(self.show_summary, result.summary)
+        self.wb.ui(self._busy, False, state)
+        self.wb.ui(self.show_summary, result.summary)
 
     # ---- calibrate ---------------------------------------------------------------------------
     @on(Button.Pressed, "#joints-calibrate")
@@ -204,10 +214,13 @@ class JointsPane(VerticalScroll):
             if rig_path is None:
                 raise UserError(f"{folder}: names no rig file; not a rig session")
         except UserError as exc:
-            self.app.show_error(exc, "rig calibrate")
+            self.wb.show_error(exc, "rig calibrate")
             return
-        self.app.confirm_overwrite([rig_path], lambda force: self._calibrate(folder, rig_path, force)
-                                   if force else None)
+        def then(force: bool) -> None:
+            if force:  # the rig file always exists: calibrating overwrites it only when confirmed
+                self._calibrate(folder, rig_path, force)
+
+        self.wb.confirm_overwrite([rig_path], then)
 
     @work(thread=True, exclusive=True, group="joints")
     def _calibrate(self, folder: Path, rig_path: Path, force: bool) -> None:
@@ -215,21 +228,21 @@ class JointsPane(VerticalScroll):
         from workbench.rig.rigfile import save_rig
         from workbench.sessions.rig_run import calibration_frames, load_rig_session, truth_angles
 
-        self.app.ui(self._busy, True, f"calibrating {rig_path} from {folder} ...")
+        self.wb.ui(self._busy, True, f"calibrating {rig_path} from {folder} ...")
         try:
             session = load_rig_session(folder)
-            frames = calibration_frames(session, progress=self.app.progress_callback("joints-progress"))
+            frames = calibration_frames(session, progress=self.wb.progress_callback("joints-progress"))
             result = calibrate_rig(session.rig, frames, session.camera, truth_angles(session),
                                    session=str(folder.resolve()))
             save_rig(result.rig, rig_path, force=force)
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
-            self.app.show_error(exc, "rig calibrate")
-            self.app.ui(self._busy, False, "")
+            self.wb.show_error(exc, "rig calibrate")
+            self.wb.ui(self._busy, False, "")
             return
         message = (f"calibrated {rig_path}: {result.n_frames} frames, RMS {result.rms_px:.3f} px, zero from "
                    f"{result.angle_source}")
-        self.app.log_action(f"rig calibrate: {message}")
-        self.app.ui(self._busy, False, message + "; run with force to use it")
+        self.wb.log_action(f"rig calibrate: {message}")
+        self.wb.ui(self._busy, False, message + "; run with force to use it")
 
 
 def _f(v, digits: int) -> str:
