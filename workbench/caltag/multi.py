@@ -95,18 +95,34 @@ def _placements(grey, grey8, layouts: list[Layout], opts: DetectOptions) -> list
         quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark, light=light)
         if s == 1:
             full_res.append(quads)
-        _place_lattices(grey, grow_lattices(quads), layouts, range(len(layouts)), growth, opts, found)
+        _place_lattices(grey, grow_lattices(quads), layouts, range(len(layouts)), growth, opts, found,
+                        _placed_px(found))
         if all(_covered(f) >= 0.8 * lay.n_points for f, lay in zip(found, layouts)):
             break
     missing = [k for k, f in enumerate(found) if not _has_strong(f)]
     if missing and full_res:
-        seeds = _det._single_seeds(grey, merge_quads(full_res), opts)
-        _place_lattices(grey, seeds, layouts, missing, growth, opts, found)
+        seeds = _det._single_seeds(grey, _off_placed(merge_quads(full_res), _placed_px(found)), opts)
+        _place_lattices(grey, seeds, layouts, missing, growth, opts, found, _placed_px(found))
     out = []
     for f, lay in zip(found, layouts):
         strong = [p for p in f if not p.weak] or _det._agreeing_weak(f, lay)
         out.append(sorted(strong, key=lambda p: p.errors - p.n_dots))
     return out
+
+
+def _placed_px(found: list[list[Placement]]) -> np.ndarray:
+    """Image points of every accepted placement so far (any layout)."""
+    pts = [p.points_px for f in found for p in f if not p.weak]
+    return np.concatenate(pts) if pts else np.zeros((0, 2))
+
+
+def _off_placed(quads: Quads, placed_px: np.ndarray) -> Quads:
+    """The quads not lying on a board already placed (their seeds would only find it again)."""
+    if not len(quads) or not len(placed_px):
+        return quads
+    d = np.min(np.hypot(*(quads.centres_px[:, None, :] - placed_px[None, :, :]).transpose(2, 0, 1)), axis=1)
+    keep = d > quads.sizes_px
+    return Quads(quads.corners_px[keep], quads.dark[keep])
 
 
 def _growth_layout(layouts: list[Layout]) -> Layout:
@@ -115,10 +131,12 @@ def _growth_layout(layouts: list[Layout]) -> Layout:
 
 
 def _place_lattices(grey, lattices: list[Lattice], layouts: list[Layout], candidates, growth: Layout,
-                    opts: DetectOptions, found: list[list[Placement]]) -> None:
+                    opts: DetectOptions, found: list[list[Placement]], placed_px: np.ndarray) -> None:
     """Complete each lattice once, sample its dots once, match it against the ``candidates``
-    layouts and append its placement to the one layout that places it unambiguously."""
-    done_px = np.zeros((0, 2))
+    layouts and append its placement to the one layout that places it unambiguously. A
+    lattice lying wholly on one completed in this pass or placed in an earlier one (a finer
+    scale finds the same boards again) is skipped."""
+    done_px = placed_px
     candidates = list(candidates)
     for lat in lattices:
         if len(done_px):
