@@ -28,7 +28,7 @@ def test_run_a_rig_session_in_the_joints_tab(tmp_path):
         app = WorkbenchApp(start_dir=tmp_path)
         async with app.run_test(size=(100, 40)) as pilot:
             await pilot.pause()
-            await pilot.press("f6")
+            await pilot.press("f8")
             pane = app.query_one("#joints-pane")
             app.query_one("#joints-session").value = str(folder)
             pane.action_run()
