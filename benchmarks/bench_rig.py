@@ -37,7 +37,7 @@ from workbench.simulate.excavator import JOINTS, LINKS, joint_trajectory, render
 from workbench.simulate.presets import SESSION_OPTIONS
 from workbench.simulate.rig_session import STATIONS_MM
 
-HIDDEN_BELOW = 13  # a marker with fewer visible saddle points (of 25) counts as hidden
+HIDDEN_BELOW = 6  # a marker with fewer visible saddle points (of 25) is hidden: its joints must be gaps
 
 
 @dataclass
@@ -51,6 +51,7 @@ class FrameOut:
     t_multi4: float
     t_single: float
     t_three: float
+    all_found: bool         # boom, stick and bucket markers all found (the timed three)
 
 
 def _frame(args) -> FrameOut:
@@ -77,7 +78,8 @@ def _frame(args) -> FrameOut:
             fn()
             t.append(1000 * (time.process_time() - t0))
         times = t
-    return FrameOut(dict(f.angles_deg), f.tip_mm, results, f.n_visible, wrong, *times)
+    all_found = all(len(r.rows) >= 6 for r in results[1:])
+    return FrameOut(dict(f.angles_deg), f.tip_mm, results, f.n_visible, wrong, *times, all_found)
 
 
 def render_session(n: int, seed: int, distance: float, workers: int, time_every: int) -> list[FrameOut]:
@@ -139,7 +141,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--station", default="d08", choices=sorted(STATIONS_MM))
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--time-every", type=int, default=3, help="time detection on every N-th test frame")
+    ap.add_argument("--time-every", type=int, default=2, help="time detection on every N-th test frame")
     args = ap.parse_args()
     distance = STATIONS_MM[args.station]
     camera = site_camera()
@@ -151,7 +153,7 @@ def main() -> None:
           f"camera {camera.width} x {camera.height}, fx {camera.fx:g} px; markers 228 mm (45.6 mm squares)")
     seen = {m: sum(len(r.rows) > 0 for fr in cal + test for r in fr.markers if r.name == m) for m in LINKS}
     visible = {m: sum(fr.n_visible[m] >= HIDDEN_BELOW for fr in cal + test) for m in LINKS}
-    print(f"markers found / visible (>= {HIDDEN_BELOW} true points): " +
+    print(f"markers found / in view (>= {HIDDEN_BELOW} true points visible): " +
           ", ".join(f"{m} {seen[m]}/{visible[m]}" for m in LINKS))
     print(f"markers assigned to the wrong link: {sum(fr.wrong for fr in cal + test)} in {2 * args.frames} frames")
     t1 = time.process_time()
@@ -169,15 +171,19 @@ def main() -> None:
     evaluate(measured, test, camera, "test session, as-measured rig (no calibration)")
     figures = evaluate(res.rig, test, camera, "test session, calibrated rig")
     timed = [fr for fr in test if math.isfinite(fr.t_single)]
-    if timed:
-        med = lambda xs: statistics.median(xs)  # noqa: E731
-        r3 = med([fr.t_multi3 / fr.t_single for fr in timed])
-        r4 = med([fr.t_multi4 / fr.t_single for fr in timed])
-        rs = med([fr.t_three / fr.t_single for fr in timed])
-        print(f"\ndetection CPU per frame ({len(timed)} frames, medians): one layout {med([f.t_single for f in timed]):.0f} ms;"
-              f" one search for 3 layouts {med([f.t_multi3 for f in timed]):.0f} ms (ratio {r3:.2f}), for 4 "
-              f"{med([f.t_multi4 for f in timed]):.0f} ms (ratio {r4:.2f}); three separate searches "
-              f"{med([f.t_three for f in timed]):.0f} ms (ratio {rs:.2f})")
+    print("\ndetection CPU per frame, medians (one layout = the boom's; ratios frame by frame):")
+    print("| frames | n | one layout ms | one search, 3 layouts ms (ratio) | 4 layouts ms (ratio) | "
+          "3 separate searches ms (ratio) |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    med = statistics.median
+    for label, group in (("boom, stick, bucket markers all found", [f for f in timed if f.all_found]),
+                         ("one of them hidden or missed", [f for f in timed if not f.all_found]),
+                         ("all timed", timed)):
+        if group:
+            r = [med([getattr(f, k) / f.t_single for f in group]) for k in ("t_multi3", "t_multi4", "t_three")]
+            ms = [med([getattr(f, k) for f in group]) for k in ("t_single", "t_multi3", "t_multi4", "t_three")]
+            print(f"| {label} | {len(group)} | {ms[0]:.0f} | {ms[1]:.0f} ({r[0]:.2f}) | {ms[2]:.0f} ({r[1]:.2f}) | "
+                  f"{ms[3]:.0f} ({r[2]:.2f}) |")
     print("\ntargets: boom/stick mean <= 0.1 deg, max <= 0.5 deg; tip mean <= 10 mm; within 3 sigma >= 90 %; "
           "detection ratio <= 1.3")
     for j in ("boom", "stick"):
