@@ -245,3 +245,23 @@ def test_calibrated_rig_file_keeps_the_covariance(tmp_path, rigs, camera, calibr
 def cv2_rvec(R):
     from workbench.rig.transforms import rotation_vector
     return rotation_vector(R)
+
+
+def test_markers_without_a_mount_start_from_the_true_angles(rigs, camera, calibration_frames):
+    true, measured = rigs
+    frames, truth = calibration_frames
+    bare = dataclasses.replace(measured, markers=(measured.markers[0],) + tuple(
+        dataclasses.replace(m, mount=None) for m in measured.markers[1:]))
+    res = calibrate_rig(bare, frames, camera, truth)
+    for t, c in zip(true.markers[1:], res.rig.markers[1:]):
+        assert math.degrees(np.linalg.norm(cv2_rvec(c.mount.R @ t.mount.R.T))) < 0.1
+    with pytest.raises(UserError, match="has no mount in the rig file and no frame gives one"):
+        calibrate_rig(bare, frames, camera, {})
+
+
+def test_a_root_marker_without_mount_defines_the_machine_frame(tmp_path, rigs):
+    rig = dataclasses.replace(rigs[1], markers=(dataclasses.replace(rigs[1].markers[0], mount=None),)
+                              + rigs[1].markers[1:])
+    back = load_rig(_write_twin(tmp_path, rig))
+    np.testing.assert_allclose(back.markers[0].mount.T, np.eye(4))
+    assert back.markers[0].mount.sigma_deg == 0.0

@@ -91,7 +91,16 @@ def load_rig(path: str | Path) -> Rig:
     calibration = _calibration(path, data["calibration"]) if "calibration" in data else None
     rig = Rig(top.string("name", path.stem), markers, joints, tip, calibration, path.parent)
     _check_structure(path, rig)
-    return rig
+    return with_reference_mount(rig)
+
+
+def with_reference_mount(rig: Rig) -> Rig:
+    """The rig with its reference marker (the first on the root link) mounted: when the file
+    gives it no mount, the machine frame is that marker's board frame (identity, exact)."""
+    on_root = rig.markers_on(rig.root)
+    if not on_root or on_root[0].mount is not None:
+        return rig
+    return rig.with_mounts({on_root[0].name: Mount(np.eye(3), np.zeros(3), 0.0, 0.0)})
 
 
 def _tables(path: Path, data: dict, key: str, required: bool = True) -> list[dict]:

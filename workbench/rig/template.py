@@ -4,8 +4,9 @@ rig file to complete on site (``workbench rig new``).
 Geometry ``excavator-13t`` fills in the hinges, working ranges and tip of the 13 t class
 machine of the twin (:mod:`workbench.simulate.excavator`) and the cab marker's mount on the
 house side; ``none`` chains the links in order with placeholder hinges (axis -y through the
-origin) to be measured. Only the root marker gets a mount (it defines the machine frame);
-the others are calibrated (``workbench rig calibrate``) or measured into the file.
+origin) to be measured, and the root marker's board frame is the machine frame (identity
+mount: measure the hinges in it). Only the root marker gets a mount; the others are calibrated
+(``workbench rig calibrate``) or measured into the file.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from workbench.errors import UserError
 from workbench.fileio import check_overwrite
 from workbench.printing import write_marker
 from workbench.rig.model import Joint, Mount, Rig, RigMarker
-from workbench.rig.rigfile import NAME_PATTERN, save_rig
+from workbench.rig.rigfile import NAME_PATTERN, save_rig, with_reference_mount
 
 GEOMETRIES = ("excavator-13t", "none")
 
@@ -47,7 +48,7 @@ def new_rig(folder: str | Path, links: list[str], *, rows: int = 4, cols: int = 
     markers = [RigMarker(link, link, lay, f"markers/{link}.json") for link, lay in zip(links, layouts)]
     joints = [Joint(f"{p}-{c}" if geometry == "none" else c, p, c, np.zeros(3), np.array([0.0, -1.0, 0.0]))
               for p, c in zip(links[:-1], links[1:])]
-    rig = Rig(folder.name or "rig", tuple(markers), tuple(joints), None, None, folder)
+    rig = with_reference_mount(Rig(folder.name or "rig", tuple(markers), tuple(joints), None, None, folder))
     if geometry == "excavator-13t":
         rig = _excavator(rig, links)
     written = []
