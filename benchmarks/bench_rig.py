@@ -71,13 +71,15 @@ def _frame(args) -> FrameOut:
     times = [math.nan] * 4
     if time_it:
         lays = [m.layout for m in measured.markers]
-        t = []
-        for fn in (lambda: detect_markers(image, lays[1:]), lambda: detect_markers(image, lays),
-                   lambda: detect(image, lays[1]), lambda: [detect(image, la) for la in lays[1:]]):
-            t0 = time.process_time()
-            fn()
-            t.append(1000 * (time.process_time() - t0))
-        times = t
+        fns = (lambda: detect_markers(image, lays[1:]), lambda: detect_markers(image, lays),
+               lambda: detect(image, lays[1]), lambda: [detect(image, la) for la in lays[1:]])
+        best = [math.inf] * 4
+        for rep in range(2):  # each twice, in an order turned by the frame: the lower CPU time counts
+            for i in np.roll(np.arange(4), k + rep):
+                t0 = time.process_time()
+                fns[i]()
+                best[i] = min(best[i], 1000 * (time.process_time() - t0))
+        times = best
     all_found = all(len(r.rows) >= 6 for r in results[1:])
     return FrameOut(dict(f.angles_deg), f.tip_mm, results, f.n_visible, wrong, *times, all_found)
 
