@@ -51,6 +51,7 @@ class FrameOut:
     t_multi4: float
     t_single: float
     t_three: float
+    t_costliest: float      # the costliest of the three one-marker searches
     all_found: bool         # boom, stick and bucket markers all found (the timed three)
 
 
@@ -68,18 +69,18 @@ def _frame(args) -> FrameOut:
             truth = f.render.points_px[len(LINKS) + i][res.rows * (measured.markers[i].layout.cols + 1) + res.cols]
             sq = measured.markers[i].layout.square_mm * camera.fx / (distance + 1000.0)  # a square, px (at most)
             wrong += int(np.nanmax(np.hypot(*(res.image_px - truth).T)) > 0.25 * sq)
-    times = [math.nan] * 4
+    times = [math.nan] * 5
     if time_it:
         lays = [m.layout for m in measured.markers]
-        fns = (lambda: detect_markers(image, lays[1:]), lambda: detect_markers(image, lays),
-               lambda: detect(image, lays[1]), lambda: [detect(image, la) for la in lays[1:]])
-        best = [math.inf] * 4
+        fns = [lambda: detect_markers(image, lays[1:]), lambda: detect_markers(image, lays)] + \
+            [lambda la=la: detect(image, la) for la in lays[1:]]
+        best = [math.inf] * len(fns)
         for rep in range(2):  # each twice, in an order turned by the frame: the lower CPU time counts
-            for i in np.roll(np.arange(4), k + rep):
+            for i in np.roll(np.arange(len(fns)), k + rep):
                 t0 = time.process_time()
                 fns[i]()
                 best[i] = min(best[i], 1000 * (time.process_time() - t0))
-        times = best
+        times = [best[0], best[1], best[2], sum(best[2:]), max(best[2:])]
     all_found = all(len(r.rows) >= 6 for r in results[1:])
     return FrameOut(dict(f.angles_deg), f.tip_mm, results, f.n_visible, wrong, *times, all_found)
 
@@ -175,17 +176,19 @@ def main() -> None:
     timed = [fr for fr in test if math.isfinite(fr.t_single)]
     print("\ndetection CPU per frame, medians (one layout = the boom's; ratios frame by frame):")
     print("| frames | n | one layout ms | one search, 3 layouts ms (ratio) | 4 layouts ms (ratio) | "
-          "3 separate searches ms (ratio) |")
-    print("| --- | --- | --- | --- | --- | --- |")
+          "3 separate searches ms (ratio) | costliest one-marker search ms (3 layouts / it) |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     med = statistics.median
     for label, group in (("boom, stick, bucket markers all found", [f for f in timed if f.all_found]),
                          ("one of them hidden or missed", [f for f in timed if not f.all_found]),
                          ("all timed", timed)):
         if group:
             r = [med([getattr(f, k) / f.t_single for f in group]) for k in ("t_multi3", "t_multi4", "t_three")]
-            ms = [med([getattr(f, k) for f in group]) for k in ("t_single", "t_multi3", "t_multi4", "t_three")]
+            ms = [med([getattr(f, k) for f in group]) for k in ("t_single", "t_multi3", "t_multi4", "t_three",
+                                                                 "t_costliest")]
+            rc = med([f.t_multi3 / f.t_costliest for f in group])
             print(f"| {label} | {len(group)} | {ms[0]:.0f} | {ms[1]:.0f} ({r[0]:.2f}) | {ms[2]:.0f} ({r[1]:.2f}) | "
-                  f"{ms[3]:.0f} ({r[2]:.2f}) |")
+                  f"{ms[3]:.0f} ({r[2]:.2f}) | {ms[4]:.0f} ({rc:.2f}) |")
     print("\ntargets: boom/stick mean <= 0.1 deg, max <= 0.5 deg; tip mean <= 10 mm; within 3 sigma >= 90 %; "
           "detection ratio <= 1.3")
     for j in ("boom", "stick"):
