@@ -31,7 +31,7 @@ from workbench.caltag.detect import detect
 from workbench.caltag.multi import detect_markers
 from workbench.parallel import map_ordered
 from workbench.rig.calibrate import calibrate_rig
-from workbench.rig.frame import frame_from_markers, observations, rig_markers
+from workbench.rig.frame import frame_from_markers, observations, rig_detect_options, rig_markers
 from workbench.rig.transforms import rotation_vector
 from workbench.simulate.excavator import JOINTS, LINKS, joint_trajectory, render_twin, site_camera, tripod_view, twin
 from workbench.simulate.presets import SESSION_OPTIONS
@@ -72,8 +72,9 @@ def _frame(args) -> FrameOut:
     times = [math.nan] * 5
     if time_it:
         lays = [m.layout for m in measured.markers]
-        fns = [lambda: detect_markers(image, lays[1:]), lambda: detect_markers(image, lays)] + \
-            [lambda la=la: detect(image, la) for la in lays[1:]]
+        opts = rig_detect_options(image.shape)  # the rig's settings for every detector timed
+        fns = [lambda: detect_markers(image, lays[1:], opts), lambda: detect_markers(image, lays, opts)] + \
+            [lambda la=la: detect(image, la, opts) for la in lays[1:]]
         best = [math.inf] * len(fns)
         for rep in range(2):  # each twice, in an order turned by the frame: the lower CPU time counts
             for i in np.roll(np.arange(len(fns)), k + rep):

@@ -61,7 +61,8 @@ def test_grey_colour_and_16_bit_inputs_agree(test1):
 def test_json_object_has_the_issue_fields(test1):
     layout, image, _ = test1
     obj = detect(image, layout).to_json("photo.png")
-    assert set(obj) == {"image", "ok", "points", "ids", "error"}
+    assert set(obj) == {"image", "ok", "points", "ids", "error", "mirrored"}
+    assert obj["mirrored"] is False
     assert obj["ok"] is True and obj["error"] is None and len(obj["points"]) == 45
     p = obj["points"][0]
     assert set(p) == {"row", "col", "x", "y", "x_mm", "y_mm", "quality"}
@@ -175,11 +176,145 @@ def test_blank_image_gives_an_empty_detection():
     assert det.to_json("x.png")["points"] == []
 
 
-def test_rotated_layouts_are_refused_clearly():
-    with pytest.raises(UserError, match="checker"):
-        detect(np.zeros((50, 50), np.uint8), create_layout(2, 2, 20, kind="rotated"))
+ROTATED_6X4 = create_layout(6, 4, 30.0, kind="rotated")
+
+
+@pytest.mark.parametrize("depth, pitch, yaw, seed", [(1200, 50, 10, 1), (2000, 30, -20, 2), (3000, 0, 0, 3)])
+def test_rotated_layout_renders(depth, pitch, yaw, seed):
+    """The original's layout 2: bow-tie saddles at every cell corner, codes in the octagons."""
+    render = render_at(ROTATED_6X4, depth, pitch_deg=pitch, yaw_deg=yaw, options=BENCHMARK_OPTIONS, seed=seed)
+    det = detect(render.image, ROTATED_6X4)
+    assert len(det) == int(render.visible.sum()) == 35
+    err = _errors(render, det)
+    assert err.max() < 0.15 and np.sqrt(np.mean(err ** 2)) <= 0.05
+    assert det.rotation == 0 and not det.mirrored
+    mirrored = detect(cv2.flip(render.image, 1), ROTATED_6X4)
+    assert mirrored.mirrored and len(mirrored) == 35
+
+
+def test_rotated_layout_occluded_and_cut():
+    bar = Occluder.bar((-20.0, 60.0), (150.0, 110.0), 30.0)
+    render = render_at(ROTATED_6X4, 1500, pitch_deg=20, options=BENCHMARK_OPTIONS.with_(occluders=(bar,)), seed=4)
+    det = detect(render.image, ROTATED_6X4)
+    visible = {(int(r), int(c)) for r, c, v in zip(render.rows, render.cols, render.visible) if v}
+    assert len(visible) < 35 and len(set(zip(det.rows.tolist(), det.cols.tolist())) & visible) >= 0.9 * len(visible)
+    assert _errors(render, det).max() < 0.5
+    cut = render_at(ROTATED_6X4, 1200, offset_mm=(-250.0, 0.0), options=BENCHMARK_OPTIONS, seed=5)
+    det = detect(cut.image, ROTATED_6X4)
+    assert 5 <= int(cut.visible.sum()) < 35 and len(det) >= int(cut.visible.sum()) - 1
+    assert _errors(cut, det).max() < 0.5
+
+
+def test_original_rotated_pdf_warped_into_a_scene(caltag_ref):
+    """The original generator's rotated-6x4.pdf at 150 dpi, then seen by a tilted camera."""
+    import pypdfium2 as pdfium
+    page = pdfium.PdfDocument(str(caltag_ref / "rotated-6x4.pdf"))[0]
+    sheet = page.render(scale=150 / 72, grayscale=True).to_numpy()
+    sheet = sheet[..., 0] if sheet.ndim == 3 else sheet
+    layout = import_mat(caltag_ref / "rotated-6x4.mat", square_mm=25.4)
+    flat = detect(sheet, layout)
+    assert len(flat) == 35 and sorted(flat.ids) == sorted(layout.ids.ravel().tolist()) and flat.rotation == 0
+    h, w = sheet.shape
+    src = np.float32([[0, 0], [w, 0], [w, h], [0, h]])
+    dst = np.float32([[420, 60], [1010, 160], [930, 900], [330, 820]])
+    M = cv2.getPerspectiveTransform(src, dst)
+    rng = np.random.default_rng(0)
+    scene = cv2.warpPerspective(sheet, M, (1280, 960), flags=cv2.INTER_AREA, borderValue=90).astype(float)
+    scene = cv2.GaussianBlur(scene, (0, 0), 0.6) + rng.normal(0, 2.5, scene.shape)
+    det = detect(np.clip(scene, 0, 255).astype(np.uint8), layout)
+    assert len(det) == 35 and not det.mirrored
+    expected = cv2.perspectiveTransform(flat.image_px.reshape(-1, 1, 2), M).reshape(-1, 2)
+    assert np.array_equal(det.rows, flat.rows) and np.array_equal(det.cols, flat.cols)
+    assert np.max(np.hypot(*(det.image_px - expected).T)) < 0.25
+
+
+def test_rotated_layout_pose():
+    from workbench.pose.image import pose_from_image
+    camera = from_values(3172.0, 3172.0, 639.5, 479.5, 1280, 960)
+    render = render_at(ROTATED_6X4, 2500, pitch_deg=30, camera=camera, options=BENCHMARK_OPTIONS, seed=7)
+    res = pose_from_image(render.image, ROTATED_6X4, camera)
+    centre = render.R @ np.array([*ROTATED_6X4.centre_mm(), 0.0]) + render.t
+    assert res.pose.ok and len(res.rows) == 35 and abs(res.pose.depth_mm - centre[2]) < 5.0
 
 
 def test_options_are_checked():
     with pytest.raises(UserError, match="refiner"):
         DetectOptions(refiner="magic")
+
+
+def test_mirrored_photo_gives_the_true_grid_positions(test1):
+    """A webcam that mirrors its picture: the original's photo flipped left-right."""
+    layout, image, ref = test1
+    det = detect(cv2.flip(image, 1), layout)
+    assert det.mirrored and len(det) == 45 and len(det.ids) == 32
+    flipped_ref = ref.copy()
+    flipped_ref[:, 2] = image.shape[1] - 1 - ref[:, 2]
+    assert _distances(det, flipped_ref).max() <= 0.30
+    assert not detect(cv2.flip(image, 1), layout, DetectOptions(mirrored=False)).ok
+
+
+def test_mirrored_render_is_read_and_flagged():
+    render = render_at(LAYOUT_228, 4000, pitch_deg=25, yaw_deg=10, options=BENCHMARK_OPTIONS, seed=5)
+    det = detect(cv2.flip(render.image, 1), LAYOUT_228)
+    assert det.mirrored and len(det) == 25
+    truth = {(int(r), int(c)): (render.image.shape[1] - 1 - p[0], p[1])
+             for r, c, p in zip(render.rows, render.cols, render.points_px)}
+    err = [np.hypot(*(p - truth[(int(r), int(c))])) for r, c, p in zip(det.rows, det.cols, det.image_px)]
+    assert max(err) < 0.15
+    assert det.to_json("x.png")["mirrored"] is True
+    assert not detect(render.image, LAYOUT_228).mirrored
+
+
+def test_pose_refuses_a_mirrored_board_and_unmirror_recovers_it():
+    from workbench.pose.image import pose_from_image
+    camera = from_values(3172.0, 3172.0, 639.5, 479.5, 1280, 960)
+    render = render_at(LAYOUT_228, 3000, pitch_deg=30, camera=camera, options=BENCHMARK_OPTIONS, seed=6)
+    stored = cv2.flip(render.image, 1)  # what a mirroring webcam saves
+    with pytest.raises(UserError, match="mirrored.*--unmirror"):
+        pose_from_image(stored, LAYOUT_228, camera, refine="off")
+    res = pose_from_image(stored, LAYOUT_228, camera, refine="off", unmirror=True)
+    assert res.pose.ok and len(res.rows) == 25
+    centre = render.R @ np.array([*LAYOUT_228.centre_mm(), 0.0]) + render.t
+    assert abs(res.pose.depth_mm - centre[2]) < 5.0
+
+
+def test_rotated_layout_as_a_calibration_target(tmp_path):
+    from workbench.caltag.layout import save_layout
+    from workbench.targets import parse_target
+    path = save_layout(ROTATED_6X4, tmp_path / "rot.json")
+    target = parse_target(f"caltag:{path}")
+    render = render_at(ROTATED_6X4, 1800, pitch_deg=35, yaw_deg=15, options=BENCHMARK_OPTIONS, seed=8)
+    found = target.find(render.image)
+    assert found is not None and len(found) == 35
+    truth = render.points_px[found.ids]  # ids index the layout's grid_indices order
+    assert np.max(np.hypot(*(found.image_px - truth).T)) < 0.15
+    np.testing.assert_allclose(found.object_mm, ROTATED_6X4.points_3d_mm()[found.ids])
+
+
+def test_tiny_image_is_one_line_error():
+    """Issue 10: a 1 x 1 image ended in a traceback."""
+    with pytest.raises(UserError, match="1 x 1 px, too small"):
+        detect(np.zeros((1, 1), np.uint8), LAYOUT_228)
+    with pytest.raises(UserError, match="not an image"):
+        detect(np.zeros((20, 20, 7), np.uint8), LAYOUT_228)
+
+
+def test_48_mp_noise_frame_is_searched_at_a_bounded_size():
+    """Issue 10: a 48 MP noise image took 63 s and 646 MB: the search is now scaled to the frame
+    (the quads are looked for in a 1333 x 1000 image) and bounded in quads per pass."""
+    from workbench.caltag.detect import search_scales
+    scales = search_scales((6000, 8000), DetectOptions())
+    assert scales == (12.0, 6.0) and search_scales((960, 1280), DetectOptions()) == (2, 1)
+    noise = np.random.default_rng(0).integers(0, 256, (6000, 8000), dtype=np.uint8)
+    assert len(detect(noise, LAYOUT_228)) == 0
+
+
+def test_high_resolution_frame_finds_the_board_at_the_same_range():
+    """4000 x 3000 with the same field of view as the paper camera: the search scales with it."""
+    low = from_values(3172.2, 3144.8, 589.1, 484.6, 1280, 960)
+    k = 4000 / 1280
+    high = from_values(3172.2 * k, 3144.8 * k, 589.6 * k, 485.1 * k, 4000, 3000)
+    for depth in (4000, 14000):
+        dets = [detect(render_at(LAYOUT_228, depth, pitch_deg=20, camera=cam, options=BENCHMARK_OPTIONS,
+                                 seed=2).image, LAYOUT_228) for cam in (low, high)]
+        assert [len(d) for d in dets] == [25, 25]

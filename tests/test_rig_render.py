@@ -14,7 +14,7 @@ from workbench.caltag.layout import create_layout
 from workbench.caltag.multi import detect_markers
 from workbench.errors import UserError
 from workbench.pose.angles import pose_looking_at_centre
-from workbench.rig.frame import rig_frame
+from workbench.rig.frame import rig_detect_options, rig_frame
 from workbench.simulate.excavator import JOINTS, LINKS, render_twin, site_camera, tripod_view, twin
 from workbench.simulate.layers import Sheet, plate_sheet, render_sheets
 from workbench.simulate.occlusion import Occluder
@@ -101,9 +101,18 @@ def test_a_marker_on_a_plain_plate_is_found():
     # surface averaged away; the stretch then broke its squares apart (workbench.caltag.quads.to_uint8)
     from workbench.simulate.scene import render_at
     opts = SMOKE_OPTIONS.with_(clutter=False, background=0.56)
-    found = [len(detect(render_at(LAYOUTS[1], 8000, roll_deg=roll, camera=site_camera(), options=opts,
-                                  seed=0).image, LAYOUTS[1])) for roll in (20, 41)]
-    assert found == [25, 25]
+    images = [render_at(LAYOUTS[1], 8000, roll_deg=roll, camera=site_camera(), options=opts, seed=0).image
+              for roll in (20, 41)]
+    assert [len(detect(im, LAYOUTS[1], rig_detect_options(im.shape))) for im in images] == [25, 25]
+
+
+def test_rig_frames_are_searched_at_full_resolution():
+    # a 5 MP site frame: the one-marker default searches it at the 1280 px range (finest scale 2),
+    # where the twin's 13 px squares at 8 m would shrink below the quad search's reach
+    from workbench.caltag.detect import DetectOptions, search_scales
+    shape = (site_camera().height, site_camera().width)
+    assert search_scales(shape, rig_detect_options(shape)) == (2, 1)
+    assert search_scales(shape, DetectOptions()) == (4, 2)
 
 
 def test_twin_links_hide_markers_and_give_gaps():

@@ -28,15 +28,40 @@ from workbench.caltag.saddle import sample
 _QUAD_SIGN = np.array([(1, 1), (-1, 1), (-1, -1), (1, -1)], float)
 _QUAD_CELL = np.array([(0, 0), (-1, 0), (-1, -1), (0, -1)], int)
 QUADRANT_OFFSET = 1.0 / UNITS_PER_SQUARE
+#: One homography predicts the next ring while it fits the known points within this many
+#: squares; beyond (lens distortion) each candidate gets a local homography.
+GLOBAL_FIT_SQUARES = 0.02
+#: A refined prediction is kept only if it moved at most this many squares (else it slid to
+#: another saddle or an occluder's corner).
+MAX_MOVE_SQUARES = 0.25
+#: The rotated layout's bow-tie is an X only within ~1 code unit of its centre; beyond, the fit
+#: finds the saddles between octagon tips and bow-ties (3.5 px off at 15 px cells).
+MAX_MOVE_SQUARES_BOWTIE = 1.0 / UNITS_PER_SQUARE
 
-DarkFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+#: ``dark(cx, cy, k)``: whether quadrant ``k`` (0..3 = (+,+), (-,+), (-,-), (+,-) around the
+#: point) is dark, given the grid cell ``(cx, cy)`` it lies in. The checker's answer depends on
+#: the cell alone; the rotated layout's bow-ties are dark in quadrants 0 and 2 of every point.
+DarkFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+def checker_dark(parity: int) -> DarkFn:
+    """Checker quadrants: the cell ``(cx, cy)`` is dark when ``cx + cy + parity`` is odd."""
+    return lambda cx, cy, _k: (cx + cy + parity) % 2 == 1
+
+
+def bowtie_dark(parity: int) -> DarkFn:
+    """Rotated-layout quadrants: the bow-tie fills quadrants 0 and 2 (``parity`` 0) or 1 and 3
+    (``parity`` 1: a lattice turned by a quarter turn, or mirrored, relative to the board)."""
+    return lambda _cx, _cy, k: (k + parity) % 2 == 0
 
 
 def project(H, pts) -> np.ndarray:
-    """``(N, 2)`` images of ``(N, 2)`` points under homography ``H``."""
+    """``(N, 2)`` images of ``(N, 2)`` points under homography ``H`` (NaN or inf on its
+    vanishing line: the callers' tests then fail, as they should)."""
     pts = np.asarray(pts, float).reshape(-1, 2)
     p = np.column_stack([pts, np.ones(len(pts))]) @ np.asarray(H, float).T
-    return p[:, :2] / p[:, 2:3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return p[:, :2] / p[:, 2:3]
 
 
 def square_px(H, pts) -> np.ndarray:
@@ -49,7 +74,8 @@ def square_px(H, pts) -> np.ndarray:
 
 def _apply_each(Hs: np.ndarray, pts: np.ndarray) -> np.ndarray:
     p = np.einsum("nij,nj->ni", Hs, np.concatenate([pts, np.ones((len(pts), 1))], axis=1))
-    return p[:, :2] / p[:, 2:3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return p[:, :2] / p[:, 2:3]
 
 
 def square_px_each(Hs: np.ndarray, pts) -> np.ndarray:
@@ -141,7 +167,7 @@ def quadrant_quality(grey, keys, px, Hs, dark: DarkFn, contrast: float | None = 
             vals[:, k] = sample(grey, pos[:, 0], pos[:, 1])
     cx = keys[:, 0:1] + _QUAD_CELL[None, :, 0]
     cy = keys[:, 1:2] + _QUAD_CELL[None, :, 1]
-    is_dark = dark(cx, cy)
+    is_dark = dark(cx, cy, np.broadcast_to(np.arange(4), cx.shape))
     lo = np.where(is_dark, vals, -np.inf).max(axis=1)
     hi = np.where(~is_dark, vals, np.inf).min(axis=1)
     diff = (np.where(~is_dark, vals, 0).sum(1) - np.where(is_dark, vals, 0).sum(1)) / 2
@@ -161,7 +187,7 @@ class GridPoints:
 
 def grow(grey, points: GridPoints, refine, dark: DarkFn, allowed: Callable[[np.ndarray, np.ndarray], np.ndarray],
          contrast: float, *, min_quality: float, max_rounds: int = 30,
-         everywhere: np.ndarray | None = None) -> GridPoints:
+         everywhere: np.ndarray | None = None, max_move_squares: float = MAX_MOVE_SQUARES) -> GridPoints:
     """Add the grid points next to known ones that pass the saddle test, ring by ring.
 
     Predictions come from one homography of all known points while it fits
@@ -172,6 +198,7 @@ def grow(grey, points: GridPoints, refine, dark: DarkFn, allowed: Callable[[np.n
     ``everywhere``: all the grid points that may exist; when the rings stop
     (an occluding bar), each one still missing is tried once from the
     homography of all known points, and the rings restart from what passed.
+    ``max_move_squares``: how far (squares) a refined prediction may move and still be kept.
     """
     found = {(int(x), int(y)): (p, q) for (x, y), p, q in zip(points.keys, points.px, points.quality)}
     tried: set = set()
@@ -192,8 +219,7 @@ def grow(grey, points: GridPoints, refine, dark: DarkFn, allowed: Callable[[np.n
         if not len(cand):
             break
         H = dlt_homography(keys, pxs) if len(keys) >= 4 else None
-        sq_all = square_px(H, keys) if H is not None else None
-        if H is not None and np.max(np.hypot(*(project(H, keys) - pxs).T)) <= 0.02 * np.median(sq_all):
+        if H is not None and np.max(np.hypot(*(project(H, keys) - pxs).T)) <= GLOBAL_FIT_SQUARES * np.median(square_px(H, keys)):
             Hs = np.repeat(H[None], len(cand), axis=0)
         else:
             local = [local_homography(keys, pxs, x, y) for x, y in cand.tolist()]
@@ -208,11 +234,11 @@ def grow(grey, points: GridPoints, refine, dark: DarkFn, allowed: Callable[[np.n
         ref_px, ok = refine(preds, sq)
         q, _ = quadrant_quality(grey, cand, ref_px, Hs, dark, contrast)
         moved = np.hypot(*(ref_px - preds).T)
-        good = inside & ok & (q >= min_quality) & (moved <= 0.25 * sq)
+        good = inside & ok & (q >= min_quality) & (moved <= max_move_squares * sq)
         for i in np.flatnonzero(good):
             found[(int(cand[i, 0]), int(cand[i, 1]))] = (ref_px[i], q[i])
         if not good.any() and jumped:
             break
-    keys = sorted(found)
-    return GridPoints(np.array(keys, int).reshape(-1, 2), np.array([found[k][0] for k in keys]).reshape(-1, 2),
-                      np.array([found[k][1] for k in keys]))
+    order = sorted(found)
+    return GridPoints(np.array(order, int).reshape(-1, 2), np.array([found[k][0] for k in order]).reshape(-1, 2),
+                      np.array([found[k][1] for k in order]))

@@ -1,4 +1,4 @@
-"""CALTag marker layouts: geometry, board frame and layout files.
+"""CALTag marker layouts (Atcheson, Heide & Heidrich 2010): geometry, board frame and layout files.
 
 Board frame (everywhere in workbench): origin at the bottom-left saddle point
 of the printed grid (grid row 0, col 0), x along increasing columns, y along
@@ -32,7 +32,7 @@ import numpy as np
 
 from workbench.caltag.codes import CodeSpec, code_set, code_to_grid
 from workbench.errors import UserError
-from workbench.fileio import write_text_atomic
+from workbench.jsonio import write_json
 
 LAYOUT_FORMAT = 1
 LAYOUT_KINDS = ("checker", "rotated")
@@ -112,11 +112,6 @@ class Layout:
         """Centre of the saddle-point grid (the point whose depth we report), mm."""
         return np.array([self.cols * self.square_mm / 2, self.rows * self.square_mm / 2])
 
-    def marker_cell(self, marker_id: int) -> tuple[int, int] | None:
-        """``(r, c)`` of the marker with this ID, or None."""
-        hit = np.argwhere(self.ids == marker_id)
-        return (int(hit[0, 0]), int(hit[0, 1])) if len(hit) else None
-
     def code_grids(self) -> np.ndarray:
         """``(rows, cols, n, n)`` bit grids in printed orientation (see codes module)."""
         return code_to_grid(self.codes, self.spec.side)
@@ -146,20 +141,37 @@ class Layout:
         }
 
 
-def _check_grid(rows: int, cols: int, square_mm: float, kind: str) -> None:
+#: Square sizes a layout may state, mm: below 1 mm a code dot (1/8 square) is finer than any
+#: printer's dot; the upper bound only keeps the arithmetic finite (what fits on sheets is the
+#: printer's check: it counts the sheets first).
+MIN_SQUARE_MM, MAX_SQUARE_MM = 1.0, 1e9
+
+
+def check_grid(rows, cols, square_mm, kind: str) -> None:
+    """Raise :class:`UserError` unless ``rows`` x ``cols`` markers of ``square_mm`` of ``kind``
+    make a layout: whole numbers >= 1 (4.5 is refused, not truncated) and a printable square."""
     if kind not in LAYOUT_KINDS:
         raise UserError(f"--layout must be one of {', '.join(LAYOUT_KINDS)} (got {kind!r})")
-    if int(rows) != rows or rows < 1 or int(cols) != cols or cols < 1:
+    if not all(_whole(v) and v >= 1 for v in (rows, cols)):
         raise UserError(f"--rows and --cols must be whole numbers >= 1 (got {rows} x {cols})")
-    if not (np.isfinite(square_mm) and square_mm > 0):
-        raise UserError(f"--square-mm must be a positive size in millimetres (got {square_mm})")
+    if not (isinstance(square_mm, (int, float, np.number)) and not isinstance(square_mm, bool)
+            and np.isfinite(square_mm) and MIN_SQUARE_MM <= square_mm <= MAX_SQUARE_MM):
+        raise UserError(f"--square-mm must be a printed square size from {MIN_SQUARE_MM:g} to "
+                        f"{MAX_SQUARE_MM:g} mm (got {square_mm})")
+
+
+def _whole(value) -> bool:
+    """An integer-valued number (3 or 3.0; not 4.5, True, NaN or a string)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return False
+    return bool(np.isfinite(value)) and float(value) == int(value)
 
 
 def create_layout(rows: int, cols: int, square_mm: float, *, kind: str = "checker", bits: int = 16,
                   crc_bits: int = 6, min_hamming: int = 2, offset: int = 0) -> Layout:
     """A new layout with IDs assigned as the original: from the code set position
     ``offset`` on, bottom row first, left to right."""
-    _check_grid(rows, cols, square_mm, kind)
+    check_grid(rows, cols, square_mm, kind)
     spec = CodeSpec(bits, crc_bits, min_hamming)
     ids, codes = code_set(spec).take(rows * cols, offset)
     return Layout(kind, int(rows), int(cols), float(square_mm), spec, int(offset),
@@ -172,9 +184,9 @@ def layout_from_dict(data: dict, source: str = "layout") -> Layout:
         if data.get("type") != "caltag-layout" or data.get("format") != LAYOUT_FORMAT:
             raise UserError(f"{source}: not a workbench CALTag layout file (format {LAYOUT_FORMAT}); "
                             "make one with `workbench marker create` or `workbench marker import-mat`")
-        kind, rows, cols = data["kind"], int(data["rows"]), int(data["cols"])
-        square_mm = float(data["square_mm"])
-        _check_grid(rows, cols, square_mm, kind)
+        kind, rows, cols, square_mm = data["kind"], data["rows"], data["cols"], data["square_mm"]
+        check_grid(rows, cols, square_mm, kind)
+        rows, cols, square_mm = int(rows), int(cols), float(square_mm)
         code = data["code"]
         spec = CodeSpec(int(code["bits"]), int(code["crc_bits"]), int(code["min_hamming"]))
         ids = np.asarray(data["ids"], dtype=np.int64)
@@ -210,13 +222,4 @@ def load_layout(path: str | Path) -> Layout:
 
 def save_layout(layout: Layout, path: str | Path, force: bool = False) -> Path:
     """Write ``layout`` as JSON, atomically; refuses to overwrite without ``force``."""
-    return write_text_atomic(path, json.dumps(layout.to_dict(), indent=1) + "\n", force)
-
-
-def load_marker(path: str | Path, square_mm: float | None = None, scale_unit: str | None = None) -> Layout:
-    """A layout from a ``.json`` layout file or an original ``.mat`` pattern file."""
-    path = Path(path)
-    if path.suffix.lower() == ".mat":
-        from workbench.caltag.matfile import import_mat
-        return import_mat(path, square_mm=square_mm, scale_unit=scale_unit)
-    return load_layout(path)
+    return write_json(path, layout.to_dict(), force, indent=1)

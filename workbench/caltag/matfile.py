@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench.caltag.codes import CodeSpec, code_set
-from workbench.caltag.layout import Layout
+from workbench.caltag.layout import Layout, check_grid, load_layout
 from workbench.errors import UserError
 from workbench.fileio import atomic_output
 
@@ -61,6 +61,10 @@ def import_mat(path: str | Path, *, square_mm: float | None = None, scale_unit: 
     if ids.ndim != 2 or ids.shape != codes.shape or ids.size == 0:
         raise UserError(f"{path}: ID and CODE must be matrices of the same size")
     square_mm = _square_mm(mat, path, square_mm, scale_unit)
+    try:
+        check_grid(ids.shape[0], ids.shape[1], square_mm, LAYOUT_NUMBERS[kind_number])
+    except UserError as exc:
+        raise UserError(f"{path}: {exc}; give the printed size with --square-mm") from None
     known = dict(zip(code_set(spec).ids.tolist(), code_set(spec).codes.tolist()))
     bad = [i for i, c in zip(ids.ravel().tolist(), codes.ravel().tolist()) if known.get(i) != c]
     if bad:
@@ -108,3 +112,12 @@ def export_mat(layout: Layout, path: str | Path, *, scale_unit: str = "in", forc
         import scipy.io
         scipy.io.savemat(tmp, layout_to_mat_dict(layout, scale_unit), format="5")
     return Path(path)
+
+
+def load_marker(path: str | Path, square_mm: float | None = None, scale_unit: str | None = None) -> Layout:
+    """A layout from a ``.json`` layout file or an original ``.mat`` pattern file
+    (``square_mm`` / ``scale_unit`` as :func:`import_mat`; ignored for ``.json``)."""
+    path = Path(path)
+    if path.suffix.lower() == ".mat":
+        return import_mat(path, square_mm=square_mm, scale_unit=scale_unit)
+    return load_layout(path)

@@ -7,8 +7,10 @@ their saddle refinement and growth, the sampling of the code dots - for every ma
 they run once: every lattice is completed and its dots sampled once, then matched against
 every layout (:func:`workbench.caltag.boardmatch.match_board`, cheap) and given to the
 layout that places it unambiguously. Only the last stage, growing each placed board to all
-its grid points, is per marker. The stopping rules are the detector's, over all layouts:
-finer scales are searched until every layout is covered.
+its grid points, is per marker. The search itself is the detector's
+(:func:`workbench.caltag.detect.search_lattices`: scales, polarities, the single-quad rescue)
+with its stopping rules taken over all layouts: finer scales are searched until every layout is
+covered; lattices lying on boards already placed are not completed again.
 
 A lattice accepted by two layouts (impossible with distinct code sets, but not assumed) is
 given to neither: a marker is never assigned to the wrong link by a near tie.
@@ -18,7 +20,6 @@ from __future__ import annotations
 
 from typing import Sequence
 
-import cv2
 import numpy as np
 
 from workbench.caltag import detect as _det
@@ -26,9 +27,8 @@ from workbench.caltag.codes import grid_to_code
 from workbench.caltag.boardmatch import CellBits, Placement, match_board, sample_cells
 from workbench.caltag.detect import Detection, DetectOptions
 from workbench.caltag.layout import Layout
-from workbench.caltag.quads import Lattice, Quads, find_quads, grow_lattices, merge_quads, to_uint8
+from workbench.caltag.quads import Lattice, Quads
 from workbench.errors import UserError
-from workbench.imageio import to_grey
 
 #: A lattice goes to the best layout only if the runner-up layout's dot errors exceed its own by
 #: this share of the dots (else it is ambiguous and goes to none).
@@ -58,18 +58,88 @@ def check_layouts(layouts: Sequence[Layout], names: Sequence[str] | None = None)
 def detect_markers(image: np.ndarray, layouts: Sequence[Layout],
                    options: DetectOptions | None = None) -> list[Detection]:
     """Detect every layout of ``layouts`` in ``image`` in one search; one :class:`Detection` per
-    layout, in order (empty when that marker is not found). Conventions as
+    layout, in order (empty when that marker is not found). Conventions and errors as
     :func:`workbench.caltag.detect.detect` (OpenCV pixels, board-frame mm)."""
     opts = options or DetectOptions()
     layouts = list(layouts)
     check_layouts(layouts)
-    if layouts[0].kind != "checker":
-        raise UserError(f"the detector reads checker layouts only (these are {layouts[0].kind!r}); "
-                        "make the markers with `workbench marker create --layout checker`")
-    grey = to_grey(image)
-    grey8 = to_uint8(grey, np.asarray(image))
-    found = _placements(grey, grey8, layouts, opts)
-    return [_det._grid_points(grey, lay, pl, opts) if pl else Detection() for lay, pl in zip(layouts, found)]
+    grey, grey8 = _det.search_images(image)
+    boards = _Boards(grey, layouts, opts)
+    _det.search_lattices(grey8, opts, layouts[0].kind, boards)
+    return [_det._grid_points(grey, lay, pl, opts) if pl else Detection()
+            for lay, pl in zip(layouts, boards.result())]
+
+
+class _Boards:
+    """The :class:`workbench.caltag.detect.LatticeTarget` of several layouts at once."""
+
+    def __init__(self, grey, layouts: list[Layout], opts: DetectOptions):
+        self.grey, self.layouts, self.opts = grey, layouts, opts
+        self.found: list[list[Placement]] = [[] for _ in layouts]
+        # growth stops at a board's size: the largest layout's bounds every lattice
+        self.growth = max(layouts, key=lambda lay: (max(lay.rows, lay.cols), min(lay.rows, lay.cols)))
+
+    def has_strong(self) -> bool:
+        return all(_has_strong(f) for f in self.found)
+
+    def covered(self) -> bool:
+        return all(_covered(f) >= _det.STOP_COVERAGE * lay.n_points for f, lay in zip(self.found, self.layouts))
+
+    def place(self, lattices: list[Lattice]) -> None:
+        self._place(lattices, range(len(self.layouts)))
+
+    def rescue(self, quads: Quads, seed_scale: float) -> None:
+        missing = [k for k, f in enumerate(self.found) if not _has_strong(f)]
+        seeds = _det._single_seeds(self.grey, _off_placed(quads, self._placed_px()), self.opts, seed_scale)
+        self._place(seeds, missing)
+
+    def result(self) -> list[list[Placement]]:
+        out = []
+        for f, lay in zip(self.found, self.layouts):
+            strong = [p for p in f if not p.weak] or _det._agreeing_weak(f, lay)
+            out.append(sorted(strong, key=lambda p: p.errors - p.n_dots))
+        return out
+
+    def _placed_px(self) -> np.ndarray:
+        """Image points of every accepted placement so far (any layout)."""
+        pts = [p.points_px for f in self.found for p in f if not p.weak]
+        return np.concatenate(pts) if pts else np.zeros((0, 2))
+
+    def _place(self, lattices: list[Lattice], candidates) -> None:
+        """Complete each lattice once, sample its dots once, match it against the ``candidates``
+        layouts and keep its placement for the one layout that places it unambiguously. A
+        lattice lying wholly on one completed in this pass or on a board placed in an earlier
+        one (a finer scale finds the same boards again) is skipped."""
+        done_px = self._placed_px()
+        candidates = list(candidates)
+        for lat in lattices:
+            if len(done_px):
+                d = np.min(np.hypot(*(lat.points_px[:, None, :] - done_px[None, :, :]).transpose(2, 0, 1)), axis=1)
+                if np.all(d < _det.SAME_POINT_SQUARES * lat.cell_px):
+                    continue
+            completed = _det._complete_lattice(self.grey, lat, self.growth, self.opts)
+            if completed is None:
+                continue
+            done_px = np.concatenate([done_px, completed.points_px])
+            best = self._match(completed, candidates)
+            if best is not None:
+                self.found[best[0]].append(best[1])
+
+    def _match(self, lat: Lattice, candidates: list[int]) -> tuple[int, Placement] | None:
+        bits: dict[int, CellBits] = {}
+        placed = []
+        for k in _by_exact_reads(lat, self.layouts, candidates, self.grey, bits):
+            p = match_board(lat, bits[self.layouts[k].spec.side], self.layouts[k],
+                            max_error_rate=self.opts.max_error_rate, z_chance=self.opts.z_chance,
+                            joint=self.opts.joint, mirrored=self.opts.mirrored)
+            if p is not None and len(p.rows):
+                placed.append((p.errors / p.n_dots, k, p))
+                if len(p.exact_ids) >= 2 and len(placed) == 1:
+                    break  # two exact codes of this layout: no other layout's code reads exactly
+        placed.sort(key=lambda e: e[0])
+        if not placed or (len(placed) > 1 and placed[1][0] - placed[0][0] < LAYOUT_MARGIN):
+            return None  # nothing, or two markers read this lattice about equally well: trust neither
+        return placed[0][1], placed[0][2]
 
 
 def _covered(placements: list[Placement]) -> int:
@@ -78,42 +148,6 @@ def _covered(placements: list[Placement]) -> int:
 
 def _has_strong(placements: list[Placement]) -> bool:
     return any(not p.weak for p in placements)
-
-
-def _placements(grey, grey8, layouts: list[Layout], opts: DetectOptions) -> list[list[Placement]]:
-    """Per layout, its accepted placements (best first), from one pass over the scales."""
-    found: list[list[Placement]] = [[] for _ in layouts]
-    full_res: list[Quads] = []
-    growth = _growth_layout(layouts)
-    passes = [p for s in opts.scales for p in ([(s, True, True)] if s > 1 else [(1, True, False), (1, False, True)])]
-    for s, dark, light in passes:
-        if s == 1 and not dark and all(_has_strong(f) for f in found):
-            break
-        small = grey8 if s == 1 else cv2.resize(grey8, None, fx=1 / s, fy=1 / s, interpolation=cv2.INTER_AREA)
-        if min(small.shape) < 16:
-            continue
-        quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark, light=light)
-        if s == 1:
-            full_res.append(quads)
-        _place_lattices(grey, grow_lattices(quads), layouts, range(len(layouts)), growth, opts, found,
-                        _placed_px(found))
-        if all(_covered(f) >= 0.8 * lay.n_points for f, lay in zip(found, layouts)):
-            break
-    missing = [k for k, f in enumerate(found) if not _has_strong(f)]
-    if missing and full_res:
-        seeds = _det._single_seeds(grey, _off_placed(merge_quads(full_res), _placed_px(found)), opts)
-        _place_lattices(grey, seeds, layouts, missing, growth, opts, found, _placed_px(found))
-    out = []
-    for f, lay in zip(found, layouts):
-        strong = [p for p in f if not p.weak] or _det._agreeing_weak(f, lay)
-        out.append(sorted(strong, key=lambda p: p.errors - p.n_dots))
-    return out
-
-
-def _placed_px(found: list[list[Placement]]) -> np.ndarray:
-    """Image points of every accepted placement so far (any layout)."""
-    pts = [p.points_px for f in found for p in f if not p.weak]
-    return np.concatenate(pts) if pts else np.zeros((0, 2))
 
 
 def _off_placed(quads: Quads, placed_px: np.ndarray) -> Quads:
@@ -125,46 +159,6 @@ def _off_placed(quads: Quads, placed_px: np.ndarray) -> Quads:
     return Quads(quads.corners_px[keep], quads.dark[keep])
 
 
-def _growth_layout(layouts: list[Layout]) -> Layout:
-    """The layout whose grid bounds a lattice's growth: the largest (growth stops at a board's size)."""
-    return max(layouts, key=lambda lay: (max(lay.rows, lay.cols), min(lay.rows, lay.cols)))
-
-
-def _place_lattices(grey, lattices: list[Lattice], layouts: list[Layout], candidates, growth: Layout,
-                    opts: DetectOptions, found: list[list[Placement]], placed_px: np.ndarray) -> None:
-    """Complete each lattice once, sample its dots once, match it against the ``candidates``
-    layouts and append its placement to the one layout that places it unambiguously. A
-    lattice lying wholly on one completed in this pass or placed in an earlier one (a finer
-    scale finds the same boards again) is skipped."""
-    done_px = placed_px
-    candidates = list(candidates)
-    for lat in lattices:
-        if len(done_px):
-            d = np.min(np.hypot(*(lat.points_px[:, None, :] - done_px[None, :, :]).transpose(2, 0, 1)), axis=1)
-            if np.all(d < 0.25 * lat.cell_px):
-                continue
-        completed = _det._complete_lattice(grey, lat, growth, opts)
-        if completed is None:
-            continue
-        lat = completed
-        done_px = np.concatenate([done_px, lat.points_px])
-        bits: dict[int, CellBits] = {}
-        placed = []
-        for k in _by_exact_reads(lat, layouts, candidates, grey, bits):
-            side = layouts[k].spec.side
-            p = match_board(lat, bits[side], layouts[k], max_error_rate=opts.max_error_rate,
-                            z_chance=opts.z_chance, joint=opts.joint)
-            if p is not None and len(p.rows):
-                placed.append((p.errors / p.n_dots, k, p))
-                if len(p.exact_ids) >= 2 and not placed[:-1]:
-                    break  # two exact codes of this layout: no other layout's code reads exactly
-        placed.sort(key=lambda e: e[0])
-        if len(placed) > 1 and placed[1][0] - placed[0][0] < LAYOUT_MARGIN:
-            continue  # two markers read this lattice about equally well: trust neither
-        if placed:
-            found[placed[0][1]].append(placed[0][2])
-
-
 def _by_exact_reads(lat: Lattice, layouts: list[Layout], candidates: list[int], grey,
                     bits: dict[int, CellBits]) -> list[int]:
     """The candidate layouts, those with the most cells read exactly as one of their codes (in
@@ -174,12 +168,8 @@ def _by_exact_reads(lat: Lattice, layouts: list[Layout], candidates: list[int], 
     for k in candidates:
         side = layouts[k].spec.side
         if side not in bits:
-            bits[side] = sample_cells(grey, lat, side)
+            bits[side] = sample_cells(grey, lat, side, layouts[k].kind)
         hard = (bits[side].soft > 0).astype(np.uint8)
         words = np.stack([grid_to_code(np.rot90(hard, q, axes=(1, 2))) for q in range(4)], axis=1)
-        reads[k] = int(np.isin(words, _codes_of(layouts[k])).any(axis=1).sum())
+        reads[k] = int(np.isin(words, np.asarray(layouts[k].codes, np.int64).ravel()).any(axis=1).sum())
     return sorted(candidates, key=lambda k: -reads[k])
-
-
-def _codes_of(layout: Layout) -> np.ndarray:
-    return np.asarray(layout.codes, np.int64).ravel()

@@ -5,8 +5,8 @@ positions are ``(N, 2)`` float64 arrays of ``(x, y)`` px.
 
 Two refiners with the same signature ``refine(grey, points_px, half_px)``:
 
-* :func:`refine_quadratic` (the default): Lucchese & Mitra's saddle fit, as
-  in the original CALTag. The image is smoothed with a Gaussian, a quadratic
+* :func:`refine_quadratic` (the default): Lucchese & Mitra's saddle fit (Lucchese & Mitra
+  2002), as in the original CALTag (Atcheson, Heide & Heidrich 2010). The image is smoothed with a Gaussian, a quadratic
   surface ``a x^2 + b xy + c y^2 + d x + e y + f`` is fitted by weighted least
   squares to a (2h+1)^2 patch around each estimate, and the estimate moves to
   the surface's stationary point; repeated until it stops moving. Near a
@@ -22,6 +22,7 @@ every patch, one matrix product fits every surface.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from functools import lru_cache
 
 import cv2
@@ -53,8 +54,8 @@ def smoothed(grey: np.ndarray, sigma_px: float) -> np.ndarray:
 def _design(half_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Patch offsets ``(K,)`` and the weighted least-squares solver ``(6, K)``."""
     r = np.arange(-half_px, half_px + 1, dtype=np.float64)
-    dy, dx = np.meshgrid(r, r, indexing="ij")
-    dx, dy = dx.ravel(), dy.ravel()
+    dy2, dx2 = np.meshgrid(r, r, indexing="ij")
+    dx, dy = dx2.ravel(), dy2.ravel()
     A = np.column_stack([dx * dx, dx * dy, dy * dy, dx, dy, np.ones_like(dx)])
     sw = np.exp(-(dx * dx + dy * dy) / (2.0 * (0.6 * half_px + 0.5) ** 2)) ** 0.5
     solver = np.linalg.pinv(A * sw[:, None]) * sw[None, :]
@@ -107,6 +108,91 @@ def refine_quadratic(grey: np.ndarray, points_px, half_px: int, *, smooth: np.nd
     moved = np.hypot(*(cur - pts).T)
     ok = (det < 0) & (moved <= max_shift) & np.all(np.isfinite(cur), axis=1)
     return SaddleFit(cur, ok, det)
+
+
+def refine_quadratic_patches(grey: np.ndarray, points_px, half_px: int, *, iterations: int = 6,
+                             max_shift_px: float | None = None) -> SaddleFit:
+    """:func:`refine_quadratic` on small patches around the points instead of the whole image.
+
+    Each point gets a square patch of the (unsmoothed) float ``grey`` image large enough for its
+    fit window, its allowed shift and the smoothing kernel; the patches are stacked into one
+    image and smoothed at once, so the cost follows the number of points, not the area they
+    are spread over (the same fit as smoothing the image, within float rounding).
+    """
+    pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+    half_px = int(half_px)
+    max_shift = float(half_px if max_shift_px is None else max_shift_px)
+    if not len(pts):
+        return SaddleFit(np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0))
+    sigma = smooth_sigma_px(half_px)
+    guard = int(math.ceil(4 * sigma)) + 1      # the Gaussian kernel's reach: blurred across patches
+    reach = half_px + guard                    # a fit centre must stay this far inside its patch
+    radius = reach + int(math.ceil(max_shift)) + 2
+    size = 2 * radius + 1
+    h, w = grey.shape
+    finite = np.all(np.isfinite(pts), axis=1)
+    centre = np.where(finite[:, None], np.round(np.nan_to_num(pts)), 0).astype(np.int64)
+    offs = np.arange(-radius, radius + 1)
+    ys = _reflect101(centre[:, 1:2] + offs, h)  # the border GaussianBlur uses on a whole image
+    xs = _reflect101(centre[:, 0:1] + offs, w)
+    stack = grey[ys[:, :, None], xs[:, None, :]].astype(np.float32, copy=False).reshape(-1, size)
+    smooth = smoothed(stack, sigma)
+    origin = (centre - radius).astype(np.float64)           # patch (0, 0) in image px
+    row0 = (np.arange(len(pts)) * size).astype(np.float64)  # patch k starts at this stacked row
+    dx, dy, solver = _design(half_px)
+    cur = np.where(finite[:, None], pts, origin + radius)
+    det = np.zeros(len(pts))
+    for _ in range(iterations):
+        local = np.clip(cur - origin, reach, size - 1 - reach)
+        # samples beyond the image edge take the edge's value (BORDER_REPLICATE, as sample())
+        sx = np.clip(origin[:, 0:1] + local[:, 0:1] + dx[None, :], 0, w - 1) - origin[:, 0:1]
+        sy = np.clip(origin[:, 1:2] + local[:, 1:2] + dy[None, :], 0, h - 1) - origin[:, 1:2]
+        sx = np.clip(sx, guard, size - 1 - guard)
+        sy = np.clip(sy, guard, size - 1 - guard)
+        v = sample(smooth, sx, row0[:, None] + sy).astype(np.float64)
+        a, b, c, d, e, _f = (v @ solver.T).T
+        det = 4 * a * c - b * b
+        safe = np.where(np.abs(det) > 1e-12, det, 1e-12)
+        step = np.column_stack([(b * e - 2 * c * d) / safe, (b * d - 2 * a * e) / safe])
+        step = np.clip(step, -0.5 * half_px, 0.5 * half_px)
+        cur = origin + local + step
+        if np.all(np.abs(step) < 1e-3):
+            break
+    moved = np.hypot(*(cur - pts).T)
+    ok = finite & (det < 0) & (moved <= max_shift) & np.all(np.isfinite(cur), axis=1)
+    return SaddleFit(cur, ok, det)
+
+
+def refine_quadratic_local(grey: np.ndarray, points_px, half_px: int, *,
+                           max_shift_px: float | None = None) -> SaddleFit:
+    """:func:`refine_quadratic` smoothing only what the fits can reach: one crop around all the
+    points when that is smaller than their patches together (a near board), else
+    :func:`refine_quadratic_patches` (points spread over the frame). Same result either way."""
+    pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+    half_px = int(half_px)
+    max_shift = float(half_px if max_shift_px is None else max_shift_px)
+    finite = np.all(np.isfinite(pts), axis=1)
+    if not finite.any():
+        return refine_quadratic_patches(grey, pts, half_px, max_shift_px=max_shift)
+    radius = half_px + int(math.ceil(4 * smooth_sigma_px(half_px))) + 1 + int(math.ceil(max_shift)) + 2
+    h, w = grey.shape
+    x0, y0 = (max(0, int(math.floor(v)) - radius) for v in np.min(pts[finite], axis=0))
+    x1, y1 = (min(n, int(math.ceil(v)) + radius + 1) for v, n in zip(np.max(pts[finite], axis=0), (w, h)))
+    if not finite.all() or x1 <= x0 or y1 <= y0 or (x1 - x0) * (y1 - y0) > len(pts) * (2 * radius + 1) ** 2:
+        return refine_quadratic_patches(grey, pts, half_px, max_shift_px=max_shift)
+    crop = grey[y0:y1, x0:x1]
+    fit = refine_quadratic(crop, pts - [x0, y0], half_px, smooth=smoothed(crop, smooth_sigma_px(half_px)),
+                           max_shift_px=max_shift)
+    return SaddleFit(fit.points_px + [x0, y0], fit.ok, fit.det)
+
+
+def _reflect101(index: np.ndarray, n: int) -> np.ndarray:
+    """Indices folded into ``[0, n)`` as OpenCV's BORDER_REFLECT_101 (``-1 -> 1``, ``n -> n - 2``)."""
+    if n == 1:
+        return np.zeros_like(index)
+    period = 2 * (n - 1)
+    i = np.mod(index, period)
+    return np.where(i < n, i, period - i)
 
 
 def refine_cornersubpix(grey: np.ndarray, points_px, half_px: int, *, max_shift_px: float | None = None,

@@ -7,12 +7,13 @@ The whole-marker step is :func:`workbench.pose.marker_refine.refine_pose_to_imag
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from workbench.camera import CameraModel
-from workbench.caltag.detect import detect
+from workbench.caltag.detect import MIRRORED_FIX, detect
+from workbench.caltag.detect import unmirror as unmirror_image
 from workbench.caltag.layout import Layout
 from workbench.errors import UserError
 from workbench.imageio import grey8, read_image
@@ -85,15 +86,21 @@ def _refined_pose(pose: PoseEstimate, refiner_out, board, img, camera: CameraMod
 
 
 def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, robust: bool = False,
-                    refine: str = "auto", R_ref=None) -> ImagePose:
+                    refine: str = "auto", R_ref=None, unmirror: bool = False) -> ImagePose:
     """Detect ``layout`` in ``image`` (grey, camera-sized) and estimate its pose.
 
     Depth and centre refer to the layout's grid centre. With a refiner available (see
     :func:`whole_marker_refiner`) the corner pose is refined against the whole marker; its
     covariance replaces the corner one when the refiner reports one. A frame without a
-    marker gives ``pose.ok = False`` with the reason, not an exception.
+    marker gives ``pose.ok = False`` with the reason, not an exception. A marker seen mirrored
+    (a mirroring camera) would give a wrong-handed pose: it raises :class:`UserError` naming the
+    fix; ``unmirror`` flips the image left-right first (positions are then in the flipped image).
     """
+    if unmirror:
+        image = unmirror_image(image)
     det = detect(image, layout)
+    if det.mirrored:
+        raise UserError(f"the marker is seen mirrored, which gives no valid pose; {MIRRORED_FIX}")
     n_ids, n = len(det.ids), len(det.image_px)
     if not det.ok or n < 4:
         return ImagePose(failed_pose("no marker found" if not det.ok else f"only {n} points found", n), n_ids)
@@ -128,6 +135,7 @@ class PoseFileJob:
     camera: CameraModel
     robust: bool = False
     refine: str = "auto"
+    unmirror: bool = False
 
 
 @dataclass
@@ -149,18 +157,19 @@ def pose_file(job: PoseFileJob) -> PoseFileResult:
         return PoseFileResult(job.path, None, str(exc), readable=False)
     try:
         _check_size(job.path, image, job.camera)
-        pose = pose_from_image(image, job.layout, job.camera, robust=job.robust, refine=job.refine)
+        pose = pose_from_image(image, job.layout, job.camera, robust=job.robust, refine=job.refine,
+                               unmirror=job.unmirror)
     except UserError as exc:
         return PoseFileResult(job.path, None, str(exc))
     return PoseFileResult(job.path, pose)
 
 
 def pose_files(paths, layout: Layout, camera: CameraModel, *, robust: bool = False, refine: str = "auto",
-               workers: int | None = None, progress=None):
+               workers: int | None = None, progress=None, unmirror: bool = False):
     """Yield :func:`pose_file` of each path in order, on ``workers`` processes (default: every core),
     reporting ``progress(done, total)``."""
     whole_marker_refiner(refine)  # a bad mode is one UserError, not one per image
-    jobs = [PoseFileJob(str(p), layout, camera, robust, refine) for p in paths]
+    jobs = [PoseFileJob(str(p), layout, camera, robust, refine, unmirror) for p in paths]
     yield from imap_ordered(pose_file, jobs, workers=workers, progress=progress)
 
 
@@ -171,11 +180,17 @@ def joint_marker_refiner(mode: str = "auto"):
 
 
 def joint_pose_from_images(images, views, layout: Layout, camera: CameraModel, *, robust: bool = False,
-                           refine: str = "auto", R_ref=None) -> tuple[PoseEstimate, bool]:
+                           refine: str = "auto", R_ref=None, start=None,
+                           fine_only: bool = False) -> tuple[PoseEstimate, bool]:
     """One pose of a static configuration from its frames: the corner joint estimate
     (Eq. 3 summed over ``views`` = [(board_mm, image_px)]) refined against the whole marker in
     all ``images`` together when available. Returns ``(pose, refined)``; sigmas as
     :func:`honest_sigma`.
+
+    ``start`` = ``(R, t_mm)`` starts the refinement there instead of at the corner joint pose;
+    with ``fine_only`` only the refiner's unblurred stages run (for a start that is already a
+    whole-marker refined pose, e.g. the mean of the frames' own refined poses: the coarse stages
+    only widen the basin of convergence).
     """
     centre = layout.centre_mm()
     pose = estimate_joint_pose(views, camera, robust=robust, R_ref=R_ref, centre_mm=centre)
@@ -184,6 +199,12 @@ def joint_pose_from_images(images, views, layout: Layout, camera: CameraModel, *
         return pose, False
     board = np.vstack([b for b, _ in views])
     img = np.vstack([i for _, i in views])
-    better = _refined_pose(pose, fn(list(images), layout, camera, pose.R, pose.t_mm), board, img, camera,
+    R0, t0 = (pose.R, pose.t_mm) if start is None else start
+    options = None
+    if fine_only:
+        full = marker_refine.RefineOptions()
+        stages = [(s, n) for s, n in zip(full.schedule_px, full.iterations) if s <= 0]
+        options = replace(full, schedule_px=tuple(s for s, _ in stages), iterations=tuple(n for _, n in stages))
+    better = _refined_pose(pose, fn(list(images), layout, camera, R0, t0, options=options), board, img, camera,
                            R_ref, centre)
     return (pose, False) if better is None else (better, True)

@@ -264,6 +264,24 @@ def build_pdf(summary: dict, df: pd.DataFrame, rig: Rig, pngs: dict[str, bytes])
     return buf.getvalue()
 
 
+def _check_fresh(session, summary: dict, folder: Path) -> None:
+    """Refuse results made from other inputs than the session's files now hold (or edited since)."""
+    from workbench.sessions.fingerprint import sha_file, truth_fingerprint
+    from workbench.sessions.rig_run import setup_fingerprint
+
+    fp = summary.get("fingerprints") or {}
+    changed = []
+    if fp.get("results_sha256") != sha_file(folder / RESULTS_FILE):
+        changed.append("results.csv")
+    if fp.get("setup_sha256") != setup_fingerprint(session):
+        changed.append("the camera, rig or layout files or the pose options")
+    if fp.get("truth_sha256") != truth_fingerprint(session.config.truth_path):
+        changed.append("the ground truth")
+    if changed:
+        raise UserError(f"{folder}: the results are stale ({', '.join(changed)} changed since the run); "
+                        f"rerun `workbench run {folder}` first")
+
+
 def write_rig_report(session_dir: str | Path, out_pdf: str | Path | None = None, force: bool = False,
                      progress: ProgressCallback | None = None) -> tuple[dict, RigReportFiles]:
     """Write the rig report of a run rig session (default ``SESSION/report/rig.pdf``) and its
@@ -281,6 +299,7 @@ def write_rig_report(session_dir: str | Path, out_pdf: str | Path | None = None,
     summary = json.loads(summary_path.read_text(encoding="utf-8"))
     if summary.get("type") != "workbench-rig-session-summary":
         raise UserError(f"{summary_path}: not a rig session summary; rerun `workbench run {folder} --force`")
+    _check_fresh(session, summary, folder)
     df = read_results(folder / RESULTS_FILE, session.rig)
     if progress:
         progress(0, 2)

@@ -74,10 +74,21 @@ def marker_pose(image, det: Detection, layout, camera: CameraModel, *, robust: b
     return pose, False
 
 
+def rig_detect_options(shape: tuple[int, ...]) -> DetectOptions:
+    """The detector settings of a rig frame of ``shape``: the quad search runs at the frame's own
+    resolution (scales 2 and 1). The one-marker default searches frames over 1.5x 1280 px at the
+    range of a 1280-px frame (:func:`workbench.caltag.detect.search_scales`); a rig's markers are
+    small parts of a wide view - the twin's 45.6 mm squares are ~13 px at 8 m on a 5 MP camera,
+    ~7 px at the halved finest scale, below what the quad search finds."""
+    return DetectOptions(reference_px=max(shape[:2]))
+
+
 def rig_markers(image: np.ndarray, rig: Rig, camera: CameraModel, *, robust: bool = False, refine: str = "off",
                 detect_options: DetectOptions | None = None) -> list[MarkerResult]:
-    """Every rig marker in one image (one search) with its own pose, in rig order."""
-    dets = detect_markers(image, rig.layouts, detect_options)
+    """Every rig marker in one image (one search) with its own pose, in rig order; the detector
+    settings default to :func:`rig_detect_options`."""
+    image = np.asarray(image)
+    dets = detect_markers(image, rig.layouts, detect_options or rig_detect_options(image.shape))
     results = []
     for m, det in zip(rig.markers, dets):
         pose, refined = marker_pose(image, det, m.layout, camera, robust=robust, refine=refine)

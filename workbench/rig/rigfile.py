@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.caltag.layout import load_marker
+from workbench.caltag.matfile import load_marker
 from workbench.caltag.multi import check_layouts
 from workbench.errors import UserError
 from workbench.fileio import write_text_atomic

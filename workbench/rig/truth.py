@@ -12,16 +12,13 @@ root link's frame). Every truth column is optional; an empty cell is unknown::
 
 from __future__ import annotations
 
-import csv
-import fnmatch
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from workbench.errors import UserError
 from workbench.fileio import write_text_atomic
 from workbench.rig.model import Rig
-from workbench.sessions.truth import _number, _parse_frames
+from workbench.sessions.truth import assign_frames, read_truth_lines
 
 TIP_COLUMNS = ("true_tip_x_mm", "true_tip_y_mm", "true_tip_z_mm")
 
@@ -44,53 +41,13 @@ def truth_columns(rig: Rig) -> tuple[str, ...]:
 def load_joint_truth(path: str | Path, frame_names: list[str], rig: Rig) -> dict[int, JointTruth]:
     """Frame index -> :class:`JointTruth` for every frame the file names; errors name the file
     and line (unknown columns, non-numbers, labels matching no frame, frames named twice)."""
-    path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such ground-truth file; write one (docs/rig.md) or remove it")
-    except UnicodeDecodeError:
-        raise UserError(f"{path}: not UTF-8 text; save it as UTF-8")
-    numbered = [(i, ln) for i, ln in enumerate(lines, 1) if ln.strip() and not ln.lstrip().startswith("#")]
-    if not numbered:
-        raise UserError(f"{path}: empty; needs a header line config,frames,true_<joint>_deg,...")
-    reader = csv.reader([ln for _, ln in numbered])
-    header = [h.strip() for h in next(reader)]
-    hline = numbered[0][0]
-    allowed = ("config", "frames", "image") + truth_columns(rig)
-    if "config" not in header or not {"frames", "image"} & set(header):
-        raise UserError(f"{path} line {hline}: needs the columns config and frames (or image)")
-    unknown = [c for c in header if c not in allowed]
-    if unknown:
-        raise UserError(f"{path} line {hline}: unknown column(s) {', '.join(unknown)}; a rig session allows "
-                        f"{', '.join(allowed)}")
-    index_of = {n: i for i, n in enumerate(frame_names)}
     out: dict[int, JointTruth] = {}
-    for (lineno, _), values in zip(numbered[1:], reader):
-        where = f"{path} line {lineno}"
-        if len(values) != len(header):
-            raise UserError(f"{where}: {len(values)} fields, the header has {len(header)}")
-        rec = dict(zip(header, (v.strip() for v in values)))
-        label = rec["config"]
-        if not label:
-            raise UserError(f"{where}: config label is empty")
-        frames = _parse_frames(rec["frames"], where) if rec.get("frames") else []
-        beyond = [f for f in frames if f >= len(frame_names)]
-        if beyond:
-            raise UserError(f"{where}: frame {beyond[0]} does not exist (the source has {len(frame_names)} frames)")
-        if rec.get("image"):
-            frames += [index_of[n] for n in frame_names if fnmatch.fnmatchcase(n, rec["image"])]
-        if not frames:
-            raise UserError(f"{where}: configuration {label!r} matches no frame of the session")
-        angles = {j.name: _number(rec.get(f"true_{j.name}_deg", ""), f"true_{j.name}_deg", where, False)
-                  for j in rig.joints}
-        tip = tuple(_number(rec.get(c, ""), c, where, False) for c in TIP_COLUMNS)
-        truth = JointTruth(label, {k: v for k, v in angles.items() if math.isfinite(v)}, tip)  # type: ignore[arg-type]
-        for f in frames:
-            if f in out:
-                raise UserError(f"{where}: frame {f} ({frame_names[f]}) is already in configuration "
-                                f"{out[f].config!r}")
-            out[f] = truth
+    for line in read_truth_lines(path, frame_names, (), ("config", "frames", "image") + truth_columns(rig)):
+        angles = {j.name: line.number(f"true_{j.name}_deg") for j in rig.joints}
+        tip = tuple(line.number(c) for c in TIP_COLUMNS)
+        truth = JointTruth(line.label, {k: v for k, v in angles.items() if math.isfinite(v)},
+                           (tip[0], tip[1], tip[2]))
+        assign_frames(out, line, truth, frame_names)
     return out
 
 

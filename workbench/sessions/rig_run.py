@@ -9,10 +9,13 @@ docs/rig.md); ``workbench run`` then calls :func:`run_rig_session`, which writes
   board_x_mm,board_y_mm,u_px,v_px``), for resuming and for ``workbench rig calibrate``;
 * ``summary.json`` - ``"type": "workbench-rig-session-summary"`` with ``"joints"``, ``"tip"``,
   per-distance statistics and the verdict against ``[acceptance] joint_deg`` / ``tip_mm``
-  (:mod:`workbench.analysis.joints`).
+  (:mod:`workbench.analysis.joints`), and the fingerprints of the inputs and of results.csv.
 
-Both CSVs are checkpointed atomically every few frames; a rerun keeps the frames done (and
-re-applies an edited ground truth) unless ``force``.
+Both CSVs are checkpointed atomically every few frames. Every row records the fingerprints of
+its frame and of the set-up (camera, rig file and its layouts, pose options;
+:mod:`workbench.sessions.fingerprint`); a rerun keeps the rows whose fingerprints still match (and
+re-applies an edited ground truth) and runs the rest, unless ``force``. The folder is locked for
+the run (:mod:`workbench.sessions.lock`).
 """
 
 from __future__ import annotations
@@ -21,7 +24,6 @@ import io
 import json
 import math
 import threading
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -42,7 +44,10 @@ from workbench.rig.rigfile import load_rig
 from workbench.rig.transforms import transform
 from workbench.rig.truth import JointTruth, load_joint_truth
 from workbench.sessions.config import SESSION_FILE, SessionConfig, load_session_config
+from workbench.sessions.fingerprint import frame_fingerprints, frames_fingerprint, sha_file, sha_text, \
+    truth_fingerprint
 from workbench.sessions.frames import FrameSource, image_source, read_frame_file, video_source
+from workbench.sessions.lock import session_lock
 from workbench.sessions.session import check_frame_size
 
 RESULTS_FILE, POINTS_FILE, SUMMARY_FILE = "results.csv", "points.csv", "summary.json"
@@ -56,16 +61,13 @@ MARKER_FIELDS = ("ok", "n_points", "n_ids", "rms_px", "ambiguous", "rvec_x", "rv
 
 # ---- the session ---------------------------------------------------------------------------
 def session_rig_file(folder: str | Path) -> Path | None:
-    """The rig file a session folder's session.toml names, or None for a one-marker session."""
-    path = Path(folder) / SESSION_FILE
+    """The rig file a session folder's session.toml names, or None for a one-marker session
+    (or a folder whose session.toml cannot be read: the run gives that error)."""
     try:
-        rig = tomllib.loads(path.read_text(encoding="utf-8")).get("rig", "")
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        return None  # load_session_config gives the error
-    if not isinstance(rig, str) or not rig:
+        cfg = load_session_config(folder)
+    except UserError:
         return None
-    p = Path(rig)
-    return p if p.is_absolute() else Path(folder) / p
+    return cfg.path(cfg.rig) if cfg.rig else None
 
 
 @dataclass
@@ -125,7 +127,8 @@ def process_rig_frame(job: RigFrameJob) -> tuple[int, RigFrame]:
 # ---- rows ------------------------------------------------------------------------------------
 def result_columns(rig: Rig) -> list[str]:
     """The columns of a rig session's results.csv, in order."""
-    cols = ["frame", "image", "timestamp_s", "config", "ok", "n_markers", "rms_px", "error"]
+    cols = ["frame", "image", "timestamp_s", "config", "ok", "n_markers", "rms_px", "error", "frame_sha256",
+            "setup_sha256"]
     for j in rig.joints:
         cols += [f"{j.name}_deg", f"sigma_{j.name}_deg", f"true_{j.name}_deg", f"err_{j.name}_deg",
                  f"depth_{j.name}_mm", f"gap_{j.name}"]
@@ -188,7 +191,7 @@ def read_results(path: Path, rig: Rig) -> pd.DataFrame:
     """A rig results.csv as a DataFrame (the header comment skipped); empty when absent."""
     if not path.is_file():
         return pd.DataFrame(columns=result_columns(rig))
-    text_cols = ["image", "config", "error"] + [f"gap_{j.name}" for j in rig.joints]
+    text_cols = ["image", "config", "error", "frame_sha256", "setup_sha256"] + [f"gap_{j.name}" for j in rig.joints]
     try:
         df = pd.read_csv(path, skiprows=1, dtype={c: str for c in text_cols})
     except (pd.errors.EmptyDataError, pd.errors.ParserError) as exc:
@@ -266,15 +269,24 @@ def _job(session: RigSession, index: int, image=None) -> RigFrameJob:
                        cfg.robust, cfg.refine, path, image)
 
 
-def _previous_rows(session: RigSession, path: Path) -> dict[int, dict]:
+def setup_fingerprint(session: RigSession) -> str:
+    """What every frame's result depends on besides the frame: the camera file, the rig file and
+    its layout files, the pose options."""
+    cfg = session.config
+    parts = {"camera_sha256": sha_file(cfg.camera_path), "rig_sha256": sha_file(cfg.path(cfg.rig)),
+             "layouts_sha256": [sha_file(session.rig.folder / m.layout_file) for m in session.rig.markers],
+             "robust": bool(cfg.robust), "refine": cfg.refine}
+    return sha_text(json.dumps(parts, sort_keys=True))
+
+
+def _kept_rows(session: RigSession, path: Path, frame_sha: list[str], setup_sha: str) -> dict[int, dict]:
+    """Rows of an earlier run whose frame (by name and content) and set-up are unchanged."""
     rows = {}
     for rec in read_results(path, session.rig).to_dict("records"):
         f = int(rec["frame"])
-        if f >= len(session.frames) or rec["image"] != session.frames.names[f]:
-            raise UserError(f"{path}: frame {f} is {rec['image']!r} but the session now has "
-                            f"{session.frames.names[f] if f < len(session.frames) else 'no such frame'}; "
-                            f"rerun with `workbench run {session.folder} --force`")
-        rows[f] = rec
+        if f < len(session.frames) and rec["image"] == session.frames.names[f] and \
+                rec["frame_sha256"] == frame_sha[f] and rec["setup_sha256"] == setup_sha:
+            rows[f] = rec
     return rows
 
 
@@ -285,12 +297,18 @@ def run_rig_session(session_dir, workers: int | None = None, force: bool = False
     :func:`workbench.sessions.run.run_session`."""
     session = load_rig_session(session_dir)
     whole_marker_refiner(session.config.refine)
+    with session_lock(session.folder, "run"):
+        return _run_locked(session, workers, force, progress, cancel, on_row)
+
+
+def _run_locked(session: RigSession, workers, force, progress, cancel, on_row) -> RigRunResult:
     folder, rig = session.folder, session.rig
     results_path, points_path = folder / RESULTS_FILE, folder / POINTS_FILE
+    frame_sha, setup_sha = frame_fingerprints(session.frames), setup_fingerprint(session)
     rows: dict[int, dict] = {}
     points: dict[int, PointRows] = {}
     if results_path.exists() and not force:
-        rows = _previous_rows(session, results_path)
+        rows = _kept_rows(session, results_path, frame_sha, setup_sha)
         points = {f: v for f, v in _read_point_rows(points_path).items() if f in rows}
     for f, row in rows.items():
         apply_truth(row, session.truth.get(f), rig)
@@ -309,6 +327,7 @@ def run_rig_session(session_dir, workers: int | None = None, force: bool = False
         try:
             for index, frame in imap_ordered(process_rig_frame, jobs, workers=min(workers, len(jobs))):
                 row = frame_row(index, session.frames.names[index], session.frames.timestamps_s[index], frame, rig)
+                row.update(frame_sha256=frame_sha[index], setup_sha256=setup_sha)
                 rows[index] = apply_truth(row, session.truth.get(index), rig)
                 points[index] = frame_points(frame, rig)
                 done, n_new = done + 1, n_new + 1
@@ -330,9 +349,12 @@ def run_rig_session(session_dir, workers: int | None = None, force: bool = False
         close()
     if not rows:
         raise UserError(f"{folder}: no frames were processed")
-    if not n_new:
-        write_results(rows, rig, results_path)
+    write_results(rows, rig, results_path)  # sorted, with the current truth
     summary = rig_summary(session, read_results(results_path, rig), complete=len(rows) == n)
+    summary["fingerprints"] = {"setup_sha256": setup_sha, "frames_sha256": frames_fingerprint(session.frames.names,
+                                                                                              frame_sha),
+                               "truth_sha256": truth_fingerprint(session.config.truth_path),
+                               "results_sha256": sha_file(results_path)}
     summary_path = write_text_atomic(folder / SUMMARY_FILE, json.dumps(_jsonable(summary), indent=1) + "\n",
                                      force=True)
     return RigRunResult(results_path, summary_path, n, len(rows), n_new, cancelled, summary)

@@ -131,10 +131,9 @@ def _write_session_toml(out: Path, spec: RigSessionSpec, seed: int) -> Path:
              f"each; seed {seed}; noise blur_px {o.blur_px}, noise {o.noise}, jpeg {o.jpeg_quality}, supersample "
              f"{o.supersample}; rig.toml is the as-measured rig (calibrate it with `workbench rig calibrate`)")
     cfg = new_session_config(out, name=out.name, marker="", images="frames/*.png", site="simulated",
-                             machine="excavator twin (13 t class)", operator="workbench simulate", notes=notes)
+                             machine="excavator twin (13 t class)", operator="workbench simulate", notes=notes,
+                             rig=RIG_FILE)
     tables = cfg.to_tables()
-    tables = {**{k: v for k, v in tables.items() if not isinstance(v, dict)}, "rig": RIG_FILE,
-              **{k: v for k, v in tables.items() if isinstance(v, dict)}}
     tables["acceptance"] = {"joint_deg": 0.5, "tip_mm": 30.0}
     tables["pose"] = {"robust": False, "refine": "off"}
     header = "# workbench rig session; paths are relative to this folder; see docs/rig.md\n"
