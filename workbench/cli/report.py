@@ -41,9 +41,11 @@ def register(sub) -> None:
                     "--sizes-mm 150,228,300 --grids 3x3,4x4", func=cmd_study)
     s.add_argument("--camera", help="camera file (default: the paper's camera)")
     s.add_argument("--manipulator-width-mm", type=float, default=300.0,
-                   help="widest marker that fits the manipulator, mm (default 300)")
+                   help="widest cut plate (pattern plus quiet zone) that fits the manipulator, mm (default 300)")
     s.add_argument("--sizes-mm", default="150,228,300", help="outer marker sizes, mm (default 150,228,300)")
-    s.add_argument("--grids", default="2x2,3x3,4x4", help="CALTag grids ROWSxCOLS (default 2x2,3x3,4x4)")
+    s.add_argument("--grids", default="2x2,3x3,4x4,5x5,6x6",
+                   help="CALTag grids ROWSxCOLS (default 2x2,3x3,4x4,5x5,6x6: those `marker fit` proposes)")
+    s.add_argument("--page", help="a CALTag's cut plate must also fit one sheet of this page (a4, a3, letter, WxHmm)")
     s.add_argument("--required-depth-mm", type=float, default=defaults.REQUIRED_DEPTH_MM,
                    help=f"working depth to meet (default {defaults.REQUIRED_DEPTH_MM:g})")
     s.add_argument("--frames", type=int, default=None, help="frames per sweep point (default 1, 3 with --full)")
@@ -55,12 +57,16 @@ def register(sub) -> None:
     s.add_argument("--json", action="store_true", help="print the result as one JSON line")
 
     d = add_command(sub, "demo", help="the whole pipeline on the built-in default marker",
-                    description="Default marker PDF -> the paper's camera -> simulated paper-2021 session -> "
-                    "run -> acceptance report, all into one folder; prints the paths and headline figures.",
+                    description="Default marker PDF -> the paper's camera -> simulated paper-2021 session (posed "
+                    "with a camera calibrated from simulated yard views, as a real yard would be) -> run -> "
+                    "acceptance report, all into one folder; prints the paths and headline figures.",
                     example="workbench demo --frames-per-config 4 --out reports/demo --force", func=cmd_demo)
     d.add_argument("--frames-per-config", type=int, default=None, help="frames per configuration (default 3; the full benchmark uses 5)")
     d.add_argument("--out", type=output_folder, default="reports/demo", help="output folder (default reports/demo)")
     d.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    d.add_argument("--calibrate-views", type=int, default=None, metavar="N",
+                   help="calibrate the camera from N simulated yard views first and pose with it (default 10; "
+                   "0: the true camera)")
     d.add_argument("--force", action="store_true", help="replace an earlier demo in the folder")
     d.add_argument("--json", action="store_true", help="print the result as one JSON line")
 
@@ -120,7 +126,7 @@ def cmd_study(args) -> int:
 
     opts = StudyOptions(sizes_mm=parse_sizes(args.sizes_mm), grids=parse_grids(args.grids),
                         manipulator_width_mm=args.manipulator_width_mm, required_depth_mm=args.required_depth_mm,
-                        references=not args.no_references, full=args.full, frames=args.frames)
+                        references=not args.no_references, full=args.full, frames=args.frames, page=args.page)
     bar = Progress(1, "study")
     result = run_marker_size_study(opts, camera_file=args.camera, out_dir=args.out, force=args.force,
                                    workers=args.workers, progress=bar.callback)
@@ -136,10 +142,11 @@ def cmd_study(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from workbench.demo import run_demo
+    from workbench.demo import DEFAULT_CALIBRATE_VIEWS, run_demo
 
     bar = Progress(1, "demo")
-    result = run_demo(args.out, frames_per_config=args.frames_per_config, force=args.force,
+    views = DEFAULT_CALIBRATE_VIEWS if args.calibrate_views is None else args.calibrate_views
+    result = run_demo(args.out, frames_per_config=args.frames_per_config, force=args.force, calibrate_views=views,
                       workers=args.workers, progress=bar.callback, log=None if args.json else print)
     bar.close()
     if args.json:

@@ -16,6 +16,7 @@ from workbench.caltag.detect import Detection, DetectOptions
 from workbench.caltag.multi import detect_markers
 from workbench.pose.estimate import PoseEstimate, estimate_pose, failed_pose
 from workbench.pose.image import _refined_pose, whole_marker_refiner
+from workbench.pose.printed import print_model
 from workbench.rig.chain import MIN_MARKER_POINTS, ChainFit, MarkerPoints, fit_frame, uncertain_parameters
 from workbench.rig.model import Rig
 from workbench.rig.transforms import transform
@@ -62,13 +63,14 @@ def marker_pose(image, det: Detection, layout, camera: CameraModel, *, robust: b
     refinement unless ``refine`` is "off"); ``(pose, refined)``."""
     if not det.ok:
         return failed_pose("not found"), False
-    board = layout.point_mm(det.rows, det.cols)
+    printed = print_model(layout)
+    board = printed.board_points(layout.point_mm(det.rows, det.cols))
     img = np.asarray(det.image_px, float).reshape(-1, 2)
-    pose = estimate_pose(board, img, camera, robust=robust, centre_mm=layout.centre_mm())
+    pose = estimate_pose(board, img, camera, robust=robust, centre_mm=layout.centre_mm(), printed=printed)
     fn = whole_marker_refiner(refine)
     if pose.ok and fn is not None:
         better = _refined_pose(pose, fn(image, layout, camera, pose.R, pose.t_mm), board, img, camera, None,
-                               layout.centre_mm())
+                               layout.centre_mm(), printed)
         if better is not None:
             return better, True
     return pose, False
@@ -110,7 +112,8 @@ def observations(rig: Rig, results: list[MarkerResult]) -> list[MarkerPoints]:
     out = []
     for m, res in zip(rig.markers, results):
         if res.pose.ok and len(res.rows) >= MIN_MARKER_POINTS:
-            board = np.column_stack([m.layout.point_mm(res.rows, res.cols), np.zeros(len(res.rows))])
+            board_xy = print_model(m.layout).board_points(m.layout.point_mm(res.rows, res.cols))
+            board = np.column_stack([board_xy[:, :2], np.zeros(len(res.rows))])
             out.append(MarkerPoints(m.name, board, res.image_px, transform(res.pose.R, res.pose.t_mm)))
     return out
 

@@ -37,6 +37,7 @@ from workbench.errors import UserError
 from workbench.fileio import write_text_atomic
 from workbench.parallel import default_workers, imap_ordered
 from workbench.pose.image import whole_marker_refiner
+from workbench.pose.printed import print_model
 from workbench.rig.chain import MarkerPoints
 from workbench.rig.frame import RigFrame, observations, rig_frame, rig_markers
 from workbench.rig.model import Rig
@@ -244,7 +245,8 @@ def frame_points(frame: RigFrame, rig: Rig):
     out = []
     for m, res in zip(rig.markers, frame.markers):
         if res.pose.ok:
-            out.append((m.name, res.rows, res.cols, m.layout.point_mm(res.rows, res.cols), res.image_px))
+            board = print_model(m.layout).board_points(m.layout.point_mm(res.rows, res.cols))  # as printed
+            out.append((m.name, res.rows, res.cols, board, res.image_px))
     return out
 
 
