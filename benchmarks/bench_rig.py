@@ -29,7 +29,7 @@ import numpy as np
 
 from workbench.caltag.detect import detect
 from workbench.caltag.multi import detect_markers
-from workbench.parallel import map_ordered
+from workbench.parallel import imap_ordered
 from workbench.rig.calibrate import calibrate_rig
 from workbench.rig.frame import frame_from_markers, observations, rig_detect_options, rig_markers
 from workbench.rig.transforms import rotation_vector
@@ -90,7 +90,7 @@ def render_session(n: int, seed: int, distance: float, workers: int, time_every:
     angles, slew = joint_trajectory(n, seed)
     jobs = [(k, tuple(angles[k]), float(slew[k]), 1000 * seed + k, distance, time_every and k % time_every == 0)
             for k in range(n)]
-    return map_ordered(_frame, jobs, workers=workers)
+    return list(imap_ordered(_frame, jobs, workers=workers))
 
 
 def _stats(errors, sigmas):

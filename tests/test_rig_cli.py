@@ -81,6 +81,25 @@ def test_run_report_and_resume(session, capsys, tmp_path):
     assert code == 2 and "already exists; pass --force" in err and len(err.strip().splitlines()) == 1
 
 
+def test_changed_inputs_rerun_frames_and_stale_results_are_not_reported(session, capsys, tmp_path):
+    work = tmp_path / "s"
+    shutil.copytree(session, work)
+    (work / "ground_truth.csv").write_text("config,frames,true_boom_deg\na,0-1,10\n")
+    code, out, _ = _run(capsys, "run", work, "--json", "--workers", "1")
+    assert code == 0 and json.loads(out)["n_new"] == 8
+    with open(work / "results.csv", "a") as fh:  # results edited after the run
+        fh.write("\n")
+    code, _, err = _run(capsys, "report", work)
+    assert code == 2 and "stale (results.csv changed" in err and len(err.strip().splitlines()) == 1
+    assert not (work / "report" / "rig.pdf").exists()
+    with open(work / "rig.toml", "a") as fh:  # the rig file changed: every frame's result depends on it
+        fh.write("# edited\n")
+    code, out, _ = _run(capsys, "run", work, "--json", "--workers", "1")
+    assert code == 0 and json.loads(out)["n_new"] == 8
+    code, _, _ = _run(capsys, "report", work)
+    assert code == 0 and (work / "report" / "rig.pdf").is_file()
+
+
 def test_calibrate_writes_a_new_rig_file_and_never_overwrites(session, capsys, tmp_path):
     work = tmp_path / "s"
     shutil.copytree(session, work)

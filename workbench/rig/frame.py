@@ -15,7 +15,7 @@ from workbench.camera import CameraModel
 from workbench.caltag.detect import Detection, DetectOptions
 from workbench.caltag.multi import detect_markers
 from workbench.pose.estimate import PoseEstimate, estimate_pose, failed_pose
-from workbench.pose.image import _refined_pose, whole_marker_refiner
+from workbench.pose.image import _check_size, _refined_pose, whole_marker_refiner
 from workbench.pose.printed import print_model
 from workbench.rig.chain import MIN_MARKER_POINTS, ChainFit, MarkerPoints, fit_frame, uncertain_parameters
 from workbench.rig.model import Rig
@@ -163,7 +163,8 @@ class RigImageResult:
 
 
 def rig_image(job: RigImageJob) -> RigImageResult:
-    """The :class:`RigFrame` of one image file; bad files give the error instead of raising."""
+    """The :class:`RigFrame` of one image file; bad files give the error instead of raising
+    (the checks of :func:`workbench.pose.image.pose_file`)."""
     from workbench.errors import UserError
     from workbench.imageio import grey8, read_image
 
@@ -171,10 +172,10 @@ def rig_image(job: RigImageJob) -> RigImageResult:
         image = grey8(read_image(job.path))
     except UserError as exc:
         return RigImageResult(job.path, None, str(exc), readable=False)
-    h, w = image.shape[:2]
-    if (w, h) != job.camera.size:
-        return RigImageResult(job.path, None, f"{job.path}: image is {w} x {h} px but the camera is "
-                              f"{job.camera.width} x {job.camera.height}; pass the camera file calibrated for it")
+    try:
+        _check_size(job.path, image, job.camera)
+    except UserError as exc:
+        return RigImageResult(job.path, None, str(exc))
     return RigImageResult(job.path, rig_frame(image, job.rig, job.camera, robust=job.robust, refine=job.refine))
 
 
@@ -204,7 +205,7 @@ def frame_dict(frame: RigFrame, rig: Rig, camera: CameraModel) -> dict:
     by_link = {}
     for rm, res in zip(rig.markers, frame.markers):
         if res.pose.ok and rm.link not in by_link:
-            board = rm.layout.point_mm(res.rows, res.cols)
+            board = print_model(rm.layout).board_points(rm.layout.point_mm(res.rows, res.cols))
             by_link[rm.link] = (res, camera_sensitivity(res.pose, board, res.image_px, camera))
     relative = []
     for j in rig.joints:

@@ -24,6 +24,7 @@ import io
 import json
 import math
 import threading
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -340,6 +341,9 @@ def _run_locked(session: RigSession, workers, force, progress, cancel, on_row) -
                 if cancel is not None and cancel.is_set():
                     cancelled = True
                     break
+        except BrokenProcessPool as exc:  # a killed worker: one line; the frames done are written below
+            raise UserError(f"{folder}: a worker process died ({exc}); the frames done so far are kept, "
+                            f"rerun `workbench run {folder}` to continue") from None
         finally:
             if n_new:
                 write_points(points, points_path)
