@@ -157,3 +157,14 @@ def test_bad_input_is_one_line_exit_2(session, capsys, tmp_path):
     assert code == 2 and "no such rig file" in err
     code, _, err = _run(capsys, "simulate", "session", "--preset", "excavator-rig", "--parts", "d99", "--out", work / "x")
     assert code == 2 and "unknown station" in err
+
+
+def test_unwritable_outputs_are_refused_before_any_work(session, capsys, tmp_path):
+    (tmp_path / "file").write_text("x")
+    code, _, err = _run(capsys, "rig", "calibrate", session / "rig.toml", "--session", session,
+                        "--out", tmp_path / "file" / "rig.toml")
+    assert code == 2 and "--out" in err and len(err.strip().splitlines()) == 1
+    code, _, err = _run(capsys, "rig", "report", session, "--out", tmp_path)
+    assert code == 2 and "is a folder" in err
+    code, _, err = _run(capsys, "rig", "new", tmp_path / "file")
+    assert code == 2 and "FOLDER" in err and "is a file" in err

@@ -6,7 +6,8 @@ from __future__ import annotations
 import math
 import sys
 
-from workbench.cli.common import Progress, add_command, add_group, print_json
+from workbench.cli.common import Progress, add_command, add_group, output_file, output_folder, output_option, \
+    print_json
 from workbench.errors import UserError
 
 
@@ -25,7 +26,7 @@ def register(sub) -> None:
                     "then calibrate the others with `workbench rig calibrate`.",
                     example="workbench rig new rigs/zx85 --links cab,boom,stick,bucket --geometry excavator-13t",
                     func=cmd_new)
-    p.add_argument("folder", metavar="FOLDER")
+    p.add_argument("folder", type=output_option("FOLDER", output_folder), metavar="FOLDER")
     p.add_argument("--links", default="cab,boom,stick,bucket", help="link names, root first (default "
                    "cab,boom,stick,bucket)")
     p.add_argument("--rows", type=int, default=4, help="marker rows (default 4)")
@@ -55,7 +56,8 @@ def register(sub) -> None:
                     func=cmd_calibrate)
     p.add_argument("rig", metavar="RIG.toml", help="the rig to calibrate")
     p.add_argument("--session", required=True, metavar="SESSION", help="rig session folder (frames, truth)")
-    p.add_argument("--out", metavar="RIG.toml", help="calibrated rig file (default: overwrite RIG with --force)")
+    p.add_argument("--out", type=output_file, metavar="RIG.toml",
+                   help="calibrated rig file (default: overwrite RIG with --force)")
     p.add_argument("--angle-sigma-deg", type=float, default=0.05,
                    help="1-sigma of the true joint angles (inclinometers), deg (default 0.05)")
     p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
@@ -69,7 +71,7 @@ def register(sub) -> None:
                     "on a rig session.",
                     example="workbench rig report sessions/test --out reports/test/rig.pdf", func=cmd_report)
     p.add_argument("session", metavar="SESSION")
-    p.add_argument("--out", help="report PDF (default SESSION/report/rig.pdf)")
+    p.add_argument("--out", type=output_file, help="report PDF (default SESSION/report/rig.pdf)")
     p.add_argument("--force", action="store_true", help="overwrite an existing report")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
