@@ -47,6 +47,9 @@ def load_session(folder: str | Path, check_size: bool = True) -> Session:
     With ``check_size`` the first frame is read and its size compared to the camera's.
     """
     cfg = load_session_config(folder)
+    if cfg.rig:
+        raise UserError(f"{cfg.folder / 'session.toml'}: a rig session (rig = {cfg.rig!r}); run it with "
+                        "`workbench run` or in the Joints tab (docs/rig.md)")
     camera = load_camera(cfg.camera_path)
     layout = load_marker(cfg.marker_path)
     if cfg.video:

@@ -22,17 +22,18 @@ from workbench.errors import UserError
 from workbench.tui.calibration import CalibrationPane
 from workbench.tui.capture import CapturePane
 from workbench.tui.detect import DetectPane
+from workbench.tui.joints import JointsPane
 from workbench.tui.markers import MarkersPane
 from workbench.tui.reports import ReportsPane
 from workbench.tui.sessions import SessionsPane
 from workbench.tui.study import StudyPane
 from workbench.tui.widgets import ConfirmScreen, existing, open_in_viewer
 
-#: (id, title, pane class, key): the tabs in the order of the job, F1-F7.
+#: (id, title, pane class, key): the tabs in the order of the job, F1-F8.
 TABS = (("markers", "Markers", MarkersPane, "f1"), ("calibration", "Calibration", CalibrationPane, "f2"),
         ("sessions", "Sessions", SessionsPane, "f3"), ("reports", "Reports", ReportsPane, "f4"),
         ("capture", "Capture", CapturePane, "f5"), ("detect", "Detect", DetectPane, "f6"),
-        ("study", "Study", StudyPane, "f7"))
+        ("study", "Study", StudyPane, "f7"), ("joints", "Joints", JointsPane, "f8"))
 
 
 class WorkbenchApp(App):
@@ -40,7 +41,7 @@ class WorkbenchApp(App):
 
     CSS_PATH = "workbench.tcss"
     TITLE = "workbench"
-    SUB_TITLE = f"v{__version__} · F1-F7 tabs · Tab next field · F9 log · q quit"
+    SUB_TITLE = f"v{__version__} · F1-F8 tabs · Tab next field · F9 log · q quit"
     BINDINGS = [
         # The tab's own actions first (the footer is cut at 80 columns); each shows
         # only on the tab that has it (see check_action).
@@ -84,7 +85,7 @@ class WorkbenchApp(App):
 
     def on_mount(self) -> None:
         self.query_one(Tabs).focus()
-        self.log_action(f"workbench {__version__} in {self.start_dir}  (F1-F7 tabs, F9 log, q quit)")
+        self.log_action(f"workbench {__version__} in {self.start_dir}  (F1-F8 tabs, F9 log, q quit)")
 
     # ---- actions ---------------------------------------------------------------
     def action_tab(self, tab_id: str) -> None:
@@ -113,6 +114,7 @@ class WorkbenchApp(App):
         the Reports and Capture tabs."""
         self.query_one(ReportsPane).set_session(path)
         self.query_one(CapturePane).set_session(path)
+        self.query_one(JointsPane).set_session(path)
 
     def open_pdf(self, path: str | Path, title: str = "workbench") -> None:
         """Open a finished PDF in the system viewer (``xdg-open`` / ``open``), or
@@ -145,7 +147,7 @@ class WorkbenchApp(App):
     async def action_quit(self) -> None:
         """Quit; running calibrations and session runs are told to stop first
         (frames already done stay in results.csv)."""
-        for pane in self.query("#calibration-pane, #sessions-pane, #capture-pane"):
+        for pane in self.query("#calibration-pane, #sessions-pane, #capture-pane, #joints-pane"):
             event = getattr(pane, "cancel_event", None)
             if event is not None:
                 event.set()
