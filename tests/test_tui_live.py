@@ -36,7 +36,7 @@ def test_live_tab_watches_a_stream_and_records_a_labelled_configuration(tmp_path
     jpegs = [cv2.imencode(".jpg", f)[1].tobytes() for f in frames]
 
     async def script(app, pilot):
-        await pilot.press("f8")
+        await pilot.press("f10")
         await pilot.pause()
         for fid, value in (("live-camera", camera), ("live-marker", marker), ("live-source", server.url),
                            ("live-session", "yard"), ("live-config", "d2000_p10"), ("live-depth-mm", "2000"),
@@ -75,7 +75,7 @@ def test_live_tab_watches_a_stream_and_records_a_labelled_configuration(tmp_path
 
 def test_record_without_a_running_view_or_with_a_bad_truth_is_a_clear_error(tmp_path):
     async def script(app, pilot):
-        await pilot.press("f8")
+        await pilot.press("f10")
         await pilot.pause()
         await pilot.press("ctrl+e")
         await pilot.pause()

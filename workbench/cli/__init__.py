@@ -48,6 +48,7 @@ COMMANDS = (
     ("report", "report", "site-acceptance PDF of a session that has been run"),
     ("study", "report", "design studies (marker size)"),
     ("demo", "report", "the whole pipeline on the built-in default marker"),
+    ("rig", "rig", "several markers on a machine's links: joint angles, mount calibration"),
     ("tui", "tui", "the terminal UI over the whole workflow (also: `workbench` alone)"),
 )
 MODULES = tuple(dict.fromkeys(module for _, module, _ in COMMANDS))

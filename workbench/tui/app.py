@@ -22,6 +22,7 @@ from workbench.errors import UserError
 from workbench.tui.calibration import CalibrationPane
 from workbench.tui.capture import CapturePane
 from workbench.tui.detect import DetectPane
+from workbench.tui.joints import JointsPane
 from workbench.tui.live import LivePane
 from workbench.tui.markers import MarkersPane
 from workbench.tui.reports import ReportsPane
@@ -29,11 +30,12 @@ from workbench.tui.sessions import SessionsPane
 from workbench.tui.study import StudyPane
 from workbench.tui.widgets import ConfirmScreen, existing, open_in_viewer
 
-#: (id, title, pane class, key): the tabs in the order of the job, F1-F8.
+#: (id, title, pane class, key): the tabs in the order of the job, F1-F8 and F10 (F9 is the log).
 TABS = (("markers", "Markers", MarkersPane, "f1"), ("calibration", "Calibration", CalibrationPane, "f2"),
         ("sessions", "Sessions", SessionsPane, "f3"), ("reports", "Reports", ReportsPane, "f4"),
         ("capture", "Capture", CapturePane, "f5"), ("detect", "Detect", DetectPane, "f6"),
-        ("study", "Study", StudyPane, "f7"), ("live", "Live", LivePane, "f8"))
+        ("study", "Study", StudyPane, "f7"), ("joints", "Joints", JointsPane, "f8"),
+        ("live", "Live", LivePane, "f10"))
 
 
 class WorkbenchApp(App):
@@ -43,7 +45,7 @@ class WorkbenchApp(App):
 
     CSS_PATH = "workbench.tcss"
     TITLE = "workbench"
-    SUB_TITLE = f"v{__version__} · F1-F8 tabs · Tab next field · F9 log · q quit"
+    SUB_TITLE = f"v{__version__} · F1-F8,F10 tabs · Tab next field · F9 log · q quit"
     BINDINGS = [
         # The tab's own actions first (the footer is cut at 80 columns); each shows
         # only on the tab that has it (see check_action).
@@ -89,7 +91,7 @@ class WorkbenchApp(App):
 
     def on_mount(self) -> None:
         self.query_one(Tabs).focus()
-        self.log_action(f"workbench {__version__} in {self.start_dir}  (F1-F8 tabs, F9 log, q quit)")
+        self.log_action(f"workbench {__version__} in {self.start_dir}  (F1-F8, F10 tabs, F9 log, q quit)")
         if self.live_request is not None:
             self.action_tab("live")
             pane = self.query_one(LivePane)
@@ -123,6 +125,7 @@ class WorkbenchApp(App):
         tab) becomes the session of the Reports, Capture and Live tabs."""
         self.query_one(ReportsPane).set_session(path)
         self.query_one(CapturePane).set_session(path)
+        self.query_one(JointsPane).set_session(path)
         self.query_one(LivePane).set_session(path)
 
     def open_pdf(self, path: str | Path, title: str = "workbench") -> None:
@@ -156,7 +159,7 @@ class WorkbenchApp(App):
     async def action_quit(self) -> None:
         """Quit; running calibrations, session runs and the live view are told to stop first
         (frames already done stay in results.csv, recorded frames are all written)."""
-        for pane in self.query("#calibration-pane, #sessions-pane, #capture-pane, #live-pane"):
+        for pane in self.query("#calibration-pane, #sessions-pane, #capture-pane, #joints-pane, #live-pane"):
             event = getattr(pane, "cancel_event", None)
             if event is not None:
                 event.set()
