@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -195,6 +196,16 @@ def detect(image: np.ndarray, layout: Layout, options: DetectOptions | None = No
     :attr:`DetectOptions.reference_px`), at most :data:`~workbench.caltag.quads.MAX_QUADS` quads per pass.
     """
     opts = options or DetectOptions()
+    grey, grey8 = search_images(image)
+    placements = _placements(grey, grey8, layout, opts)
+    if not placements:
+        return Detection()
+    return _grid_points(grey, layout, placements, opts)
+
+
+def search_images(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(grey, grey8)``: the float grey image the search measures on and its contrast-stretched
+    8-bit copy it binarises; :class:`UserError` for an image too small or of no image shape."""
     try:
         grey = to_grey(image)
     except ValueError as exc:
@@ -202,11 +213,7 @@ def detect(image: np.ndarray, layout: Layout, options: DetectOptions | None = No
     if min(grey.shape) < MIN_IMAGE_PX:
         raise UserError(f"the image is {grey.shape[1]} x {grey.shape[0]} px, too small to hold a marker "
                         f"(at least {MIN_IMAGE_PX} px a side); give the camera's full frame")
-    grey8 = to_uint8(grey, np.asarray(image))
-    placements = _placements(grey, grey8, layout, opts)
-    if not placements:
-        return Detection()
-    return _grid_points(grey, layout, placements, opts)
+    return grey, to_uint8(grey, np.asarray(image))
 
 
 def search_scales(shape: tuple[int, ...], opts: DetectOptions) -> tuple[float, ...]:
@@ -241,7 +248,28 @@ _EDGE_REACH = np.array([h + EDGE_BLUR_SIGMAS * smooth_sigma_px(h) for h in range
 
 
 def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placement]:
-    found: list[Placement] = []
+    board = _OneBoard(grey, layout, opts)
+    search_lattices(grey8, opts, layout.kind, board)
+    return board.result()
+
+
+class LatticeTarget(Protocol):
+    """What :func:`search_lattices` feeds: the boards being looked for (one layout here, every
+    marker of a rig in :mod:`workbench.caltag.multi`)."""
+
+    def place(self, lattices: list[Lattice]) -> None: ...   # complete, match, keep the placements
+
+    def has_strong(self) -> bool: ...  # every board sought has an accepted placement
+
+    def covered(self) -> bool: ...     # ... covering enough of it that finer scales are not needed
+
+    def rescue(self, quads: Quads, seed_scale: float) -> None: ...  # single-quad seeds, boards still missing
+
+
+def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget) -> None:
+    """The quad search: scales coarse to fine, dark then light squares, lattices fed to
+    ``target`` until it is covered; then, if a board is still missing, single full-resolution
+    quads as seeds."""
     full_res: list[Quads] = []
     scales = search_scales(grey8.shape, opts)
     seed_scale = 1.0
@@ -259,31 +287,53 @@ def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placem
         # dark squares alone usually seed the lattices; light ones are searched only when they
         # did not place a board (half the cost on most frames). The rotated layout's octagons
         # are dark; the white between them forms no quads.
-        polarities = [(True, False)] if layout.kind == "rotated" else [(True, False), (False, True)]
+        polarities = [(True, False)] if kind == "rotated" else [(True, False), (False, True)]
         for dark, light in polarities:
-            if not dark and any(not p.weak for p in found):
+            if not dark and target.has_strong():
                 break
             quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark,
-                               light=light, mean=mean, separate=layout.kind == "checker")
-            if layout.kind == "rotated":
+                               light=light, mean=mean, separate=kind == "checker")
+            if kind == "rotated":
                 lattices = grow_lattices(octagon_cells(quads), alternate=False)
             else:
                 lattices = grow_lattices(quads)
                 if finest:
                     full_res.append(quads)
                     seed_scale = s
-            found += _place_lattices(grey, lattices, layout, opts)
-        covered = {(int(r), int(c)) for p in found for r, c in zip(p.rows, p.cols) if not p.weak}
-        if len(covered) >= STOP_COVERAGE * layout.n_points:  # the grid growth recovers the rest
+            target.place(lattices)
+        if target.covered():  # the grid growth recovers the rest
             break
-    if not any(not p.weak for p in found) and full_res:
+    if not target.has_strong() and full_res:
         # long range: squares that never paired up as quads may still seed a board alone
-        found += _place_lattices(grey, _single_seeds(grey, merge_quads(full_res), opts, seed_scale), layout, opts)
-    strong = [p for p in found if not p.weak]
-    if not strong:
-        strong = _agreeing_weak(found, layout)
-    strong.sort(key=lambda p: p.errors - p.n_dots)  # most well-read dots first
-    return strong
+        target.rescue(merge_quads(full_res), seed_scale)
+
+
+class _OneBoard:
+    """The :class:`LatticeTarget` of one layout."""
+
+    def __init__(self, grey, layout: Layout, opts: DetectOptions):
+        self.grey, self.layout, self.opts = grey, layout, opts
+        self.found: list[Placement] = []
+
+    def place(self, lattices: list[Lattice]) -> None:
+        self.found += _place_lattices(self.grey, lattices, self.layout, self.opts)
+
+    def has_strong(self) -> bool:
+        return any(not p.weak for p in self.found)
+
+    def covered(self) -> bool:
+        covered = {(int(r), int(c)) for p in self.found for r, c in zip(p.rows, p.cols) if not p.weak}
+        return len(covered) >= STOP_COVERAGE * self.layout.n_points
+
+    def rescue(self, quads: Quads, seed_scale: float) -> None:
+        self.place(_single_seeds(self.grey, quads, self.opts, seed_scale))
+
+    def result(self) -> list[Placement]:
+        strong = [p for p in self.found if not p.weak]
+        if not strong:
+            strong = _agreeing_weak(self.found, self.layout)
+        strong.sort(key=lambda p: p.errors - p.n_dots)  # most well-read dots first
+        return strong
 
 
 def _place_lattices(grey, lattices, layout: Layout, opts: DetectOptions) -> list[Placement]:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from workbench.camera import CameraModel
-from workbench.caltag.detect import MIRRORED_FIX, detect
+from workbench.caltag.detect import MIRRORED_FIX, Detection, detect
 from workbench.caltag.detect import unmirror as unmirror_image
 from workbench.caltag.layout import Layout
 from workbench.errors import UserError
@@ -89,7 +89,8 @@ def _refined_pose(pose: PoseEstimate, refiner_out, board, img, camera: CameraMod
 
 
 def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, robust: bool = False,
-                    refine: str = "auto", R_ref=None, unmirror: bool = False) -> ImagePose:
+                    refine: str = "auto", R_ref=None, unmirror: bool = False,
+                    detection: Detection | None = None) -> ImagePose:
     """Detect ``layout`` in ``image`` (grey, camera-sized) and estimate its pose.
 
     Depth and centre refer to the layout's grid centre. The board points are corrected by the
@@ -100,10 +101,12 @@ def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, r
     marker gives ``pose.ok = False`` with the reason, not an exception. A marker seen mirrored
     (a mirroring camera) would give a wrong-handed pose: it raises :class:`UserError` naming the
     fix; ``unmirror`` flips the image left-right first (positions are then in the flipped image).
+    ``detection``: the points already found in ``image`` (e.g. by
+    :class:`workbench.caltag.track.Tracker`, after any unmirroring); None detects them.
     """
     if unmirror:
         image = unmirror_image(image)
-    det = detect(image, layout)
+    det = detection if detection is not None else detect(image, layout)
     if det.mirrored:
         raise UserError(f"the marker is seen mirrored, which gives no valid pose; {MIRRORED_FIX}")
     n_ids, n = len(det.ids), len(det.image_px)

@@ -55,6 +55,7 @@ class SessionConfig:
     robust: bool = False       # Huber-loss refinement of the corner pose
     refine: str = "auto"       # whole-marker refinement: "auto" (when available), "on", "off"
     ground_truth: str = "ground_truth.csv"
+    rig: str = ""              # a rig file: a rig session (docs/rig.md); "" = one marker
     truth: Instruments = field(default_factory=Instruments)   # [truth]: the reference instruments
 
     def path(self, rel: str) -> Path:
@@ -79,7 +80,7 @@ class SessionConfig:
         top = {"format": SESSION_FORMAT, "name": self.name, "site": self.site, "machine": self.machine,
                "operator": self.operator, "created": self.created, "notes": self.notes,
                "camera": self.camera, "marker": self.marker, "ground_truth": self.ground_truth,
-               "reference_frame": self.reference_frame}
+               "reference_frame": self.reference_frame, **({"rig": self.rig} if self.rig else {})}
         frames: dict[str, str | float] = {"images": self.images, "video": self.video}
         if math.isfinite(self.frame_rate_hz):
             frames["frame_rate_hz"] = self.frame_rate_hz
@@ -121,7 +122,7 @@ def save_session_config(cfg: SessionConfig, force: bool = False) -> Path:
 
 # ---- reader ---------------------------------------------------------------------------
 _STR_KEYS = ("name", "site", "machine", "operator", "created", "notes", "camera", "marker",
-             "ground_truth", "reference_frame")
+             "ground_truth", "reference_frame", "rig")
 
 
 def _line_of(text: str, key: str) -> int:

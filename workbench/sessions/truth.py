@@ -113,35 +113,48 @@ def _read_lines(path: Path) -> list[str]:
         raise UserError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
 
 
-def load_ground_truth(path: str | Path, frame_names: list[str]) -> dict[int, TruthRow]:
-    """Frame index -> its configuration's :class:`TruthRow` for every frame the file names.
+@dataclass(frozen=True)
+class TruthLine:
+    """One data line of a ground-truth CSV: where it is (``"FILE line N"``, for errors), its
+    configuration label, its cells by column and the frames it names."""
 
-    ``frame_names`` are the session's frame names in order (image names, or ``video#i``).
-    Missing columns, non-numeric, NaN or implausible values, labels that match no frame or hold
-    path separators, frames beyond the source or named twice are :class:`UserError` s naming the
-    file and line.
-    """
+    where: str
+    label: str
+    cells: dict[str, str]
+    frames: list[int]
+
+    def number(self, col: str, required: bool = False) -> float:
+        """The cell ``col`` as a checked number (NaN when empty and not required)."""
+        return _number(self.cells.get(col, ""), col, self.where, required)
+
+
+def read_truth_lines(path: str | Path, frame_names: list[str], required: tuple[str, ...],
+                     allowed: tuple[str, ...]) -> list[TruthLine]:
+    """The data lines of a ground-truth CSV (comment lines start with ``#``): the header must hold
+    ``config``, ``frames`` or ``image`` and the ``required`` columns and nothing outside
+    ``allowed``; every line must name frames of the session (``frames`` ranges or an ``image``
+    pattern over ``frame_names``). One-marker and rig sessions (workbench.rig.truth) share it."""
     path = Path(path)
     lines = _read_lines(path)
     numbered = [(i, ln) for i, ln in enumerate(lines, 1) if ln.strip() and not ln.lstrip().startswith("#")]
     if not numbered:
-        raise UserError(f"{path}: empty; needs a header line config,frames,true_depth_mm,true_pitch_deg")
+        raise UserError(f"{path}: empty; needs a header line config,frames,{','.join(required) or 'true_...'}")
     try:
         reader = iter(list(csv.reader([ln for _, ln in numbered])))
     except csv.Error as exc:  # e.g. a field beyond csv's size limit
         raise UserError(f"{path}: not a readable CSV table ({exc}); fix the file") from None
     header = [h.strip() for h in next(reader)]
     hline = numbered[0][0]
-    missing = [c for c in ("config",) + REQUIRED if c not in header]
+    missing = [c for c in ("config",) + required if c not in header]
     if missing or not ({"frames", "image"} & set(header)):
         need = missing + ([] if {"frames", "image"} & set(header) else ["frames or image"])
         raise UserError(f"{path} line {hline}: missing column(s) {', '.join(need)}")
-    unknown = [c for c in header if c not in TRUTH_COLUMNS]
+    unknown = [c for c in header if c not in allowed]
     if unknown:
         raise UserError(f"{path} line {hline}: unknown column(s) {', '.join(unknown)}; "
-                        f"allowed: {', '.join(TRUTH_COLUMNS)}")
+                        f"allowed: {', '.join(allowed)}")
     index_of = {n: i for i, n in enumerate(frame_names)}
-    out: dict[int, TruthRow] = {}
+    out = []
     for (lineno, _), values in zip(numbered[1:], reader):
         where = f"{path} line {lineno}"
         if len(values) != len(header):
@@ -153,13 +166,31 @@ def load_ground_truth(path: str | Path, frame_names: list[str]) -> dict[int, Tru
             frames += [index_of[n] for n in frame_names if fnmatch.fnmatchcase(n, rec["image"])]
         if not frames:
             raise UserError(f"{where}: configuration {label!r} matches no frame of the session")
-        truth = TruthRow(label, **{col: _number(rec.get(col, ""), col, where, col in REQUIRED)
-                                   for col in REQUIRED + OPTIONAL})
-        for f in frames:
-            if f in out:
-                raise UserError(f"{where}: frame {f} ({frame_names[f]}) is already in configuration "
-                                f"{out[f].config!r}")
-            out[f] = truth
+        out.append(TruthLine(where, label, rec, frames))
+    return out
+
+
+def assign_frames(out: dict, line: TruthLine, truth, frame_names: list[str]) -> None:
+    """``out[f] = truth`` for the line's frames; a frame already assigned is a UserError."""
+    for f in line.frames:
+        if f in out:
+            raise UserError(f"{line.where}: frame {f} ({frame_names[f]}) is already in configuration "
+                            f"{out[f].config!r}")
+        out[f] = truth
+
+
+def load_ground_truth(path: str | Path, frame_names: list[str]) -> dict[int, TruthRow]:
+    """Frame index -> its configuration's :class:`TruthRow` for every frame the file names.
+
+    ``frame_names`` are the session's frame names in order (image names, or ``video#i``).
+    Missing columns, non-numeric, NaN or implausible values, labels that match no frame or hold
+    path separators, frames beyond the source or named twice are :class:`UserError` s naming the
+    file and line.
+    """
+    out: dict[int, TruthRow] = {}
+    for line in read_truth_lines(path, frame_names, REQUIRED, TRUTH_COLUMNS):
+        truth = TruthRow(line.label, **{col: line.number(col, col in REQUIRED) for col in REQUIRED + OPTIONAL})
+        assign_frames(out, line, truth, frame_names)
     return out
 
 
@@ -177,3 +208,37 @@ def write_ground_truth(path: str | Path, configs: list[dict], force: bool = Fals
         rows.append(",".join(cells))
     head = "# ground truth: angles deg relative to the reference orientation; depth = z of board centre, mm\n"
     return write_text_atomic(path, head + "\n".join(rows) + "\n", force)
+
+
+TEMPLATE = ("# ground truth: one line per configuration; frames = 0-based frame indices or ranges (0-4;7)\n"
+            "# true_depth_mm: laser rangefinder to the board centre, mm; angles deg relative to the reference\n"
+            "# orientation (empty = not measured); written by `workbench capture --config` and the live view\n"
+            "config,frames,true_depth_mm,true_pitch_deg,true_roll_deg,true_yaw_deg\n")
+
+
+def put_truth_row(path: str | Path, row: TruthRow, frames: str) -> Path:
+    """Give configuration ``row.config`` the ``frames`` (e.g. ``"12-21"``) and ``row``'s true
+    values (NaN = not measured) in the ground-truth file at ``path``: its line is replaced, or
+    appended (the file is made from :data:`TEMPLATE` when missing). Every other line - comments,
+    other configurations, image patterns - stays as written. Atomic."""
+    from workbench.fileio import write_text_atomic
+
+    path = Path(path)
+    text = path.read_text(encoding="utf-8") if path.is_file() else TEMPLATE
+    lines = text.splitlines()
+    data = [i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
+    header = [h.strip() for h in next(csv.reader([lines[data[0]]]))]
+    config, values = row.config, row.values()
+    unknown = [k for k, v in values.items() if k not in header and not (isinstance(v, float) and math.isnan(v))]
+    if unknown or "frames" not in header:
+        raise UserError(f"{path}: its header has no column {', '.join(unknown or ['frames'])}; add it, then record "
+                        "the configuration again")
+    cells = {"config": config, "frames": frames,
+             **{k: "" if math.isnan(v) else f"{v:.6g}" for k, v in values.items()}}
+    line = ",".join(cells.get(h, "") for h in header)
+    same = [i for i in data[1:] if next(csv.reader([lines[i]]))[0].strip() == config]
+    if same:
+        lines[same[0]] = line
+    else:
+        lines.append(line)
+    return write_text_atomic(path, "\n".join(lines) + "\n", force=True)
