@@ -42,13 +42,18 @@ def points_header() -> str:
     return ",".join(POINT_COLUMNS) + "\n"
 
 
-def write_points_csv(points: dict[int, FramePoints], path: Path) -> Path:
-    """Write every frame's points, sorted by frame, atomically."""
+def points_text(points: dict[int, FramePoints]) -> str:
+    """The text of a ``points.csv`` with every frame's points, sorted by frame."""
     buf = io.StringIO()
     buf.write(points_header())
     for f in sorted(points):
         buf.write(point_lines(f, points[f]))
-    return write_text_atomic(path, buf.getvalue(), force=True)
+    return buf.getvalue()
+
+
+def write_points_csv(points: dict[int, FramePoints], path: Path) -> Path:
+    """Write every frame's points, sorted by frame, atomically."""
+    return write_text_atomic(path, points_text(points), force=True)
 
 
 def read_points_csv(path: Path) -> dict[int, FramePoints]:

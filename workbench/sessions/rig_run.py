@@ -11,7 +11,11 @@ docs/rig.md); ``workbench run`` then calls :func:`run_rig_session`, which writes
   per-distance statistics and the verdict against ``[acceptance] joint_deg`` / ``tip_mm``
   (:mod:`workbench.analysis.joints`), and the fingerprints of the inputs and of results.csv.
 
-Both CSVs are checkpointed atomically every few frames. Every row records the fingerprints of
+The run loop is :mod:`workbench.sessions.run`'s: one worker pool for the whole run, each finished
+frame appended to both CSVs (points first, :class:`~workbench.sessions.run.Checkpoint`) and flushed
+every couple of seconds, SIGTERM handled like Ctrl-C (the frames done are written, sorted, with a
+summary saying the run is incomplete; the workers die with their parent); a line cut short by a
+``kill -9`` is left out on resume and its frame run again. Every row records the fingerprints of
 its frame and of the set-up (camera, rig file and its layouts, pose options;
 :mod:`workbench.sessions.fingerprint`); a rerun keeps the rows whose fingerprints still match (and
 re-applies an edited ground truth) and runs the rest, unless ``force``. The folder is locked for
@@ -24,6 +28,7 @@ import io
 import json
 import math
 import threading
+from collections.abc import Iterator
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +41,7 @@ from workbench.analysis.joints import rig_accuracy
 from workbench.camera import CameraModel, load_camera
 from workbench.errors import UserError
 from workbench.fileio import write_text_atomic
-from workbench.parallel import default_workers, imap_ordered
+from workbench.parallel import WorkerPool, imap_ordered
 from workbench.pose.image import whole_marker_refiner
 from workbench.pose.printed import print_model
 from workbench.rig.chain import MarkerPoints
@@ -50,6 +55,7 @@ from workbench.sessions.fingerprint import frame_fingerprints, frames_fingerprin
     truth_fingerprint
 from workbench.sessions.frames import FrameSource, image_source, read_frame_file, video_source
 from workbench.sessions.lock import session_lock
+from workbench.sessions.run import CHECKPOINT_S, Checkpoint, sigterm_as_interrupt
 from workbench.sessions.session import check_frame_size
 
 RESULTS_FILE, POINTS_FILE, SUMMARY_FILE = "results.csv", "points.csv", "summary.json"
@@ -184,18 +190,45 @@ def apply_truth(row: dict, truth: JointTruth | None, rig: Rig) -> dict:
 
 
 # ---- files -----------------------------------------------------------------------------------
-def write_results(rows: dict[int, dict], rig: Rig, path: Path) -> Path:
+def _results_text(rows: dict[int, dict], rig: Rig) -> str:
     df = pd.DataFrame([rows[k] for k in sorted(rows)], columns=result_columns(rig))
-    return write_text_atomic(path, HEADER + "\n" + df.to_csv(index=False), force=True)
+    return HEADER + "\n" + df.to_csv(index=False)
 
 
-def read_results(path: Path, rig: Rig) -> pd.DataFrame:
-    """A rig results.csv as a DataFrame (the header comment skipped); empty when absent."""
+def write_results(rows: dict[int, dict], rig: Rig, path: Path) -> Path:
+    return write_text_atomic(path, _results_text(rows, rig), force=True)
+
+
+def _fields(row: dict, rig: Rig) -> list[str]:
+    """A row's CSV fields for the checkpoint: exact floats (a resume reads back the same values;
+    the final, sorted rewrite is :func:`write_results`), ints as ints, NaN and None empty."""
+    out = []
+    for c in result_columns(rig):
+        v = row[c]
+        if v is None or isinstance(v, str):
+            out.append(v or "")
+        elif isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)):
+            out.append(str(int(v)))
+        else:
+            f = float(v)
+            out.append("" if f != f else repr(f))
+    return out
+
+
+def _whole_lines(path: Path) -> io.StringIO:
+    """A checkpointed file up to its last newline: a line a kill cut short is left out."""
+    text = path.read_text(encoding="utf-8", errors="replace")
+    return io.StringIO(text[: text.rfind("\n") + 1])
+
+
+def read_results(path: Path, rig: Rig, partial: bool = False) -> pd.DataFrame:
+    """A rig results.csv as a DataFrame (the header comment skipped); empty when absent.
+    ``partial``: a file a killed run left, its last line cut short (that line is left out)."""
     if not path.is_file():
         return pd.DataFrame(columns=result_columns(rig))
     text_cols = ["image", "config", "error", "frame_sha256", "setup_sha256"] + [f"gap_{j.name}" for j in rig.joints]
     try:
-        df = pd.read_csv(path, skiprows=1, dtype={c: str for c in text_cols})
+        df = pd.read_csv(_whole_lines(path) if partial else path, skiprows=1, dtype={c: str for c in text_cols})
     except (pd.errors.EmptyDataError, pd.errors.ParserError) as exc:
         raise UserError(f"{path}: not a rig results file ({exc}); rerun with --force")
     if list(df.columns) != result_columns(rig):
@@ -207,27 +240,32 @@ def read_results(path: Path, rig: Rig) -> pd.DataFrame:
 PointRows = list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]  # marker, rows, cols, board, px
 
 
+def _point_lines(f: int, items: PointRows) -> str:
+    """The points.csv lines of frame ``f``."""
+    return "".join(f"{f},{marker},{r},{c},{bxy[0]:.6g},{bxy[1]:.6g},{u[0]:.4f},{u[1]:.4f}\n"
+                   for marker, rows, cols, board, img in items for r, c, bxy, u in zip(rows, cols, board, img))
+
+
+def _points_text(points: dict[int, PointRows]) -> str:
+    return ",".join(POINT_COLUMNS) + "\n" + "".join(_point_lines(f, points[f]) for f in sorted(points))
+
+
 def write_points(points: dict[int, PointRows], path: Path) -> Path:
-    buf = io.StringIO()
-    buf.write(",".join(POINT_COLUMNS) + "\n")
-    for f in sorted(points):
-        for marker, rows, cols, board, img in points[f]:
-            for r, c, bxy, u in zip(rows, cols, board, img):
-                buf.write(f"{f},{marker},{r},{c},{bxy[0]:.6g},{bxy[1]:.6g},{u[0]:.4f},{u[1]:.4f}\n")
-    return write_text_atomic(path, buf.getvalue(), force=True)
+    return write_text_atomic(path, _points_text(points), force=True)
 
 
 def _read_point_rows(path: Path) -> dict[int, PointRows]:
+    """Frame -> its markers' points, in file order (a last line cut short by a kill is left out)."""
     if not path.is_file():
         return {}
     try:
-        df = pd.read_csv(path)
+        df = pd.read_csv(_whole_lines(path))
     except (pd.errors.EmptyDataError, pd.errors.ParserError):
         return {}
     if list(df.columns) != list(POINT_COLUMNS):
         return {}
     out: dict[int, PointRows] = {}
-    for (f, marker), g in df.groupby(["frame", "marker"], sort=True):
+    for (f, marker), g in df.groupby(["frame", "marker"], sort=False):
         out.setdefault(int(f), []).append((str(marker), g["row"].to_numpy(int), g["col"].to_numpy(int),
                                            g[["board_x_mm", "board_y_mm"]].to_numpy(float),
                                            g[["u_px", "v_px"]].to_numpy(float)))
@@ -282,57 +320,74 @@ def setup_fingerprint(session: RigSession) -> str:
     return sha_text(json.dumps(parts, sort_keys=True))
 
 
-def _kept_rows(session: RigSession, path: Path, frame_sha: list[str], setup_sha: str) -> dict[int, dict]:
-    """Rows of an earlier run whose frame (by name and content) and set-up are unchanged."""
+def _kept_rows(session: RigSession, path: Path, points: dict[int, PointRows], frame_sha: list[str],
+               setup_sha: str) -> dict[int, dict]:
+    """Rows of an earlier (maybe killed) run whose frame (by name and content) and set-up are
+    unchanged and whose markers' points are all in ``points``."""
     rows = {}
-    for rec in read_results(path, session.rig).to_dict("records"):
+    for rec in read_results(path, session.rig, partial=True).to_dict("records"):
         f = int(rec["frame"])
         if f < len(session.frames) and rec["image"] == session.frames.names[f] and \
-                rec["frame_sha256"] == frame_sha[f] and rec["setup_sha256"] == setup_sha:
+                rec["frame_sha256"] == frame_sha[f] and rec["setup_sha256"] == setup_sha and \
+                _has_its_points(rec, points.get(f, []), session.rig):
             rows[f] = rec
     return rows
 
 
+def _has_its_points(row: dict, items: PointRows, rig: Rig) -> bool:
+    """Every marker the row saw has all its points (a kill can leave points.csv behind results.csv)."""
+    n = {marker: len(r) for marker, r, *_ in items}
+    return all(n.get(m.name, 0) == row[f"{m.name}_n_points"] for m in rig.markers if row[f"{m.name}_ok"] == 1)
+
+
+def _jobs(session: RigSession, pending: list[int]) -> Iterator[RigFrameJob]:
+    """Jobs in frame order; a video is decoded once, lazily (the pool holds a few frames at a time)."""
+    if session.frames.kind == "video":
+        for i, img in session.frames.iter_frames(pending):
+            yield _job(session, i, img)
+    else:
+        for i in pending:
+            yield _job(session, i)
+
+
 def run_rig_session(session_dir, workers: int | None = None, force: bool = False,
                     progress: Callable[[int, int], None] | None = None, cancel: threading.Event | None = None,
-                    on_row: Callable[[dict], None] | None = None) -> RigRunResult:
+                    on_row: Callable[[dict], None] | None = None, checkpoint_s: float = CHECKPOINT_S) -> RigRunResult:
     """Run every frame of the rig session at ``session_dir`` (module doc); arguments as
-    :func:`workbench.sessions.run.run_session`."""
+    :func:`workbench.sessions.run.run_session`. SIGTERM and Ctrl-C stop the run keeping every
+    finished frame (the exception propagates)."""
     session = load_rig_session(session_dir)
     whole_marker_refiner(session.config.refine)
-    with session_lock(session.folder, "run"):
-        return _run_locked(session, workers, force, progress, cancel, on_row)
+    with session_lock(session.folder, "run"), sigterm_as_interrupt():
+        return _run_locked(session, workers, force, progress, cancel, on_row, checkpoint_s)
 
 
-def _run_locked(session: RigSession, workers, force, progress, cancel, on_row) -> RigRunResult:
+def _run_locked(session: RigSession, workers, force, progress, cancel, on_row, checkpoint_s) -> RigRunResult:
     folder, rig = session.folder, session.rig
     results_path, points_path = folder / RESULTS_FILE, folder / POINTS_FILE
     frame_sha, setup_sha = frame_fingerprints(session.frames), setup_fingerprint(session)
     rows: dict[int, dict] = {}
     points: dict[int, PointRows] = {}
     if results_path.exists() and not force:
-        rows = _kept_rows(session, results_path, frame_sha, setup_sha)
-        points = {f: v for f, v in _read_point_rows(points_path).items() if f in rows}
+        points = _read_point_rows(points_path)
+        rows = _kept_rows(session, results_path, points, frame_sha, setup_sha)
+        points = {f: v for f, v in points.items() if f in rows}
     for f, row in rows.items():
         apply_truth(row, session.truth.get(f), rig)
     n = len(session.frames)
     pending = [i for i in range(n) if i not in rows]
-    workers = default_workers() if workers is None else max(1, int(workers))
-    size = max(8, 4 * workers)
     done, n_new, cancelled = n - len(pending), 0, False
     if progress:
         progress(done, n)
-    decoded = iter(session.frames.iter_frames(pending)) if session.frames.kind == "video" else None
-    for k in range(0, len(pending), size):
-        chunk = pending[k:k + size]
-        jobs = [_job(session, i) for i in chunk] if decoded is None else \
-            [_job(session, i, img) for i, img in (next(decoded) for _ in chunk)]
+    with WorkerPool(min(WorkerPool(workers).workers, max(1, len(pending)))) as pool:
+        ckpt = Checkpoint(results_path, points_path, _results_text(rows, rig), _points_text(points), checkpoint_s)
         try:
-            for index, frame in imap_ordered(process_rig_frame, jobs, workers=min(workers, len(jobs))):
+            for index, frame in pool.imap(process_rig_frame, _jobs(session, pending)):
                 row = frame_row(index, session.frames.names[index], session.frames.timestamps_s[index], frame, rig)
                 row.update(frame_sha256=frame_sha[index], setup_sha256=setup_sha)
                 rows[index] = apply_truth(row, session.truth.get(index), rig)
                 points[index] = frame_points(frame, rig)
+                ckpt.add(_fields(row, rig), _point_lines(index, points[index]))
                 done, n_new = done + 1, n_new + 1
                 if on_row:
                     on_row(row)
@@ -341,29 +396,38 @@ def _run_locked(session: RigSession, workers, force, progress, cancel, on_row) -
                 if cancel is not None and cancel.is_set():
                     cancelled = True
                     break
-        except BrokenProcessPool as exc:  # a killed worker: one line; the frames done are written below
-            raise UserError(f"{folder}: a worker process died ({exc}); the frames done so far are kept, "
-                            f"rerun `workbench run {folder}` to continue") from None
+        except (KeyboardInterrupt, UserError, BrokenProcessPool) as exc:  # Ctrl-C, SIGTERM, a bad frame, a
+            ckpt.close()  # killed worker: keep what is done, sorted, with a summary saying it is incomplete
+            if rows:
+                _finish(session, rows, points, frame_sha, setup_sha)
+            if isinstance(exc, BrokenProcessPool):
+                raise UserError(f"{folder}: a worker process died ({exc}); the frames done so far are kept, "
+                                f"rerun `workbench run {folder}` to continue") from None
+            raise
         finally:
-            if n_new:
-                write_points(points, points_path)
-                write_results(rows, rig, results_path)
-        if cancelled:
-            break
-    close = getattr(decoded, "close", None)
-    if close is not None:
-        close()
+            ckpt.close()
     if not rows:
         raise UserError(f"{folder}: no frames were processed")
-    write_results(rows, rig, results_path)  # sorted, with the current truth
-    summary = rig_summary(session, read_results(results_path, rig), complete=len(rows) == n)
+    summary_path, summary = _finish(session, rows, points, frame_sha, setup_sha)
+    return RigRunResult(results_path, summary_path, n, len(rows), n_new, cancelled, summary)
+
+
+def _finish(session: RigSession, rows: dict[int, dict], points: dict[int, PointRows], frame_sha: list[str],
+            setup_sha: str) -> tuple[Path, dict]:
+    """Rewrite both CSVs sorted (the kept rows with the current truth) and write summary.json from
+    exactly the rows written, with the fingerprint of that results.csv."""
+    folder, rig = session.folder, session.rig
+    results_path = folder / RESULTS_FILE
+    write_points(points, folder / POINTS_FILE)
+    write_results(rows, rig, results_path)
+    summary = rig_summary(session, read_results(results_path, rig), complete=len(rows) == len(session.frames))
     summary["fingerprints"] = {"setup_sha256": setup_sha, "frames_sha256": frames_fingerprint(session.frames.names,
                                                                                               frame_sha),
                                "truth_sha256": truth_fingerprint(session.config.truth_path),
                                "results_sha256": sha_file(results_path)}
     summary_path = write_text_atomic(folder / SUMMARY_FILE, json.dumps(_jsonable(summary), indent=1) + "\n",
                                      force=True)
-    return RigRunResult(results_path, summary_path, n, len(rows), n_new, cancelled, summary)
+    return summary_path, summary
 
 
 def rig_summary(session: RigSession, df: pd.DataFrame, complete: bool) -> dict:

@@ -44,7 +44,7 @@ from workbench.pose.image import pose_from_image, whole_marker_refiner
 from workbench.sessions.config import load_session_config
 from workbench.sessions.fingerprint import SetupFingerprint, frame_fingerprints, setup_fingerprint
 from workbench.sessions.lock import session_lock
-from workbench.sessions.points import (POINTS_FILE, FramePoints, point_lines, read_points_csv,
+from workbench.sessions.points import (POINTS_FILE, FramePoints, point_lines, points_text, read_points_csv,
                                        write_points_csv)
 from workbench.sessions.results import (RESULTS_FILE, SIGMA_QUANTITIES, SIGMA_TERMS, SUMMARY_FILE,
                                         TOTAL_SIGMA_COLUMNS, empty_row, format_row, read_checkpoint_rows,
@@ -246,25 +246,30 @@ def _check_same_reference(recorded: dict, R_ref: np.ndarray, folder: Path) -> No
 
 # ---- checkpoints -----------------------------------------------------------------------
 class Checkpoint:
-    """Appends finished frames to ``points.csv`` and ``results.csv`` (points first), flushing at
-    least every ``interval_s`` seconds: O(1) per frame instead of rewriting both files."""
+    """Appends finished frames to a points file and a results file (points first), flushing at
+    least every ``interval_s`` seconds: O(1) per frame instead of rewriting both files.
 
-    def __init__(self, results_path: Path, points_path: Path, rows: dict, points: dict, interval_s: float):
+    ``results_start`` and ``points_start`` start the files (their headers and the rows an earlier
+    run left that are kept), written atomically once; :meth:`add` appends one frame. The columns
+    are the caller's: one-marker runs (:func:`_checkpoint`) and rig runs
+    (:mod:`workbench.sessions.rig_run`) share it.
+    """
+
+    def __init__(self, results_path: Path, points_path: Path, results_start: str, points_start: str,
+                 interval_s: float):
         self.interval_s = interval_s
-        # one atomic rewrite with the kept rows, then append
-        text = results_header() + "".join(_csv_line(format_row(rows[f])) for f in sorted(rows))
-        write_text_atomic(results_path, text, force=True)
-        write_points_csv(points, points_path)
+        write_text_atomic(results_path, results_start, force=True)
+        write_text_atomic(points_path, points_start, force=True)
         self._points = points_path.open("a", encoding="utf-8", newline="")
         self._results = results_path.open("a", encoding="utf-8", newline="")
         self._writer = csv.writer(self._results, lineterminator="\n")
         self._last = time.monotonic()
 
-    def add(self, row: dict, pts: FramePoints | None) -> None:
+    def add(self, fields: list[str], point_text: str = "") -> None:
+        """Append one frame: its points' lines (``point_text``, may be empty), then its results row."""
         with self._writing():
-            if pts is not None:
-                self._points.write(point_lines(row["frame"], pts))
-            self._writer.writerow(format_row(row))
+            self._points.write(point_text)
+            self._writer.writerow(fields)
             if time.monotonic() - self._last >= self.interval_s:
                 self.flush()
 
@@ -291,6 +296,12 @@ class Checkpoint:
                 fh.close()
 
 
+def _checkpoint(results_path: Path, points_path: Path, rows: dict, points: dict, interval_s: float) -> Checkpoint:
+    """The checkpoint of a one-marker run, started with the rows (and points) kept from an earlier run."""
+    text = results_header() + "".join(_csv_line(format_row(rows[f])) for f in sorted(rows))
+    return Checkpoint(results_path, points_path, text, points_text(points), interval_s)
+
+
 def _csv_line(fields: list[str]) -> str:
     import io
     buf = io.StringIO()
@@ -303,7 +314,7 @@ class Terminated(KeyboardInterrupt):
 
 
 @contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
+def sigterm_as_interrupt() -> Iterator[None]:
     """While the block runs, SIGTERM raises :class:`Terminated` (main thread only)."""
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -391,7 +402,7 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
     """
     folder = Path(session_dir)
     load_session_config(folder)  # a folder that is no session gets that message, and no lock file
-    with session_lock(folder, "run"), _sigterm_as_interrupt():
+    with session_lock(folder, "run"), sigterm_as_interrupt():
         return _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_every, checkpoint_s, track)
 
 
@@ -424,7 +435,7 @@ def _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_eve
         progress(done, n)
     interval = 0.0 if checkpoint_every else checkpoint_s
     with WorkerPool(min(WorkerPool(workers).workers, max(1, len(pending)))) as pool:
-        ckpt = Checkpoint(results_path, points_path, rows, points, interval)
+        ckpt = _checkpoint(results_path, points_path, rows, points, interval)
         try:
             for res in _results(pool, session, pending, R_ref, track):
                 i = res.index
@@ -434,7 +445,7 @@ def _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_eve
                 if res.pose.ok:
                     pts = points[i] = FramePoints(res.rows, res.cols, session.layout.point_mm(res.rows, res.cols),
                                                   res.image_px)
-                ckpt.add(row, pts)
+                ckpt.add(format_row(row), point_lines(i, pts) if pts is not None else "")
                 done, n_new = done + 1, n_new + 1
                 if checkpoint_every and n_new % checkpoint_every == 0:
                     ckpt.flush()

@@ -1,0 +1,132 @@
+"""Rig sessions run on the one-marker run's machinery (issues 10, 12, 13): one worker pool, appended
+checkpoints, SIGTERM like Ctrl-C. A real `workbench run` process on a small simulated rig session is
+stopped with SIGTERM mid-run: the frames done are in results.csv, no worker is left behind, and the
+rerun resumes from those rows to files equal, row for row, to an uninterrupted run's."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from test_session_safety import _alive, _start_run, _wait_for_workers
+
+from workbench.sessions.fingerprint import sha_file
+from workbench.sessions.rig_run import run_rig_session
+
+N_FRAMES = 8
+
+
+@pytest.fixture(scope="module")
+def pristine(tmp_path_factory):
+    """8 frames of the excavator twin (as tests/test_rig_cli.py builds it), never run."""
+    from dataclasses import replace
+
+    from workbench.simulate.presets import SMOKE_OPTIONS
+    from workbench.simulate.rig_session import rig_preset, simulate_rig_session
+
+    folder = tmp_path_factory.mktemp("rig-safety") / "twin"
+    return simulate_rig_session(replace(rig_preset(frames=N_FRAMES), options=SMOKE_OPTIONS), folder, seed=3,
+                                workers=2)
+
+
+@pytest.fixture(scope="module")
+def reference(pristine, tmp_path_factory):
+    """The uninterrupted run's results.csv and points.csv texts."""
+    folder = tmp_path_factory.mktemp("rig-ref") / "twin"
+    shutil.copytree(pristine, folder)
+    assert run_rig_session(folder, workers=2).n_new == N_FRAMES
+    return folder, (folder / "results.csv").read_text(), (folder / "points.csv").read_text()
+
+
+def _rows(folder: Path) -> pd.DataFrame:
+    return pd.read_csv(folder / "results.csv", skiprows=1)
+
+
+def _sigterm_after(folder: Path, delay_s: float) -> tuple[int, str, list[int]]:
+    """Start `workbench run`, SIGTERM it ``delay_s`` after its 2 workers appear; (exit code, stderr, workers)."""
+    proc = _start_run(folder)
+    kids = _wait_for_workers(proc)
+    assert kids, proc.communicate()
+    time.sleep(delay_s)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    return proc.returncode, err, kids
+
+
+def test_sigterm_keeps_the_frames_done_and_the_rerun_resumes_to_the_same_rows(pristine, reference, tmp_path):
+    interrupted = 0
+    for k, delay_s in enumerate((0.3, 0.6, 0.9, 1.2)):
+        folder = tmp_path / f"run{k}"
+        shutil.copytree(pristine, folder)
+        code, err, kids = _sigterm_after(folder, delay_s)
+        end = time.monotonic() + 10
+        while time.monotonic() < end and any(_alive(p) for p in kids):
+            time.sleep(0.05)
+        assert not any(_alive(p) for p in kids), "orphaned workers"
+        assert "Traceback" not in err, err
+        # 130: interrupted inside the run; 0: it had finished; -15: the signal came before the handler
+        assert code in (0, 130, -signal.SIGTERM), err
+        n_kept = len(_rows(folder)) if (folder / "results.csv").is_file() else 0
+        if code == 130 and 0 < n_kept < N_FRAMES:
+            interrupted += 1
+            assert "interrupted" in err
+            summary = json.loads((folder / "summary.json").read_text())  # the record says it is partial
+            assert summary["complete"] is False and summary["n_processed"] == n_kept
+            assert summary["fingerprints"]["results_sha256"] == sha_file(folder / "results.csv")
+            assert list(_rows(folder)["frame"]) == sorted(_rows(folder)["frame"])
+        res = run_rig_session(folder, workers=2)
+        assert res.n_new == N_FRAMES - n_kept and res.n_done == N_FRAMES  # resumed from the rows kept
+        assert (folder / "results.csv").read_text() == reference[1], f"after SIGTERM at {delay_s} s"
+        assert (folder / "points.csv").read_text() == reference[2]
+        assert json.loads((folder / "summary.json").read_text())["complete"] is True
+    assert interrupted, "no SIGTERM landed mid-run"
+
+
+@pytest.fixture
+def done(reference, tmp_path):
+    dst = tmp_path / "done"
+    shutil.copytree(reference[0], dst)
+    return dst
+
+
+def test_a_results_line_cut_short_by_a_kill_is_run_again(done, reference):
+    path = done / "results.csv"
+    text = path.read_text()
+    path.write_text(text[: len(text) - 100])  # as a kill -9 mid-append leaves it
+    res = run_rig_session(done, workers=1)
+    assert res.n_new == 1 and path.read_text() == reference[1]
+
+
+def test_points_csv_cut_short_reruns_the_frame_that_lost_points(done, reference):
+    pts = done / "points.csv"
+    text = pts.read_text()
+    pts.write_text(text[: len(text) - 300])  # the last frame loses points, its last line cut short
+    res = run_rig_session(done, workers=1)
+    assert res.n_new == 1
+    assert (done / "results.csv").read_text() == reference[1] and pts.read_text() == reference[2]
+
+
+def test_checkpoints_append_instead_of_rewriting(pristine, tmp_path, monkeypatch):
+    """Issue 12: both CSVs are written atomically twice per run (start and end), not after every chunk."""
+    import workbench.fileio as fileio
+    import workbench.sessions.rig_run as rig_run
+    import workbench.sessions.run as run
+
+    folder = tmp_path / "s"
+    shutil.copytree(pristine, folder)
+    written: list[str] = []
+    real = fileio.write_text_atomic
+
+    def counting(path, *args, **kw):
+        written.append(Path(path).name)
+        return real(path, *args, **kw)
+
+    for module in (rig_run, run):
+        monkeypatch.setattr(module, "write_text_atomic", counting)
+    run_rig_session(folder, workers=1)
+    assert sorted(written) == ["points.csv", "points.csv", "results.csv", "results.csv", "summary.json"]
