@@ -62,6 +62,13 @@ def read_points_csv(path: Path) -> dict[int, FramePoints]:
     path = Path(path)
     if not path.is_file():
         return {}
+    try:
+        return _read_points(path)
+    except csv.Error:  # a line csv cannot parse (a field beyond its size limit): which frame's is unknown
+        return {}
+
+
+def _read_points(path: Path) -> dict[int, FramePoints]:
     with path.open(newline="", encoding="utf-8", errors="replace") as fh:
         reader = csv.reader(fh)
         if tuple(next(reader, [])) != POINT_COLUMNS:
@@ -78,8 +85,8 @@ def read_points_csv(path: Path) -> dict[int, FramePoints]:
                 if len(fields) != len(POINT_COLUMNS):
                     raise ValueError
                 rec = [int(fields[1]), int(fields[2])] + [float(v) for v in fields[3:]]
-                if not all(math.isfinite(v) for v in rec[2:]):
-                    raise ValueError
+                if not all(math.isfinite(v) for v in rec[2:]) or not all(0 <= v < 2**31 for v in rec[:2]):
+                    raise ValueError  # (a row or col of 400 digits overflowed the float array below)
             except ValueError:
                 damaged.add(int(frame))
                 continue

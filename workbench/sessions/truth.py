@@ -139,7 +139,10 @@ def read_truth_lines(path: str | Path, frame_names: list[str], required: tuple[s
     numbered = [(i, ln) for i, ln in enumerate(lines, 1) if ln.strip() and not ln.lstrip().startswith("#")]
     if not numbered:
         raise UserError(f"{path}: empty; needs a header line config,frames,{','.join(required) or 'true_...'}")
-    reader = csv.reader([ln for _, ln in numbered])
+    try:
+        reader = iter(list(csv.reader([ln for _, ln in numbered])))
+    except csv.Error as exc:  # e.g. a field beyond csv's size limit
+        raise UserError(f"{path}: not a readable CSV table ({exc}); fix the file") from None
     header = [h.strip() for h in next(reader)]
     hline = numbered[0][0]
     missing = [c for c in ("config",) + required if c not in header]
