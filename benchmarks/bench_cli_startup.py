@@ -3,7 +3,9 @@
 `workbench --help` and `workbench marker info LAYOUT` must cost at most 0.15 s of
 CPU (issue 12): the first imports no command module, the second only the layout
 module (numpy). Each command runs as a whole process; its CPU time (user + system,
-from the OS's rusage of the child) is taken over interleaved repeats, median.
+from the OS's rusage of the child) is taken over interleaved repeats, median. The package's
+byte code is compiled first (``compileall``), as ``pip install`` of a wheel does: a machine
+that sets PYTHONDONTWRITEBYTECODE would otherwise recompile every module in every process.
 
     nice .venv/bin/python benchmarks/bench_cli_startup.py [--repeat 15]
 """
@@ -33,6 +35,10 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=15)
     args = parser.parse_args()
     py = sys.executable
+    import compileall
+
+    import workbench
+    compileall.compile_dir(str(Path(workbench.__file__).parent), quiet=1)
     with tempfile.TemporaryDirectory() as tmp:
         from workbench.caltag.layout import create_layout, save_layout
         layout = save_layout(create_layout(4, 4, 45.6), Path(tmp) / "m228.json")
