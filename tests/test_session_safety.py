@@ -282,7 +282,9 @@ def test_a_killed_worker_is_one_line_and_the_rerun_completes(fresh, reference):
 
 # ---- 5. damaged checkpoints -------------------------------------------------------------------
 DAMAGE = {"ok=2": ("ok", "2"), "ok=abc": ("ok", "abc"), "frame=nan": ("frame", "nan"),
-          "depth_mm=deep": ("depth_mm", "deep"), "NaN rvec": ("rvec_y", "nan")}
+          "depth_mm=deep": ("depth_mm", "deep"), "NaN rvec": ("rvec_y", "nan"),
+          # finite but impossible (bench_fuzz cases 887/3247: SVD did not converge in the summary)
+          "rvec 1e300": ("rvec_y", "1e300"), "t 1e300": ("t_z_mm", "1e300")}
 
 
 @pytest.mark.parametrize("case", sorted(DAMAGE))

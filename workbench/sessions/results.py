@@ -94,6 +94,12 @@ FLOAT_COLUMNS = tuple(c for c in RESULT_COLUMNS if c not in STRING_COLUMNS + INT
 #: what a row with a pose must have: finite pose, angles, centre and (total) sigmas
 POSE_COLUMNS = ("rms_px", "rvec_x", "rvec_y", "rvec_z", "t_x_mm", "t_y_mm", "t_z_mm", "roll_deg", "pitch_deg",
                 "yaw_deg", "x_mm", "y_mm", "depth_mm") + TOTAL_SIGMA_COLUMNS
+#: Bounds no pose this tool writes can exceed: a rotation vector of at most 4 pi (solvers return
+#: <= pi), positions within 100 km, angles within one turn. A finite value beyond them (1e300) is
+#: a damaged row, never a pose to keep (it would poison the summary's means).
+MAX_RVEC_NORM = 4 * np.pi
+MAX_POSITION_MM = 1e8
+MAX_ANGLE_DEG = 360.0
 
 
 def empty_row() -> dict:
@@ -186,7 +192,7 @@ def format_row(row: dict) -> list[str]:
 def parse_row(rec: dict[str, str]) -> dict | None:
     """One checkpoint row as typed values, or None when it is damaged: a field missing or not of
     its type (``ok=2``, ``ok=abc``, ``frame=nan``, ``depth_mm=deep``), or a row with a pose whose
-    pose, angles or sigmas are not finite (a NaN rvec)."""
+    pose, angles or sigmas are not finite (a NaN rvec) or beyond any real pose (an rvec of 1e300)."""
     try:
         row: dict = {c: rec[c] for c in STRING_COLUMNS}
         for c in INT_COLUMNS:
@@ -201,9 +207,21 @@ def parse_row(rec: dict[str, str]) -> dict | None:
         return None
     if any(row[c] not in (0, 1) for c in FLAG_COLUMNS) or not row["image"]:
         return None
-    if row["ok"] and (row["n_points"] < 4 or not all(np.isfinite(row[c]) for c in POSE_COLUMNS)):
+    if row["ok"] and (row["n_points"] < 4 or not all(np.isfinite(row[c]) for c in POSE_COLUMNS)
+                      or not _plausible_pose(row)):
         return None
     return row
+
+
+def _plausible_pose(row: dict) -> bool:
+    """A pose within the bounds any real one has (:data:`MAX_RVEC_NORM` etc.)."""
+    rvec = np.array([row["rvec_x"], row["rvec_y"], row["rvec_z"]])
+    if np.max(np.abs(rvec)) > MAX_RVEC_NORM:  # before the norm, which would overflow
+        return False
+    positions = [row[c] for c in ("t_x_mm", "t_y_mm", "t_z_mm", "x_mm", "y_mm", "depth_mm")]
+    angles = [row[c] for c in ("roll_deg", "pitch_deg", "yaw_deg")]
+    return (float(np.linalg.norm(rvec)) <= MAX_RVEC_NORM and max(map(abs, positions)) <= MAX_POSITION_MM
+            and max(map(abs, angles)) <= MAX_ANGLE_DEG)
 
 
 def read_checkpoint_rows(path: str | Path) -> tuple[dict[int, dict], int]:
