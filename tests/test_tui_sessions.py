@@ -46,10 +46,16 @@ def test_simulate_run_cancel_resume_list_and_report(tmp_path):
             # run (force ticked: nothing to overwrite yet), cancelled after the first new row:
             # the frames done are kept and force is unticked, so Run resumes without a question
             app.query_one("#session-force").value = True
+            show_row = pane._row
+
+            def row_then_cancel(row):  # Cancel pressed as the first row shows (no race with a fast run)
+                show_row(row)
+                pane.cancel_event.set()  # what Cancel does, from the run's thread
+
+            pane._row = row_then_cancel
             pane.action_run()
-            await pilot.pause()
-            pane.cancel_event.set()
             await finish(app, pilot, "session")
+            pane._row = show_row
             kept = read_results_csv(sim / "results.csv")
             assert 1 <= len(kept) < 3, len(kept)
             assert "Run again to resume" in str(app.query_one("#session-status").content)
