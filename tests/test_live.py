@@ -301,3 +301,38 @@ def test_run_tracks_a_video_session_and_records_tracked_or_detected_per_frame(cl
     diff = (tracked["depth_mm"] - detected["depth_mm"]).abs()
     assert diff.median() < 0.5 and diff.max() < 3.0
     assert (tracked["pitch_deg"] - detected["pitch_deg"]).abs().max() < 0.2
+
+
+def test_tui_run_tracks_a_video_session_unless_unticked(clip, tmp_path):
+    import asyncio
+    import shutil
+
+    from workbench.sessions.results import read_results_csv
+    from workbench.tui.app import WorkbenchApp
+
+    session = tmp_path / "video"
+    session.mkdir()
+    shutil.copy(clip["video"], session / "clip.avi")
+    assert main(["session", "new", str(session), "--camera", str(clip["camera"]), "--marker", str(clip["marker"]),
+                 "--video", "clip.avi"]) == 0
+
+    async def run(track: bool) -> None:
+        app = WorkbenchApp(start_dir=tmp_path)
+        async with app.run_test(size=(100, 40)) as pilot:
+            await pilot.pause()
+            await pilot.press("f3")
+            pane = app.query_one("#sessions-pane")
+            app.query_one("#session-dir").value = str(session)
+            assert app.query_one("#session-track").value is True  # the CLI's default
+            app.query_one("#session-track").value = track
+            pane.action_run()
+            await pilot.pause()
+            await app.workers.wait_for_complete([w for w in app.workers if w.group == "session"])
+            await pilot.pause()
+
+    asyncio.run(run(track=True))
+    tracked = read_results_csv(session / "results.csv")
+    assert tracked["ok"].all() and tracked["tracked"].sum() >= FRAMES - 3
+    asyncio.run(run(track=False))  # the choice is in the setup fingerprint: the frames are re-run
+    detected = read_results_csv(session / "results.csv")
+    assert detected["ok"].all() and detected["tracked"].sum() == 0

@@ -171,10 +171,10 @@ def simulate_session(preset: str, out: Path, frames_per_config: int, seed: int, 
                                     seed=seed, force=force, progress=progress)
 
 
-def run_session(folder: Path, force: bool, progress, cancel, on_row):
-    """``workbench run SESSION``: resumable, cancellable; returns the RunResult."""
+def run_session(folder: Path, force: bool, progress, cancel, on_row, track: bool = True):
+    """``workbench run SESSION [--no-track]``: resumable, cancellable; returns the RunResult."""
     from workbench.sessions import run
-    return run.run_session(folder, force=force, progress=progress, cancel=cancel, on_row=on_row)
+    return run.run_session(folder, force=force, progress=progress, cancel=cancel, on_row=on_row, track=track)
 
 
 def run_message(outcome) -> str:

@@ -40,6 +40,8 @@ class SessionsPane(Pane):
         yield SortableTable(id="sessions-table")
         yield Field("Session", Input("", id="session-dir", placeholder="folder of the session to run"))
         yield Checkbox("force: redo frames already in results.csv", id="session-force", compact=True)
+        yield Checkbox("track video frames (off: detect every frame, --no-track)", id="session-track",
+                       value=True, compact=True)
         with Horizontal(classes="buttons"):
             yield Button("Run ^R", compact=True, id="session-run", variant="primary")
             yield Button("Cancel ^T", compact=True, id="session-cancel", disabled=True)
@@ -178,7 +180,7 @@ class SessionsPane(Pane):
         self.cancel_event = threading.Event()
         self.live_rows = []
         self.query_one("#session-live", SortableTable).fill(adapters.LIVE_COLUMNS, [])
-        self._run(folder, force, self.cancel_event)
+        self._run(folder, force, self.cancel_event, self.query_one("#session-track", Checkbox).value)
 
     @on(Button.Pressed, "#session-cancel")
     def action_cancel(self) -> None:
@@ -204,11 +206,12 @@ class SessionsPane(Pane):
         self.query_one("#session-status", Label).update(message)
 
     @work(thread=True, exclusive=True, group="session")
-    def _run(self, folder: Path, force: bool, cancel: threading.Event) -> None:
+    def _run(self, folder: Path, force: bool, cancel: threading.Event, track: bool = True) -> None:
         self.app.ui(self._busy, True, f"running {folder} ...")
         try:
             outcome = adapters.run_session(folder, force=force, cancel=cancel, on_row=self._row,
-                                           progress=self.app.progress_callback("session-progress"))
+                                           progress=self.app.progress_callback("session-progress"),
+                                           track=track)
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up
             self.app.show_error(exc, "run")
             self.app.ui(self._busy, False, "")
