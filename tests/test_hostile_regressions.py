@@ -181,3 +181,26 @@ def test_a_points_row_with_a_400_digit_index_is_run_again(bases, tmp_path, capsy
     points.write_text("\n".join(lines) + "\n")
     assert main(["run", str(session), "--workers", "1", "-q"]) == 0
     assert "damaged checkpoint row" in capsys.readouterr().err
+
+
+def test_a_checkpoint_pose_of_1e300_is_rerun_not_fed_to_the_mean_rotation(tmp_path, capsys):
+    """bench_fuzz cases 887/3247: a finite but impossible rvec in results.csv reached the summary's
+    chordal mean rotation (cv2.Rodrigues -> NaN -> LinAlgError: SVD did not converge)."""
+    import csv
+
+    out = tmp_path / "s"
+    assert main(["simulate", "session", "--preset", "smoke", "--out", str(out), "--seed", "2",
+                 "--frames-per-config", "2", "-q"]) == 0
+    assert main(["run", str(out), "--workers", "1", "-q"]) == 0
+    path = out / "results.csv"
+    reference = path.read_text()
+    lines = reference.splitlines(keepends=True)
+    header = next(csv.reader([lines[1]]))
+    fields = next(csv.reader([lines[4]]))
+    fields[header.index("rvec_y")] = "1e300"
+    lines[4] = ",".join(fields) + "\n"
+    path.write_text("".join(lines))
+    capsys.readouterr()
+    assert main(["run", str(out), "--workers", "1", "-q"]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    assert path.read_text() == reference  # the frame was run again, exactly as before
