@@ -121,6 +121,19 @@ def test_session_threshold_beyond_a_float(bases, tmp_path, capsys):
     one_line(capsys, ["run", session, "--workers", "1", "-q"], "session.toml", "depth_mm")
 
 
+@pytest.mark.parametrize("key", ["marker", "camera"])
+def test_session_file_name_with_a_nul_character(bases, tmp_path, capsys, key):
+    """bench_fuzz --seed 11 case 1935: pathlib's ValueError 'embedded null byte' at open."""
+    import re
+
+    session = _session(bases, tmp_path)
+    toml = session / "session.toml"
+    text, n = re.subn(rf'^{key} = "', lambda m: m.group(0) + "\\u0000", toml.read_text(), flags=re.M)
+    assert n == 1
+    toml.write_text(text)
+    one_line(capsys, ["run", session, "--workers", "1", "-q"], "session.toml", key, "NUL")
+
+
 def test_a_csv_field_beyond_the_csv_limit(bases, tmp_path, capsys):
     session = _session(bases, tmp_path)
     truth = session / "ground_truth.csv"

@@ -178,6 +178,8 @@ def load_session_config(folder: str | Path) -> SessionConfig:
                 v = str(v)
             if not isinstance(v, str):
                 raise bad(key, "must be a quoted string")
+            if "\x00" in v:  # no file name holds NUL (the OS refuses it at open)
+                raise bad(key, "holds a NUL character (\\u0000); write the plain file name")
             setattr(cfg, key, v)
     frames = data.get("frames", {})
     if not isinstance(frames, dict):
@@ -186,6 +188,8 @@ def load_session_config(folder: str | Path) -> SessionConfig:
         v = frames.get(key, "")
         if not isinstance(v, str):
             raise bad(key, "must be a quoted string")
+        if "\x00" in v:
+            raise bad(key, "holds a NUL character (\\u0000); write the plain file name or pattern")
         setattr(cfg, key, v)
     if bool(cfg.images) == bool(cfg.video):
         raise bad("[frames]", "needs exactly one of images = \"frames/*.png\" or video = \"file.avi\"")
