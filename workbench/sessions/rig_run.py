@@ -29,7 +29,6 @@ import json
 import math
 import threading
 from collections.abc import Iterator
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -55,7 +54,7 @@ from workbench.sessions.fingerprint import frame_fingerprints, frames_fingerprin
     truth_fingerprint
 from workbench.sessions.frames import FrameSource, image_source, read_frame_file, video_source
 from workbench.sessions.lock import session_lock
-from workbench.sessions.run import CHECKPOINT_S, Checkpoint, sigterm_as_interrupt
+from workbench.sessions.run import CHECKPOINT_S, Checkpoint, drive_rows, keeping_done_frames, sigterm_as_interrupt
 from workbench.sessions.session import check_frame_size
 
 RESULTS_FILE, POINTS_FILE, SUMMARY_FILE = "results.csv", "points.csv", "summary.json"
@@ -376,36 +375,23 @@ def _run_locked(session: RigSession, workers, force, progress, cancel, on_row, c
         apply_truth(row, session.truth.get(f), rig)
     n = len(session.frames)
     pending = [i for i in range(n) if i not in rows]
-    done, n_new, cancelled = n - len(pending), 0, False
+    done = n - len(pending)
     if progress:
         progress(done, n)
+
+    def record(result: tuple[int, RigFrame]):
+        index, frame = result
+        row = frame_row(index, session.frames.names[index], session.frames.timestamps_s[index], frame, rig)
+        row.update(frame_sha256=frame_sha[index], setup_sha256=setup_sha)
+        rows[index] = apply_truth(row, session.truth.get(index), rig)
+        points[index] = frame_points(frame, rig)
+        return row, _fields(row, rig), _point_lines(index, points[index])
+
     with WorkerPool(min(WorkerPool(workers).workers, max(1, len(pending)))) as pool:
         ckpt = Checkpoint(results_path, points_path, _results_text(rows, rig), _points_text(points), checkpoint_s)
-        try:
-            for index, frame in pool.imap(process_rig_frame, _jobs(session, pending)):
-                row = frame_row(index, session.frames.names[index], session.frames.timestamps_s[index], frame, rig)
-                row.update(frame_sha256=frame_sha[index], setup_sha256=setup_sha)
-                rows[index] = apply_truth(row, session.truth.get(index), rig)
-                points[index] = frame_points(frame, rig)
-                ckpt.add(_fields(row, rig), _point_lines(index, points[index]))
-                done, n_new = done + 1, n_new + 1
-                if on_row:
-                    on_row(row)
-                if progress:
-                    progress(done, n)
-                if cancel is not None and cancel.is_set():
-                    cancelled = True
-                    break
-        except (KeyboardInterrupt, UserError, BrokenProcessPool) as exc:  # Ctrl-C, SIGTERM, a bad frame, a
-            ckpt.close()  # killed worker: keep what is done, sorted, with a summary saying it is incomplete
-            if rows:
-                _finish(session, rows, points, frame_sha, setup_sha)
-            if isinstance(exc, BrokenProcessPool):
-                raise UserError(f"{folder}: a worker process died ({exc}); the frames done so far are kept, "
-                                f"rerun `workbench run {folder}` to continue") from None
-            raise
-        finally:
-            ckpt.close()
+        with keeping_done_frames(folder, ckpt, rows, lambda: _finish(session, rows, points, frame_sha, setup_sha)):
+            n_new, cancelled = drive_rows(pool.imap(process_rig_frame, _jobs(session, pending)), record, ckpt,
+                                          done, n, on_row, progress, cancel)
     if not rows:
         raise UserError(f"{folder}: no frames were processed")
     summary_path, summary = _finish(session, rows, points, frame_sha, setup_sha)

@@ -406,6 +406,47 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
         return _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_every, checkpoint_s, track)
 
 
+# ---- the loop both session kinds share ----------------------------------------------------
+def drive_rows(results, record: Callable, ckpt: "Checkpoint", done: int, n: int, on_row=None, progress=None,
+               cancel: threading.Event | None = None, checkpoint_every: int = 0) -> tuple[int, bool]:
+    """Feed each worker result to ``record`` (which stores it and returns ``(row, CSV fields,
+    point lines)``), append it to the checkpoint, report it, and stop once ``cancel`` is set:
+    ``(frames added, cancelled)``. ``done`` of ``n`` frames were done before."""
+    n_new = 0
+    for res in results:
+        row, fields, point_text = record(res)
+        ckpt.add(fields, point_text)
+        n_new += 1
+        if checkpoint_every and n_new % checkpoint_every == 0:
+            ckpt.flush()
+        if on_row:
+            on_row(row)
+        if progress:
+            progress(done + n_new, n)
+        if cancel is not None and cancel.is_set():
+            return n_new, True
+    return n_new, False
+
+
+@contextlib.contextmanager
+def keeping_done_frames(folder: Path, ckpt: "Checkpoint", rows: dict, finish: Callable[[], object]) -> Iterator[None]:
+    """Around a run's loop: on Ctrl-C, SIGTERM, a bad frame or a killed worker, close the
+    checkpoint and ``finish()`` (both CSVs sorted, a summary saying incomplete) from the frames
+    done, then let the error through (a killed worker as one line)."""
+    try:
+        yield
+    except (KeyboardInterrupt, UserError, BrokenProcessPool) as exc:
+        ckpt.close()
+        if rows:
+            finish()
+        if isinstance(exc, BrokenProcessPool):
+            raise UserError(f"{folder}: a worker process died ({exc}); the frames done so far are kept, "
+                            f"rerun `workbench run {folder}` to continue") from None
+        raise
+    finally:
+        ckpt.close()
+
+
 def _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_every, checkpoint_s,
                 track: bool = True) -> RunResult:
     session = load_session(folder)
@@ -430,43 +471,27 @@ def _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_eve
         apply_truth(row, session.truth.get(f), R_ref)
     n = len(session.frames)
     pending = [i for i in range(n) if i not in rows]
-    done, n_new, cancelled = n - len(pending), 0, False
+    done = n - len(pending)
     if progress:
         progress(done, n)
     interval = 0.0 if checkpoint_every else checkpoint_s
+
+    def record(res: FrameResult):
+        i = res.index
+        rows[i] = row = pose_row(i, session.frames.names[i], session.frames.timestamps_s[i], res,
+                                 session.truth.get(i), R_ref, frame_sha[i], setup.sha256)
+        pts = None
+        if res.pose.ok:
+            pts = points[i] = FramePoints(res.rows, res.cols, session.layout.point_mm(res.rows, res.cols),
+                                          res.image_px)
+        return row, format_row(row), point_lines(i, pts) if pts is not None else ""
+
     with WorkerPool(min(WorkerPool(workers).workers, max(1, len(pending)))) as pool:
         ckpt = _checkpoint(results_path, points_path, rows, points, interval)
-        try:
-            for res in _results(pool, session, pending, R_ref, track):
-                i = res.index
-                rows[i] = row = pose_row(i, session.frames.names[i], session.frames.timestamps_s[i], res,
-                                         session.truth.get(i), R_ref, frame_sha[i], setup.sha256)
-                pts = None
-                if res.pose.ok:
-                    pts = points[i] = FramePoints(res.rows, res.cols, session.layout.point_mm(res.rows, res.cols),
-                                                  res.image_px)
-                ckpt.add(format_row(row), point_lines(i, pts) if pts is not None else "")
-                done, n_new = done + 1, n_new + 1
-                if checkpoint_every and n_new % checkpoint_every == 0:
-                    ckpt.flush()
-                if on_row:
-                    on_row(row)
-                if progress:
-                    progress(done, n)
-                if cancel is not None and cancel.is_set():
-                    cancelled = True
-                    break
-        except (KeyboardInterrupt, UserError, BrokenProcessPool) as exc:  # Ctrl-C, SIGTERM, a bad frame, a
-            ckpt.close()       # killed worker: keep what is done, sorted, with a record saying it is incomplete
-            if rows:
-                _finish(session, rows, points, R_ref, setup, frame_sha, None, results_path, points_path,
-                        summary_path)
-            if isinstance(exc, BrokenProcessPool):
-                raise UserError(f"{folder}: a worker process died ({exc}); the frames done so far are kept, "
-                                f"rerun `workbench run {folder}` to continue") from None
-            raise
-        finally:
-            ckpt.close()
+        with keeping_done_frames(folder, ckpt, rows, lambda: _finish(session, rows, points, R_ref, setup, frame_sha,
+                                                                      None, results_path, points_path, summary_path)):
+            n_new, cancelled = drive_rows(_results(pool, session, pending, R_ref, track), record, ckpt, done, n,
+                                          on_row, progress, cancel, checkpoint_every)
         if not rows:
             raise UserError(f"{folder}: no frames were processed")
         summary = _finish(session, rows, points, R_ref, setup, frame_sha, pool, results_path, points_path,
