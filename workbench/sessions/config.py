@@ -142,6 +142,16 @@ def _positive_number(v) -> bool:
         return False
 
 
+def _toml_string(bad, key: str, value) -> str:
+    """A string value of session.toml; a file name or pattern never holds NUL (the OS refuses it
+    at open), so that is one line here too."""
+    if not isinstance(value, str):
+        raise bad(key, "must be a quoted string")
+    if "\x00" in value:
+        raise bad(key, "holds a NUL character (\\u0000); write the plain file name")
+    return value
+
+
 def load_session_config(folder: str | Path) -> SessionConfig:
     """Read and validate ``FOLDER/session.toml``; errors name the file and line."""
     folder = Path(folder)
@@ -176,21 +186,12 @@ def load_session_config(folder: str | Path) -> SessionConfig:
             v = data[key]
             if key == "reference_frame" and isinstance(v, int) and not isinstance(v, bool):
                 v = str(v)
-            if not isinstance(v, str):
-                raise bad(key, "must be a quoted string")
-            if "\x00" in v:  # no file name holds NUL (the OS refuses it at open)
-                raise bad(key, "holds a NUL character (\\u0000); write the plain file name")
-            setattr(cfg, key, v)
+            setattr(cfg, key, _toml_string(bad, key, v))
     frames = data.get("frames", {})
     if not isinstance(frames, dict):
         raise bad("frames", "must be a table [frames]")
     for key in ("images", "video"):
-        v = frames.get(key, "")
-        if not isinstance(v, str):
-            raise bad(key, "must be a quoted string")
-        if "\x00" in v:
-            raise bad(key, "holds a NUL character (\\u0000); write the plain file name or pattern")
-        setattr(cfg, key, v)
+        setattr(cfg, key, _toml_string(bad, key, frames.get(key, "")))
     if bool(cfg.images) == bool(cfg.video):
         raise bad("[frames]", "needs exactly one of images = \"frames/*.png\" or video = \"file.avi\"")
     if cfg.images:

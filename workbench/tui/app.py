@@ -191,6 +191,14 @@ class WorkbenchApp(App):
         self.notify(text, title=title, severity="error", timeout=10)
         self._write_log(f"error: {text}")
 
+    def start_run(self, force: bool, paths: Iterable[str | Path], start: Callable[[bool], object]) -> None:
+        """``start(False)`` at once; with ``force`` (redo every frame), ``start(True)`` only after
+        the user agrees to replace ``paths`` (the Sessions and Joints tabs' Run)."""
+        if force:
+            self.confirm_overwrite(paths, lambda _: start(True))
+        else:
+            start(False)
+
     def confirm_overwrite(self, paths: Iterable[str | Path], then: Callable[[bool], object]) -> None:
         """Call ``then(force)``: at once with False when none of ``paths`` exists,
         otherwise after asking, and only when the user says yes (force=True)."""

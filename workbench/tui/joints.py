@@ -135,11 +135,8 @@ class JointsPane(Pane):
         except UserError as exc:
             self.app.show_error(exc, "run")
             return
-        force = self.query_one("#joints-force", Checkbox).value
-        if force:
-            self.app.confirm_overwrite([folder / "results.csv"], lambda _: self._start(folder, True))
-        else:
-            self._start(folder, False)
+        self.app.start_run(self.query_one("#joints-force", Checkbox).value, [folder / "results.csv"],
+                           lambda force: self._start(folder, force))
 
     def _start(self, folder: Path, force: bool) -> None:
         self.cancel_event = threading.Event()

@@ -170,11 +170,8 @@ class SessionsPane(Pane):
             self.app.show_error(UserError("pick a session in the list or enter its folder"), "run")
             return
         folder = self.resolve(self.value("session-dir"))
-        force = self.query_one("#session-force", Checkbox).value
-        if force:
-            self.app.confirm_overwrite([folder / "results.csv"], lambda _: self._start(folder, True))
-        else:
-            self._start(folder, False)
+        self.app.start_run(self.query_one("#session-force", Checkbox).value, [folder / "results.csv"],
+                           lambda force: self._start(folder, force))
 
     def _start(self, folder: Path, force: bool) -> None:
         self.cancel_event = threading.Event()
