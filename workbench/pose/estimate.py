@@ -333,7 +333,7 @@ def pose_from_rt(R, t_mm, board_mm, image_px, camera: CameraModel, *, R_ref=None
     return PoseEstimate(ok=True, R=R, t_mm=t, rvec=rvec, roll_deg=roll, pitch_deg=pitch, yaw_deg=yaw,
                         depth_mm=float(centre_cam[2]), centre_cam_mm=centre_cam,
                         sigma=total_sigma(terms, unknown), sigma_terms=terms, unknown_terms=unknown,
-                        cov6=sum(covs.values()), cov6_terms=covs, rms_px=_rms(x, obj, img, camera),
+                        cov6=sum(covs.values(), np.zeros((6, 6))), cov6_terms=covs, rms_px=_rms(x, obj, img, camera),
                         n_points=len(obj))
 
 

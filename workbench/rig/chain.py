@@ -317,7 +317,7 @@ def fit_frame(rig: Rig, observed: list[MarkerPoints], camera: CameraModel,
         terms["calibration"] = D_cal[sel] @ cov_params @ D_cal[sel].T
     angles = dict(zip(model.joints, x[sel]))
     fit = ChainFit(True, list(model.joints), {k: float(v) for k, v in angles.items()},
-                   sum(terms.values()), terms, model.link_poses(x, joints),
+                   sum(terms.values(), np.zeros_like(terms["noise"])), terms, model.link_poses(x, joints),
                    float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2) * 2)), n_pts)
     _add_tip(fit, rig, params, cov_params, D_cal, sel, joints)
     return fit

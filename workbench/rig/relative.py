@@ -80,7 +80,7 @@ def relative_pose(pose_a: PoseEstimate, pose_b: PoseEstimate, camera: CameraMode
     if cov_k is not None and sensitivity_a is not None and sensitivity_b is not None:
         A = J @ np.vstack([sensitivity_a, sensitivity_b])
         terms["camera"] = A @ cov_k @ A.T
-    return RelativePose(T_ab[:3, :3], T_ab[:3, 3], sum(terms.values()), terms)
+    return RelativePose(T_ab[:3, :3], T_ab[:3, 3], sum(terms.values(), np.zeros((6, 6))), terms)
 
 
 def _relative(x_a, x_b) -> np.ndarray:

@@ -110,7 +110,7 @@ def _detect_reference(candidate: StudyCandidate, image: np.ndarray) -> tuple[np.
     if ch_ids is None or len(ch_ids) < 4:
         return empty
     board = reference_points_mm("charuco", candidate.size_mm)
-    return board[ch_ids.ravel()], ch_corners.reshape(-1, 2).astype(float)
+    return board[ch_ids.ravel().astype(int)], ch_corners.reshape(-1, 2).astype(float)
 
 
 def run_frame(job: FrameJob) -> dict:
