@@ -13,7 +13,12 @@ markers assigned to the wrong link (a detected point more than 1/4 square from i
 and detection CPU time per frame: ``detect_markers`` of 3 (and 4) layouts against ``detect``
 of one layout on the same frames (the target: <= 1.3x), and against 3 separate searches.
 
+With ``--camera cab`` the camera is fixed on the cab (``twin("cab")``: it slews with the cab,
+markers on brackets turned toward it, no cab marker; the camera's mount defines the cab frame)
+and detection is not timed.
+
     nice .venv/bin/python benchmarks/bench_rig.py [--frames 60] [--station d08] [--workers 2]
+    nice .venv/bin/python benchmarks/bench_rig.py --camera cab [--frames 60] [--workers 2]
 """
 
 from __future__ import annotations
@@ -33,7 +38,8 @@ from workbench.parallel import imap_ordered
 from workbench.rig.calibrate import calibrate_rig
 from workbench.rig.frame import frame_from_markers, observations, rig_detect_options, rig_markers
 from workbench.rig.transforms import rotation_vector
-from workbench.simulate.excavator import JOINTS, LINKS, joint_trajectory, render_twin, site_camera, tripod_view, twin
+from workbench.simulate.excavator import (JOINTS, LINKS, cab_camera_view, joint_trajectory, marker_depth_mm,
+                                          render_twin, site_camera, tripod_view, twin)
 from workbench.simulate.presets import SESSION_OPTIONS
 from workbench.simulate.rig_session import STATIONS_MM
 
@@ -57,17 +63,19 @@ class FrameOut:
 
 def _frame(args) -> FrameOut:
     cv2.setNumThreads(1)
-    k, angles, slew, seed, distance, time_it = args
-    true, measured = twin()
+    k, angles, slew, seed, distance, time_it, camera_mount = args
+    true, measured = twin(camera_mount)
     camera = site_camera()
-    f = render_twin(true, camera, tripod_view(distance), dict(zip(JOINTS, angles)), slew, SESSION_OPTIONS, seed)
+    view = cab_camera_view(slew) if camera_mount == "cab" else tripod_view(distance)
+    f = render_twin(true, camera, view, dict(zip(JOINTS, angles)), slew, SESSION_OPTIONS, seed)
     image = f.render.image
     results = rig_markers(image, measured, camera)
     wrong = 0
     for i, res in enumerate(results):
         if len(res.rows):
             truth = f.render.points_px[len(LINKS) + i][res.rows * (measured.markers[i].layout.cols + 1) + res.cols]
-            sq = measured.markers[i].layout.square_mm * camera.fx / (distance + 1000.0)  # a square, px (at most)
+            depth = marker_depth_mm(f, true, res.name) if camera_mount == "cab" else distance + 1000.0
+            sq = measured.markers[i].layout.square_mm * camera.fx / depth  # a square, px (at most on a tripod)
             wrong += int(np.nanmax(np.hypot(*(res.image_px - truth).T)) > 0.25 * sq)
     times = [math.nan] * 5
     if time_it:
@@ -82,14 +90,15 @@ def _frame(args) -> FrameOut:
                 fns[i]()
                 best[i] = min(best[i], 1000 * (time.process_time() - t0))
         times = [best[0], best[1], best[2], sum(best[2:]), max(best[2:])]
-    all_found = all(len(r.rows) >= 6 for r in results[1:])
+    all_found = all(len(r.rows) >= 6 for r in results if r.link in JOINTS)
     return FrameOut(dict(f.angles_deg), f.tip_mm, results, f.n_visible, wrong, *times, all_found)
 
 
-def render_session(n: int, seed: int, distance: float, workers: int, time_every: int) -> list[FrameOut]:
+def render_session(n: int, seed: int, distance: float, workers: int, time_every: int,
+                   camera_mount: str = "tripod") -> list[FrameOut]:
     angles, slew = joint_trajectory(n, seed)
-    jobs = [(k, tuple(angles[k]), float(slew[k]), 1000 * seed + k, distance, time_every and k % time_every == 0)
-            for k in range(n)]
+    jobs = [(k, tuple(angles[k]), float(slew[k]), 1000 * seed + k, distance, time_every and k % time_every == 0,
+             camera_mount) for k in range(n)]
     return list(imap_ordered(_frame, jobs, workers=workers))
 
 
@@ -107,7 +116,7 @@ def evaluate(rig, frames: list[FrameOut], camera, label: str) -> dict:
     tip, hidden_frames, hidden_reported, hidden_max = [], 0, 0, 0.0
     for fr in frames:
         rf = frame_from_markers(rig, fr.markers, camera)
-        hidden = [m for m in LINKS if fr.n_visible[m] < HIDDEN_BELOW]
+        hidden = [rig.marker(m).link for m, n in fr.n_visible.items() if n < HIDDEN_BELOW]
         hidden_frames += bool(hidden)
         for j in JOINTS:
             a = rf.angles_deg[j]
@@ -134,8 +143,9 @@ def evaluate(rig, frames: list[FrameOut], camera, label: str) -> dict:
               f"{np.mean(sig[j]) if sig[j] else math.nan:.4f} |")
     tip_mean = float(np.mean(tip)) if tip else math.nan
     print(f"tip error: {len(tip)} frames, mean {tip_mean:.2f} mm, max {max(tip) if tip else math.nan:.2f} mm")
-    print(f"frames with a marker hidden by another link: {hidden_frames}; joint angles reported there with a "
-          f"hidden marker on one of their links: {hidden_reported} (max error {hidden_max:.3f} deg)")
+    print(f"frames with a marker hidden (by another link, out of view or turned away): {hidden_frames}; joint angles "
+          f"reported there with a hidden marker on one of their links: {hidden_reported} (max error "
+          f"{hidden_max:.3f} deg)")
     out["tip"] = (len(tip), tip_mean)
     return out
 
@@ -146,19 +156,24 @@ def main() -> None:
     ap.add_argument("--station", default="d08", choices=sorted(STATIONS_MM))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--time-every", type=int, default=2, help="time detection on every N-th test frame")
+    ap.add_argument("--camera", choices=("tripod", "cab"), default="tripod",
+                    help="the camera on a tripod at --station (default) or fixed on the cab")
     args = ap.parse_args()
-    distance = STATIONS_MM[args.station]
+    on_cab = args.camera == "cab"
+    distance = 0.0 if on_cab else STATIONS_MM[args.station]
     camera = site_camera()
-    true, measured = twin()
+    true, measured = twin(args.camera)
     t0 = time.time()
-    cal = render_session(args.frames, 1, distance, args.workers, 0)
-    test = render_session(args.frames, 2, distance, args.workers, args.time_every)
-    print(f"rendered and detected {2 * args.frames} frames at {distance / 1000:g} m in {time.time() - t0:.0f} s wall; "
+    cal = render_session(args.frames, 1, distance, args.workers, 0, args.camera)
+    test = render_session(args.frames, 2, distance, args.workers, 0 if on_cab else args.time_every, args.camera)
+    where = "from the cab camera" if on_cab else f"at {distance / 1000:g} m"
+    print(f"rendered and detected {2 * args.frames} frames {where} in {time.time() - t0:.0f} s wall; "
           f"camera {camera.width} x {camera.height}, fx {camera.fx:g} px; markers 228 mm (45.6 mm squares)")
-    seen = {m: sum(len(r.rows) > 0 for fr in cal + test for r in fr.markers if r.name == m) for m in LINKS}
-    visible = {m: sum(fr.n_visible[m] >= HIDDEN_BELOW for fr in cal + test) for m in LINKS}
+    names = [m.name for m in measured.markers]
+    seen = {m: sum(len(r.rows) > 0 for fr in cal + test for r in fr.markers if r.name == m) for m in names}
+    visible = {m: sum(fr.n_visible[m] >= HIDDEN_BELOW for fr in cal + test) for m in names}
     print(f"markers found / in view (>= {HIDDEN_BELOW} true points visible): " +
-          ", ".join(f"{m} {seen[m]}/{visible[m]}" for m in LINKS))
+          ", ".join(f"{m} {seen[m]}/{visible[m]}" for m in names))
     print(f"markers assigned to the wrong link: {sum(fr.wrong for fr in cal + test)} in {2 * args.frames} frames")
     t1 = time.process_time()
     res = calibrate_rig(measured, [observations(measured, fr.markers) for fr in cal], camera,
@@ -167,7 +182,9 @@ def main() -> None:
           f"{time.process_time() - t1:.1f} s CPU; joint frames {res.joint_frames}")
     print("| marker | rotation error before / after deg | in-plane position error before / after mm | sigma deg, mm |")
     print("| --- | --- | --- | --- |")
-    for t, m, c in zip(true.markers[1:], measured.markers[1:], res.rig.markers[1:]):
+    for t, m, c in zip(true.markers, measured.markers, res.rig.markers):
+        if t.name in res.fixed:
+            continue
         rot = [math.degrees(np.linalg.norm(rotation_vector(x.mount.R @ t.mount.R.T))) for x in (m, c)]
         pos = [float(np.hypot(*(x.mount.t_mm - t.mount.t_mm)[[0, 2]])) for x in (m, c)]
         print(f"| {t.name} | {rot[0]:.3f} / {rot[1]:.3f} | {pos[0]:.2f} / {pos[1]:.2f} | "

@@ -27,7 +27,7 @@ def _observe(rig_true, rig_used, camera, angles_deg, slew_deg=0.0, noise_px=0.05
     """MarkerPoints of every marker of the true rig at these angles, projected exactly plus
     Gaussian noise; poses from the corner LM. ``hide``: markers left out."""
     rng = np.random.default_rng(seed)
-    T_cam_cab = tripod_view(8000) @ cab_in_world(slew_deg)
+    T_cam_cab = rig_true.camera.T_cam_link if rig_true.camera else tripod_view(8000) @ cab_in_world(slew_deg)
     links = rig_true.link_transforms({j: math.radians(a) for j, a in angles_deg.items()})
     out = []
     for m in rig_true.markers:
@@ -265,3 +265,78 @@ def test_a_root_marker_without_mount_defines_the_machine_frame(tmp_path, rigs):
     back = load_rig(_write_twin(tmp_path, rig))
     np.testing.assert_allclose(back.markers[0].mount.T, np.eye(4))
     assert back.markers[0].mount.sigma_deg == 0.0
+
+
+# ---- a camera on the cab -----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def cab_rigs():
+    return twin("cab")
+
+
+def test_cab_camera_rig_file_round_trip_and_its_checks(tmp_path, cab_rigs):
+    _, measured = cab_rigs
+    path = _write_twin(tmp_path, measured)
+    assert "[camera]" in path.read_text()
+    back = load_rig(path)
+    assert back.camera.link == "cab" and [m.name for m in back.markers] == list(JOINTS)
+    np.testing.assert_allclose(back.camera.T_cam_link, measured.camera.T_cam_link, atol=1e-9)
+    text = path.read_text()
+    path.write_text(text.replace('[camera]\nlink = "cab"', '[camera]\nlink = "boom"'))
+    with pytest.raises(UserError, match=r"\[camera\] link 'boom' must be the root link 'cab'") as err:
+        load_rig(path)
+    assert str(path) in str(err.value)
+    path.write_text(text.replace('name = "boom"\nlink = "boom"', 'name = "boom"\nlink = "cab"'))
+    with pytest.raises(UserError, match="which carries the camera; the camera's mount defines the machine frame"):
+        load_rig(path)
+    path.write_text(re.sub(r"(\[camera\]\n(?:.*\n)*?)t_mm = .*\n", r"\1", text))
+    with pytest.raises(UserError, match="rotation_deg and t_mm go together"):
+        load_rig(path)
+
+
+def test_cab_camera_fit_needs_no_cab_marker(cab_rigs, camera):
+    true = cab_rigs[0]
+    assert [(g.base, g.joints, g.camera) for g in groups(true, ["boom", "bucket"])] == \
+        [("cab", ("boom",), True), ("bucket", (), False)]
+    angles = {"boom": 23.0, "stick": -97.0, "bucket": -41.0}
+    fit = fit_frame(true, _observe(true, true, camera, angles, seed=1), camera)
+    assert fit.ok and fit.joints == list(JOINTS)
+    for j in JOINTS:
+        assert math.degrees(fit.angles_rad[j]) == pytest.approx(angles[j], abs=0.02)
+        assert 0.0001 < fit.sigma_deg(j) < 0.05
+    tip_true = true.tip_position({j: math.radians(a) for j, a in angles.items()})
+    assert np.linalg.norm(fit.tip_mm - tip_true) < 3.0
+    # the boom marker alone gives the boom angle: the camera's mount places the cab
+    fit = fit_frame(true, _observe(true, true, camera, angles, seed=2, hide=("stick", "bucket")), camera)
+    assert fit.joints == ["boom"] and abs(math.degrees(fit.angles_rad["boom"]) - 23.0) < 0.02
+    # without the boom marker the boom angle is a gap; stick-to-bucket is still measured
+    fit = fit_frame(true, _observe(true, true, camera, angles, seed=3, hide=("boom",)), camera)
+    assert fit.joints == ["bucket"]
+
+
+def test_cab_camera_calibration_recovers_mounts_and_hinges(cab_rigs, camera):
+    true, measured = cab_rigs
+    angles, _ = joint_trajectory(30, seed=5)
+    frames, truth = [], {}
+    for k in range(30):
+        a = dict(zip(JOINTS, angles[k]))
+        frames.append(_observe(true, measured, camera, a, noise_px=0.05, seed=300 + k))
+        truth[k] = a
+    res = calibrate_rig(measured, frames, camera, truth, session="cab")
+    assert res.fixed == [] and res.rms_px < 0.1
+    for t, c, m in zip(true.markers, res.rig.markers, measured.markers):
+        err_deg = math.degrees(np.linalg.norm(cv2_rvec(c.mount.R @ t.mount.R.T)))
+        before = math.degrees(np.linalg.norm(cv2_rvec(m.mount.R @ t.mount.R.T)))
+        assert err_deg < 0.1 < before
+    for t, c in zip(true.joints, res.rig.joints):
+        assert math.degrees(math.acos(min(1.0, t.axis @ c.axis))) < 0.1
+        assert np.linalg.norm(np.cross(c.point_mm - t.point_mm, t.axis)) < 2.0
+    params, cov = calibration_parameters(res.rig)
+    a = {"boom": 31.0, "stick": -77.0, "bucket": -12.0}
+    fit = fit_frame(res.rig, _observe(true, res.rig, camera, a, seed=999), camera, params, cov)
+    for j in JOINTS:
+        assert abs(math.degrees(fit.angles_rad[j]) - a[j]) < 0.05
+    # markers with no mount start from the camera's mount and the true angles
+    bare = dataclasses.replace(measured, markers=tuple(dataclasses.replace(m, mount=None) for m in measured.markers))
+    res = calibrate_rig(bare, frames, camera, truth)
+    for t, c in zip(true.markers, res.rig.markers):
+        assert math.degrees(np.linalg.norm(cv2_rvec(c.mount.R @ t.mount.R.T))) < 0.1

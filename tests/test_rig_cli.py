@@ -40,6 +40,27 @@ def test_simulate_session_preset_from_the_cli(tmp_path, capsys):
     assert code == 2 and "already exists" in err
 
 
+def test_a_cab_camera_session_from_the_cli(tmp_path, capsys):
+    out_dir = tmp_path / "cab"
+    code, out, _ = _run(capsys, "simulate", "session", "--preset", "excavator-rig", "--camera", "cab",
+                        "--frames-per-config", "2", "--seed", "2", "--out", out_dir, "--json", "--workers", "1")
+    assert code == 0 and json.loads(out)["camera"] == "cab" and json.loads(out)["stations"] == ["cab"]
+    code, out, _ = _run(capsys, "rig", "info", out_dir / "rig.toml", "--json")
+    info = json.loads(out)
+    assert info["camera"]["link"] == "cab" and [m["name"] for m in info["markers"]] == ["boom", "stick", "bucket"]
+    code, out, _ = _run(capsys, "run", out_dir, "--json", "--workers", "1")
+    s = json.loads(out)
+    assert code == 0 and s["n_processed"] == 2 and s["joints"]["boom"]["n"] == 2  # no cab marker needed
+    assert s["joints"]["boom"]["error_deg_max"] < 1.5 and s["joints"]["boom"]["within_3sigma"] == 1.0
+    for argv, message in ((["--preset", "paper-2021", "--camera", "cab"], "--camera is an option of --preset "
+                           "excavator-rig"),
+                          (["--preset", "excavator-rig", "--camera", "cab", "--parts", "d11"], "a camera on the cab "
+                           "has none")):
+        code, _, err = _run(capsys, "simulate", "session", *argv, "--out", tmp_path / "bad")
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "bad").exists()
+
+
 def test_simulated_rig_session_folder(session):
     assert (session / "rig.toml").is_file() and (session / "markers" / "stick.json").is_file()
     assert len(list((session / "frames").glob("*.png"))) == 8

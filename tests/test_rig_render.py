@@ -15,7 +15,8 @@ from workbench.caltag.multi import detect_markers
 from workbench.errors import UserError
 from workbench.pose.angles import pose_looking_at_centre
 from workbench.rig.frame import rig_detect_options, rig_frame
-from workbench.simulate.excavator import JOINTS, LINKS, render_twin, site_camera, tripod_view, twin
+from workbench.simulate.excavator import (JOINTS, LINKS, cab_camera_view, render_twin, site_camera, tripod_view,
+                                          twin)
 from workbench.simulate.layers import Sheet, plate_sheet, render_sheets
 from workbench.simulate.occlusion import Occluder
 from workbench.simulate.options import BENCHMARK_OPTIONS, NOISELESS_OPTIONS
@@ -137,3 +138,27 @@ def test_twin_links_hide_markers_and_give_gaps():
     for j in JOINTS:
         assert abs(frame.angles_deg[j] - angles[j]) < 0.05 and frame.sigma_deg[j] < 0.05
     assert np.linalg.norm(frame.tip_mm - f.tip_mm) < 5.0
+
+
+def test_a_camera_on_the_cab_slews_with_it_and_measures_the_joints():
+    true, measured = twin("cab")
+    cam = site_camera()
+    angles = {"boom": 35.0, "stick": -115.0, "bucket": 10.0}
+    f = [render_twin(true, cam, cab_camera_view(slew), angles, slew, SMOKE_OPTIONS, seed=5) for slew in (-4.0, 4.0)]
+    for a, b in zip(f[0].render.points_px[len(LINKS):], f[1].render.points_px[len(LINKS):]):
+        np.testing.assert_allclose(a, b, atol=1e-6)  # the machine does not move in the cab camera's picture
+    np.testing.assert_allclose(f[0].T_cam_cab, true.camera.T_cam_link, atol=1e-9)
+    assert f[0].n_visible == {"boom": 25, "stick": 25, "bucket": 25}
+    frame = rig_frame(f[1].render.image, true, cam)
+    for i, m in enumerate(frame.markers):  # each marker found on its own link
+        truth = f[1].render.points_px[len(LINKS) + i][m.rows * 5 + m.cols]
+        assert len(m.rows) == 25 and np.max(np.hypot(*(m.image_px - truth).T)) < 0.25
+    for j in JOINTS:
+        assert abs(frame.angles_deg[j] - angles[j]) < 0.05 and frame.sigma_deg[j] < 0.05
+    assert np.linalg.norm(frame.tip_mm - f[1].tip_mm) < 5.0
+    # the boom raised high: the stick and bucket turn away from the cab, their joints are gaps
+    angles = {"boom": 52.0, "stick": -46.0, "bucket": -147.0}
+    f2 = render_twin(true, cam, cab_camera_view(0.0), angles, 0.0, SMOKE_OPTIONS, seed=6)
+    frame = rig_frame(f2.render.image, true, cam)
+    assert f2.n_visible["stick"] == 0 and abs(frame.angles_deg["boom"] - 52.0) < 0.05
+    assert math.isnan(frame.angles_deg["stick"]) and "no marker seen on link stick" in frame.gaps["stick"]

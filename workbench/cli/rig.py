@@ -111,9 +111,12 @@ def rig_info(rig) -> dict:
     c = rig.calibration
     cal = None if c is None else {"session": c.session, "date": c.date, "n_frames": c.n_frames, "rms_px": c.rms_px,
                                   "angle_source": c.angle_source, "parameters": len(c.names)}
+    cam = None if rig.camera is None else {
+        "link": rig.camera.link, "rotation_deg": np.degrees(rotation_vector(rig.camera.mount.R)).tolist(),
+        "t_mm": rig.camera.mount.t_mm.tolist()}
     return {"name": rig.name, "root": rig.root, "links": rig.links(), "markers": markers, "joints": joints,
             "tip": None if rig.tip is None else {"link": rig.tip.link, "point_mm": rig.tip.point_mm.tolist()},
-            "mounted": rig.mounted, "calibration": cal}
+            "camera": cam, "mounted": rig.mounted, "calibration": cal}
 
 
 def cmd_info(args) -> int:
@@ -132,6 +135,9 @@ def cmd_info(args) -> int:
                if math.isfinite(m["mount"]["sigma_mm"]) else ""))
         print(f"  marker {m['name']} on {m['link']}: {m['rows']} x {m['cols']} x {m['square_mm']:g} mm, IDs "
               f"{m['ids'][0]}-{m['ids'][1]}, {mount}")
+    if info["camera"] is not None:
+        print(f"  camera fixed on {info['camera']['link']} at [{', '.join(f'{v:.1f}' for v in info['camera']['t_mm'])}]"
+              " mm (its mount defines the machine frame)")
     for j in info["joints"]:
         rng = f", range {j['range_deg'][0]:g}..{j['range_deg'][1]:g}°" if j["range_deg"] else ""
         print(f"  joint {j['name']}: {j['parent']} -> {j['child']}, axis [{', '.join(f'{v:.4f}' for v in j['axis'])}] "

@@ -15,7 +15,9 @@ def register(sub) -> None:
         "(0-60 deg at 4 m) and range (2-16 m, pitch 0 and 45 deg). Preset smoke: 3 configurations. "
         "Preset excavator-rig: the excavator twin (boom, stick, bucket, cab; a 228 mm marker on each) driven "
         "through a joint trajectory, tripod stations as parts d08, d11, d15 (default d08), "
-        "--frames-per-config frames each (default 60); see docs/rig.md. "
+        "--frames-per-config frames each (default 60); --camera cab fixes the camera on the cab instead (it slews "
+        "with it; markers on brackets turned toward it, no cab marker, the camera's mount in rig.toml); "
+        "see docs/rig.md. "
         "Noise: the detector benchmark's (blur 0.6 px, noise 1.2 %, JPEG 90, clutter). With --calibrate-views N "
         "the yard is simulated first: N views of the marker rendered, found and calibrated, and the session is "
         "posed with that estimated camera (camera.yaml, with its calibration covariance; camera_true.yaml "
@@ -23,6 +25,7 @@ def register(sub) -> None:
         example="workbench simulate session --preset paper-2021 --out sessions/paper --parts depth\n"
         "workbench simulate session --preset paper-2021 --out sessions/yard --calibrate-views 10\n"
         "workbench simulate session --preset excavator-rig --out sessions/rig-cal --seed 1\n"
+        "workbench simulate session --preset excavator-rig --camera cab --out sessions/cab-cal --seed 1\n"
         "workbench simulate session --spec my_setup.toml --out sessions/custom --seed 3",
         func=run)
     src = p.add_mutually_exclusive_group()
@@ -32,6 +35,8 @@ def register(sub) -> None:
     p.add_argument("--frames-per-config", type=int, help="frames per configuration (default 5; smoke 2)")
     p.add_argument("--seed", type=int, default=0, help="noise seed")
     p.add_argument("--parts", help="paper-2021 parts, comma separated: depth,pitch,range")
+    p.add_argument("--camera", choices=("tripod", "cab"), default=None,
+                   help="excavator-rig: the camera on a tripod (default) or fixed on the cab")
     p.add_argument("--calibrate-views", type=int, default=0, metavar="N",
                    help="calibrate the camera from N simulated yard views first and pose with it (default 0: "
                    "the true camera, exact)")
@@ -47,6 +52,8 @@ def run(args) -> int:
 
     if args.preset == RIG_PRESET:
         return run_rig(args)
+    if args.camera is not None:
+        raise UserError(f"--camera is an option of --preset {RIG_PRESET}; leave it out")
 
     parts = [s.strip() for s in args.parts.split(",") if s.strip()] if args.parts is not None else None
     if parts == []:  # `--parts ''` rendered the whole preset (issue 10)
@@ -77,7 +84,7 @@ def run_rig(args) -> int:
     from workbench.simulate.rig_session import rig_preset, simulate_rig_session
 
     parts = [s.strip() for s in args.parts.split(",") if s.strip()] if args.parts else None
-    spec = rig_preset(parts, args.frames_per_config)
+    spec = rig_preset(parts, args.frames_per_config, args.camera or "tripod")
     n = len(spec.stations) * spec.frames_per_station
     bar = Progress(n, "render")
     try:
@@ -86,9 +93,11 @@ def run_rig(args) -> int:
     finally:
         bar.close()
     if args.json:
-        print_json({"session": str(out), "stations": list(spec.stations), "frames": n, "seed": args.seed})
+        print_json({"session": str(out), "camera": spec.camera_mount, "stations": list(spec.stations), "frames": n,
+                    "seed": args.seed})
     else:
-        print(f"wrote {out}: {len(spec.stations)} stations x {spec.frames_per_station} frames = {n} frames; next: "
+        where = "camera on the cab" if spec.camera_mount == "cab" else f"{len(spec.stations)} stations"
+        print(f"wrote {out}: {where} x {spec.frames_per_station} frames = {n} frames; next: "
               f"workbench rig calibrate {out}/rig.toml --session {out} --force, then workbench run {out}")
     return 0
 

@@ -163,7 +163,7 @@ class _Problem:
             r = self._frame_residuals(k, self.frame(x, k), mounts, joints) / sigma_px
             c += float(np.sum(_huber(r)))
             xf = self.frame(x, k)
-            c += sum(((xf[6 * len(self.models[k].groups) + i] - v) / self.angle_sigma) ** 2 for i, v in self.truth[k])
+            c += sum(((xf[self.models[k].n_pose + i] - v) / self.angle_sigma) ** 2 for i, v in self.truth[k])
         return c
 
     def _normal_equations(self, x, sigma_px):
@@ -179,7 +179,7 @@ class _Problem:
             xf = self.frame(x, k)
             r0 = self._frame_residuals(k, xf, mounts, joints)
             steps = np.where(np.arange(m.n) % 6 < 3, 1e-6, 1e-3)
-            steps[6 * len(m.groups):] = 1e-6
+            steps[m.n_pose:] = 1e-6
             Jx = np.column_stack([(self._frame_residuals(k, xf + d, mounts, joints) - r0) / h
                                   for d, h in zip(np.diag(steps), steps)]) / sigma_px if m.n else np.zeros((0, 0))
             Jg = np.column_stack([(self._frame_residuals(k, xf, *mv) - r0) / h
@@ -191,7 +191,7 @@ class _Problem:
             B = Jg.T @ (w[:, None] * Jx)
             b_f = Jx.T @ (w * r)
             for i, v in self.truth[k]:
-                j = 6 * len(m.groups) + i
+                j = m.n_pose + i
                 C[j, j] += 1 / self.angle_sigma ** 2
                 b_f[j] += (xf[j] - v) / self.angle_sigma ** 2
             A += Jg.T @ (w[:, None] * Jg)
@@ -283,7 +283,7 @@ def _joint_coverage(rig: Rig, models: list[FrameModel], frames) -> tuple[dict[st
         for i, name in enumerate(m.joints):
             count[name] += 1
             if x is not None:
-                angles[name].append(math.degrees(x[6 * len(m.groups) + i]))
+                angles[name].append(math.degrees(x[m.n_pose + i]))
     span = {k: (float(np.ptp(v)) if v else 0.0) for k, v in angles.items()}
     return count, span
 
@@ -302,7 +302,8 @@ def _check_zero_fixed(rig: Rig, free_joints, truth_deg, models) -> None:
 
 def _with_start_mounts(rig: Rig, frames: list[list[MarkerPoints]], truth_deg) -> Rig:
     """Give markers without a mount one from the frames: through a mounted marker on the same
-    link seen in the same frame, or through true joint angles and a seen root marker."""
+    link seen in the same frame, or through true joint angles and a seen root marker (or the
+    camera's mount on the root link)."""
     mounts = {}
     for m in rig.markers:
         if m.mount is not None:
@@ -333,8 +334,9 @@ def _mount_from_frames(rig: Rig, name: str, frames, truth_deg) -> np.ndarray | N
                     rig.marker(o.marker).mount is not None]
             angles = {j.name: math.radians(truth_deg.get(k, {}).get(j.name, math.nan)) for j in rig.chain(link)}
             T_root_link = rig.link_transforms(angles).get(link)
-            if root and T_root_link is not None:
-                T_cam_root = root[0].T_cam_marker @ invert(rig.mount_of(root[0].marker).T)
+            T_cam_root = (root[0].T_cam_marker @ invert(rig.mount_of(root[0].marker).T) if root else
+                          rig.camera.T_cam_link if rig.camera is not None else None)
+            if T_cam_root is not None and T_root_link is not None:
                 T_link_of = invert(T_cam_root @ T_root_link)
         if T_link_of is not None and (best is None or n > best[0]):
             best = (n, T_link_of @ seen[name].T_cam_marker)

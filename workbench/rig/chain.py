@@ -59,11 +59,15 @@ class Group:
     base: str
     links: tuple[str, ...]
     joints: tuple[str, ...]
+    camera: bool = False  # the base carries the camera (rig.camera): its pose is the camera mount, not fitted
 
 
 def groups(rig: Rig, seen_links) -> list[Group]:
-    """Split the seen links into groups (see :class:`Group`), in the rig's link order."""
+    """Split the seen links into groups (see :class:`Group`), in the rig's link order. A camera
+    fixed on a link (``rig.camera``) sees that link always: its group's base pose is known."""
     seen = set(seen_links)
+    if rig.camera is not None:
+        seen.add(rig.camera.link)
     out: list[list] = []
     where: dict[str, int] = {}
     for link in rig.links():
@@ -78,7 +82,8 @@ def groups(rig: Rig, seen_links) -> list[Group]:
         else:
             where[link] = len(out)
             out.append([link, [link], []])
-    return [Group(b, tuple(ls), tuple(js)) for b, ls, js in out]
+    on_camera = rig.camera.link if rig.camera is not None else None
+    return [Group(b, tuple(ls), tuple(js), b == on_camera) for b, ls, js in out]
 
 
 # ---- the calibrated quantities as a parameter vector ------------------------------------
@@ -150,7 +155,8 @@ DRAWN_HINGE_SIGMA = (3.0, 50.0)
 
 
 def reference_marker(rig: Rig) -> str | None:
-    """The first marker on the root link: its mount defines the machine frame."""
+    """The first marker on the root link: its mount defines the machine frame (None when there
+    is none, e.g. a camera on the root link, whose mount defines the frame instead)."""
     on_root = rig.markers_on(rig.root)
     return on_root[0].name if on_root else None
 
@@ -188,16 +194,22 @@ class FrameModel:
         link_of = {m.name: m.link for m in rig.markers}
         self.link_of = [link_of[o.marker] for o in observed]
         self.groups = groups(rig, self.link_of)
+        self.posed = [g for g in self.groups if not g.camera]  # groups whose base pose is an unknown
         self.joints = [j for g in self.groups for j in g.joints]
-        self.n = 6 * len(self.groups) + len(self.joints)
+        self.n_pose = 6 * len(self.posed)  # the angles follow the base poses in the unknowns
+        self.n = self.n_pose + len(self.joints)
         self._joint_name = {j.child: j.name for j in rig.joints}
 
     def link_poses(self, x, joints: dict[str, Joint]) -> dict[str, np.ndarray]:
         """``T_cam_link`` of every seen link for unknowns ``x``."""
         out = {}
-        angles = dict(zip(self.joints, x[6 * len(self.groups):]))
-        for k, g in enumerate(self.groups):
-            out[g.base] = from_vector(x[6 * k:6 * k + 6])
+        angles = dict(zip(self.joints, x[self.n_pose:]))
+        for g in self.groups:
+            if g.camera:
+                out[g.base] = self.rig.camera.T_cam_link  # type: ignore[union-attr]
+            else:
+                k = self.posed.index(g)
+                out[g.base] = from_vector(x[6 * k:6 * k + 6])
             for link in g.links[1:]:
                 j = joints[self._joint_name[link]]
                 out[link] = out[j.parent] @ j.transform(angles[j.name])
@@ -231,16 +243,18 @@ class FrameModel:
                 continue
             if link not in link_T or len(o.board_mm) > link_T[link][0]:
                 link_T[link] = (len(o.board_mm), o.T_cam_marker @ invert(mounts[o.marker]))
-        if any(g.base not in link_T for g in self.groups):
+        if self.rig.camera is not None:
+            link_T[self.rig.camera.link] = (0, self.rig.camera.T_cam_link)
+        if any(g.base not in link_T for g in self.posed):
             return None
         x = np.zeros(self.n)
-        for k, g in enumerate(self.groups):
+        for k, g in enumerate(self.posed):
             x[6 * k:6 * k + 6] = to_vector(link_T[g.base][1])
         for i, name in enumerate(self.joints):
             j = joints[name]
             if j.parent in link_T and j.child in link_T:
                 R_pc = link_T[j.parent][1][:3, :3].T @ link_T[j.child][1][:3, :3]
-                x[6 * len(self.groups) + i] = twist_angle(R_pc, j.axis)
+                x[self.n_pose + i] = twist_angle(R_pc, j.axis)
         return x
 
 
@@ -305,7 +319,7 @@ def fit_frame(rig: Rig, observed: list[MarkerPoints], camera: CameraModel,
         JtJ_inv = np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
         return ChainFit(False, error="the seen markers do not fix the chain (singular fit)")
-    sel = slice(6 * len(model.groups), model.n)
+    sel = slice(model.n_pose, model.n)
     terms = {"noise": s2 * JtJ_inv[sel, sel]}
     D_cam = -JtJ_inv @ J.T @ model.intrinsics_jacobian(x, mounts, joints, camera)
     cov_cam = camera.intrinsics_covariance()

@@ -127,6 +127,8 @@ def frame_from_markers(rig: Rig, results: list[MarkerResult], camera: CameraMode
 
 def _joint_values(rig: Rig, fit: ChainFit, results: list[MarkerResult]):
     seen = {r.link for r in results if r.pose.ok and len(r.rows) >= MIN_MARKER_POINTS}
+    if rig.camera is not None:
+        seen.add(rig.camera.link)  # the camera is fixed on it: always "seen"
     angles, sigmas, gaps = {}, {}, {}
     for j in rig.joints:
         if fit.ok and j.name in fit.angles_rad:

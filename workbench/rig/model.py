@@ -13,6 +13,9 @@ Frames and conventions (docs/rig.md):
   ``X_link = R X_board + t_mm``.
 * The **tip** (e.g. the bucket's cutting edge) is a point on one link; its position is
   reported in the root frame.
+* A **camera mount** (optional): the camera fixed on the root link (a camera on the cab, which
+  slews with it), the pose of the camera frame on that link, ``X_link = R X_cam + t_mm``. It
+  then defines the machine frame, as the reference marker does for a camera on a tripod.
 """
 
 from __future__ import annotations
@@ -83,6 +86,21 @@ class Tip:
 
 
 @dataclass(frozen=True)
+class CameraMount:
+    """The camera fixed on ``link`` (the root): ``mount`` is the pose of the camera frame on it,
+    ``X_link = R X_cam + t_mm`` (OpenCV camera frame: x right, y down, z along the view)."""
+
+    link: str
+    mount: Mount
+
+    @property
+    def T_cam_link(self) -> np.ndarray:
+        """4 x 4 transform link -> camera (the inverse of the mount)."""
+        R, t = self.mount.R, self.mount.t_mm
+        return transform(R.T, -R.T @ t)
+
+
+@dataclass(frozen=True)
 class RigCalibration:
     """What a mount calibration found: the session, when, over how many frames, the RMS
     re-projection error, and the covariance of the calibrated parameters (named, in
@@ -107,6 +125,7 @@ class Rig:
     tip: Tip | None = None
     calibration: RigCalibration | None = None
     folder: Path = Path(".")
+    camera: CameraMount | None = None  # the camera fixed on the root link (None: a camera off the machine)
 
     # ---- structure -------------------------------------------------------------------
     @property

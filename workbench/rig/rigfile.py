@@ -19,7 +19,7 @@ from workbench.caltag.matfile import load_marker
 from workbench.caltag.multi import check_layouts
 from workbench.errors import UserError
 from workbench.fileio import write_text_atomic
-from workbench.rig.model import Joint, Mount, Rig, RigCalibration, RigMarker, Tip
+from workbench.rig.model import CameraMount, Joint, Mount, Rig, RigCalibration, RigMarker, Tip
 from workbench.rig.transforms import rotation, rotation_vector
 
 RIG_FORMAT = 1
@@ -89,7 +89,8 @@ def load_rig(path: str | Path) -> Rig:
     joints = tuple(_joint(path, i, t) for i, t in enumerate(_tables(path, data, "joint", required=False)))
     tip = _tip(path, data["tip"]) if "tip" in data else None
     calibration = _calibration(path, data["calibration"]) if "calibration" in data else None
-    rig = Rig(top.string("name", path.stem), markers, joints, tip, calibration, path.parent)
+    camera = _camera(path, data["camera"]) if "camera" in data else None
+    rig = Rig(top.string("name", path.stem), markers, joints, tip, calibration, path.parent, camera)
     _check_structure(path, rig)
     return with_reference_mount(rig)
 
@@ -156,6 +157,19 @@ def _tip(path: Path, table) -> Tip:
     return Tip(r.string("link"), r.vector("point_mm"))
 
 
+def _camera(path: Path, table) -> CameraMount:
+    """``[camera]``: the camera fixed on a link (``link``) with its mount ``rotation_deg``,
+    ``t_mm`` (``X_link = R X_cam + t``); no mount: the camera frame is the machine frame."""
+    if not isinstance(table, dict):
+        raise UserError(f"{path}: camera must be a table [camera] with link, rotation_deg and t_mm")
+    r = _Reader(path, "[camera]", table)
+    rvec_deg, t = r.optional_vector("rotation_deg"), r.optional_vector("t_mm")
+    if (rvec_deg is None) != (t is None):
+        raise r.error("rotation_deg and t_mm", "go together: give both (the camera's mount) or neither")
+    R = np.eye(3) if rvec_deg is None else rotation(np.radians(rvec_deg))
+    return CameraMount(r.name("link"), Mount(R, np.zeros(3) if t is None else t, 0.0, 0.0))
+
+
 def _calibration(path: Path, table) -> RigCalibration:
     if not isinstance(table, dict):
         raise UserError(f"{path}: calibration must be a table [calibration]")
@@ -192,12 +206,29 @@ def _check_structure(path: Path, rig: Rig) -> None:
         if m.link not in links:
             raise UserError(f"{path}: [[marker]] {m.name!r} is on link {m.link!r}, which no joint connects; "
                             f"links are {', '.join(sorted(links))}")
+    if rig.camera is not None:
+        _check_camera(path, rig)
     if rig.tip is not None and rig.tip.link not in links:
         raise UserError(f"{path}: [tip] link {rig.tip.link!r} is not a link of the rig")
     try:
         check_layouts(rig.layouts, [m.name for m in rig.markers])
     except UserError as exc:
         raise UserError(f"{path}: {exc}")
+
+
+def _check_camera(path: Path, rig: Rig) -> None:
+    """A camera on the machine sits on the root link and is then the frame's reference: no
+    marker on that link (its mount would be a second, conflicting definition)."""
+    cam = rig.camera
+    assert cam is not None
+    if cam.link != rig.root:
+        raise UserError(f"{path}: [camera] link {cam.link!r} must be the root link {rig.root!r} (a camera on the "
+                        "cab); a camera on a moving link is not supported")
+    on_root = rig.markers_on(cam.link)
+    if on_root:
+        raise UserError(f"{path}: [[marker]] {on_root[0].name!r} is on link {cam.link!r}, which carries the camera; "
+                        "the camera's mount defines the machine frame there - remove that marker (or the [camera] "
+                        "table for a camera off the machine)")
 
 
 # ---- writing ------------------------------------------------------------------------------
@@ -234,6 +265,11 @@ def rig_text(rig: Rig, folder: Path | None = None) -> str:
                   f"child = {_str(j.child)}", f"point_mm = {_vec(j.point_mm)}", f"axis = {_vec(j.axis)}"]
         if j.range_deg is not None:
             lines.append(f"range_deg = {_vec(j.range_deg)}")
+    if rig.camera is not None:
+        cam = rig.camera
+        lines += ["", "# the camera fixed on the root link: X_link = R(rotation_deg) X_cam + t_mm; it defines the "
+                  "machine frame", "[camera]", f"link = {_str(cam.link)}",
+                  f"rotation_deg = {_vec(np.degrees(rotation_vector(cam.mount.R)))}", f"t_mm = {_vec(cam.mount.t_mm)}"]
     if rig.tip is not None:
         lines += ["", "[tip]", f"link = {_str(rig.tip.link)}", f"point_mm = {_vec(rig.tip.point_mm)}"]
     c = rig.calibration

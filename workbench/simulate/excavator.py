@@ -1,5 +1,6 @@
 """The excavator twin: a stylised boom / stick / bucket chain on a cab, with a marker on each
-link, seen from a tripod; frames with known joint angles, self-occlusion included.
+link, seen from a tripod or from a camera on the cab; frames with known joint angles,
+self-occlusion included.
 
 Geometry of a 13 t class machine (boom 4.65 m, stick 2.5 m, bucket tip radius 1.16 m), in
 the cab frame (mm): origin on the ground under the slew centre, x forward, y left, z up. Each
@@ -15,6 +16,13 @@ angle lifts the link.
 **as-measured** rig a site engineer would write down (mounts by tape measure: about 1° and
 5 mm off; hinge points 3 mm and axes 0.3° off the drawings), which mount calibration then
 corrects. The cab marker's mount is exact: it defines the cab frame.
+
+``twin("cab")`` is the same machine seen by a camera fixed on the cab (:data:`CAB_CAMERA_EYE_MM`:
+on a bracket at the house's right rear roof corner, 400 mm out from the side, looking forward
+and down at the working area), which slews with the cab. A camera there sees the links' side
+faces edge-on, so its markers stand on brackets :data:`BRACKET_MM` proud of the faces, turned
+toward the cab (:data:`CAB_VIEW_FACING_DEG`); there is no cab marker - the camera's mount
+(exact, like the cab marker's: it defines the cab frame) places the cab.
 """
 
 from __future__ import annotations
@@ -26,8 +34,9 @@ import numpy as np
 from workbench.camera import CameraModel, from_values
 from workbench.caltag.layout import Layout, create_layout
 from workbench.rig.chain import prior_parameters
-from workbench.rig.model import Joint, Mount, Rig, RigCalibration, RigMarker, Tip
-from workbench.rig.transforms import apply, axis_rotation, rotation, transform
+from workbench.errors import UserError
+from workbench.rig.model import CameraMount, Joint, Mount, Rig, RigCalibration, RigMarker, Tip
+from workbench.rig.transforms import apply, axis_rotation, invert, rotation, transform
 from workbench.simulate.layers import LayeredRender, Sheet, plate_sheet, render_sheets
 from workbench.simulate.options import SceneOptions
 from workbench.simulate.sheets import caltag_sheet
@@ -54,6 +63,15 @@ RANGE_DEG = {"boom": (-20.0, 55.0), "stick": (-155.0, -40.0), "bucket": (-160.0,
 HINGE_ERROR = {"boom": (2.0, -3.0, 0.2), "stick": (-3.0, 2.0, -0.3), "bucket": (2.5, 1.5, 0.25)}
 MOUNT_ERROR = {"boom": ((0.8, -0.6, 1.1), (4.0, -3.0, 5.0)), "stick": ((-1.0, 0.7, -0.9), (-5.0, 4.0, 3.0)),
                "bucket": ((0.6, 1.0, -1.2), (3.0, 5.0, -4.0))}
+#: The cab camera: eye and the point it looks at, cab frame (mm).
+CAB_CAMERA_EYE_MM = np.array([-800.0, -1650.0, 3100.0])
+CAB_CAMERA_TARGET_MM = np.array([4500.0, -250.0, 1800.0])
+#: Cab view: markers on brackets this far proud of the link faces (toward -y), turned toward the cab
+#: camera by (turn about the link's z at zero angle, tilt up out of the horizontal), deg - the turns
+#: that keep each marker within 60° of facing the camera over most of the twin's trajectory.
+BRACKET_MM = 200.0
+CAB_VIEW_FACING_DEG = {"boom": (80.0, 60.0), "stick": (40.0, -60.0), "bucket": (0.0, -60.0)}
+CAMERA_MOUNTS = ("tripod", "cab")
 
 
 def site_camera() -> CameraModel:
@@ -84,6 +102,24 @@ def _true_mount(link: str, layout: Layout) -> Mount:
     return Mount(R, pos - R @ centre)
 
 
+def _bracket_mount(link: str, layout: Layout) -> Mount:
+    """A cab-view marker: on a bracket, its face's normal turned toward the cab camera."""
+    x, z, turn = MARKER_AT_MM[link]
+    beta, tilt = np.radians(CAB_VIEW_FACING_DEG[link])
+    normal = np.array([-np.sin(beta) * np.cos(tilt), -np.cos(beta) * np.cos(tilt), np.sin(tilt)])
+    bx = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
+    bx /= np.linalg.norm(bx)
+    R = np.column_stack([bx, np.cross(normal, bx), normal]) @ rotation(np.radians([0.0, 0.0, turn]))
+    centre = np.array([*layout.centre_mm(), 0.0])
+    return Mount(R, np.array([x, FACE_Y_MM[link] - BRACKET_MM, z]) - R @ centre)
+
+
+def cab_camera_mount() -> CameraMount:
+    """The cab camera's mount on the cab (exact): ``X_cab = R X_cam + t``."""
+    T_cam_cab = look_at(CAB_CAMERA_EYE_MM, CAB_CAMERA_TARGET_MM)
+    return CameraMount("cab", Mount(T_cam_cab[:3, :3].T, CAB_CAMERA_EYE_MM.copy(), 0.0, 0.0))
+
+
 def _true_joints() -> list[Joint]:
     pins = {"boom": BOOM_FOOT_MM, "stick": BOOM_FOOT_MM + [BOOM_MM, 0, 0],
             "bucket": BOOM_FOOT_MM + [BOOM_MM + STICK_MM, 0, 0]}
@@ -91,15 +127,21 @@ def _true_joints() -> list[Joint]:
     return [Joint(j, parents[j], j, pins[j].astype(float), np.array([0.0, -1.0, 0.0]), RANGE_DEG[j]) for j in JOINTS]
 
 
-def twin(layout_files: dict[str, str] | None = None) -> tuple[Rig, Rig]:
-    """``(true rig, as-measured rig)`` of the twin (module doc); markers named after their links,
-    layout files named ``markers/<link>.json`` unless ``layout_files`` says otherwise."""
+def twin(camera_mount: str = "tripod", layout_files: dict[str, str] | None = None) -> tuple[Rig, Rig]:
+    """``(true rig, as-measured rig)`` of the twin (module doc) for a camera on a ``"tripod"``
+    or on the ``"cab"``; markers named after their links, layout files named
+    ``markers/<link>.json`` unless ``layout_files`` says otherwise."""
+    if camera_mount not in CAMERA_MOUNTS:
+        raise UserError(f"--camera {camera_mount}: choose from {', '.join(CAMERA_MOUNTS)}")
     layouts = twin_layouts()
     files = layout_files or {k: f"markers/{k}.json" for k in LINKS}
-    true_markers = tuple(RigMarker(k, k, layouts[k], files[k], _true_mount(k, layouts[k])) for k in LINKS)
+    on_cab = camera_mount == "cab"
+    place = _bracket_mount if on_cab else _true_mount
+    true_markers = tuple(RigMarker(k, k, layouts[k], files[k], place(k, layouts[k]))
+                         for k in (JOINTS if on_cab else LINKS))
     joints = _true_joints()
     tip = Tip("bucket", TIP_MM.copy())
-    true = Rig("excavator-twin", true_markers, tuple(joints), tip)
+    true = Rig("excavator-twin", true_markers, tuple(joints), tip, camera=cab_camera_mount() if on_cab else None)
     names = prior_parameters(true)[0].names
     true = true.with_mounts({}, calibration=RigCalibration("the twin's truth", "", 0, 0.0, names,
                                                            np.zeros((len(names), len(names))), "exact"))
@@ -119,7 +161,7 @@ def twin(layout_files: dict[str, str] | None = None) -> tuple[Rig, Rig]:
         dx, dz, tilt = HINGE_ERROR[j.name]
         axis = axis_rotation([1.0, 0.0, 0.0], np.radians(tilt)) @ j.axis
         measured_joints.append(Joint(j.name, j.parent, j.child, j.point_mm + [dx, 0.0, dz], axis, j.range_deg))
-    measured = Rig("excavator-twin", tuple(measured_markers), tuple(measured_joints), tip)
+    measured = Rig("excavator-twin", tuple(measured_markers), tuple(measured_joints), tip, camera=true.camera)
     return true, measured
 
 
@@ -142,7 +184,18 @@ def tripod_view(distance_mm: float, height_mm: float = 1600.0) -> np.ndarray:
     """``T_cam_world``: a tripod ``distance_mm`` to the right of the boom's face (camera on -y),
     level, looking at the middle of the working area (x 3.0 m, z 3.0 m)."""
     eye = np.array([3000.0, FACE_Y_MM["boom"] - float(distance_mm), float(height_mm)])
-    target = np.array([3000.0, FACE_Y_MM["boom"], 3000.0])
+    return look_at(eye, np.array([3000.0, FACE_Y_MM["boom"], 3000.0]))
+
+
+def cab_camera_view(slew_deg: float) -> np.ndarray:
+    """``T_cam_world`` of the cab camera with the cab slewed by ``slew_deg`` (it slews along)."""
+    return cab_camera_mount().T_cam_link @ invert(cab_in_world(slew_deg))
+
+
+def look_at(eye, target) -> np.ndarray:
+    """``T_cam_frame`` of a camera at ``eye`` looking at ``target`` (both mm in that frame), its
+    image rows level (x right, y down, z forward; the frame's z up)."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
     forward = (target - eye) / np.linalg.norm(target - eye)
     right = np.cross(forward, [0.0, 0.0, 1.0])
     right /= np.linalg.norm(right)

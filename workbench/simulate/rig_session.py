@@ -8,7 +8,9 @@ tenths of a degree off, to be calibrated), ``markers/<link>.json``, ``camera.yam
 every frame. Stations are tripod positions (``d08`` = 8 m to the boom's side face, ``d11``,
 ``d15``); each renders the whole trajectory. Frame ``k`` of station ``s`` uses noise seed
 ``seed + 1000 s + k`` and the trajectory's phases come from ``seed``, so a calibration session
-and a test session of different seeds see different motions. Rendering runs on every core.
+and a test session of different seeds see different motions. With ``camera_mount="cab"`` the
+camera is fixed on the cab (:func:`workbench.simulate.excavator.twin`): one station ``cab``, the
+rig file has a ``[camera]`` table and no cab marker. Rendering runs on every core.
 """
 
 from __future__ import annotations
@@ -29,36 +31,46 @@ from workbench.rig.model import Rig
 from workbench.rig.rigfile import save_rig
 from workbench.rig.truth import JointTruth, write_joint_truth
 from workbench.sessions.config import SESSION_FILE, dumps_toml, new_session_config
-from workbench.simulate.excavator import JOINTS, joint_trajectory, render_twin, site_camera, tripod_view, twin
+from workbench.simulate.excavator import (JOINTS, cab_camera_view, joint_trajectory, render_twin, site_camera,
+                                          tripod_view, twin)
 from workbench.simulate.options import SceneOptions
 from workbench.simulate.presets import SESSION_OPTIONS
 
 RIG_FILE = "rig.toml"
 STATIONS_MM = {"d08": 8000.0, "d11": 11000.0, "d15": 15000.0}
+CAB_STATION = "cab"  # the one "station" of a camera on the cab
 RIG_PRESET = "excavator-rig"
 
 
 @dataclass(frozen=True)
 class RigSessionSpec:
     """A synthetic rig session: stations (name -> tripod distance, mm), frames per station, the
-    camera and the scene options."""
+    camera, the scene options and where the camera is (``"tripod"`` or ``"cab"``)."""
 
     stations: dict[str, float]
     frames_per_station: int = 60
     camera: CameraModel | None = None
     options: SceneOptions = SESSION_OPTIONS
+    camera_mount: str = "tripod"
 
 
-def rig_preset(parts=None, frames: int | None = None) -> RigSessionSpec:
-    """The ``excavator-rig`` preset; ``parts``: stations among d08, d11, d15 (default d08)."""
+def rig_preset(parts=None, frames: int | None = None, camera_mount: str = "tripod") -> RigSessionSpec:
+    """The ``excavator-rig`` preset; ``parts``: stations among d08, d11, d15 (default d08) for a
+    camera on a tripod; ``camera_mount="cab"``: the camera on the cab (no stations)."""
+    n = 60 if frames is None else int(frames)
+    if n < 1:
+        raise UserError(f"--frames-per-config must be at least 1 (got {n})")
+    if camera_mount == "cab":
+        if parts:
+            raise UserError("--parts names tripod stations; a camera on the cab has none (leave --parts out)")
+        return RigSessionSpec({CAB_STATION: 0.0}, n, site_camera(), camera_mount="cab")
+    if camera_mount != "tripod":
+        raise UserError(f"--camera {camera_mount}: choose tripod or cab")
     names = list(parts) if parts else ["d08"]
     bad = [p for p in names if p not in STATIONS_MM]
     if bad:
         raise UserError(f"--parts: unknown station(s) {', '.join(bad)} for {RIG_PRESET}; choose from "
                         f"{','.join(STATIONS_MM)}")
-    n = 60 if frames is None else int(frames)
-    if n < 1:
-        raise UserError(f"--frames-per-config must be at least 1 (got {n})")
     return RigSessionSpec({p: STATIONS_MM[p] for p in names}, n, site_camera())
 
 
@@ -91,7 +103,7 @@ def simulate_rig_session(spec: RigSessionSpec, out: str | Path, *, seed: int = 0
     out = Path(out)
     check_overwrite(out / SESSION_FILE, force)
     camera = spec.camera or site_camera()
-    true, measured = twin()
+    true, measured = twin(spec.camera_mount)
     frames_dir = out / "frames"
     if frames_dir.is_dir() and force:
         for old in frames_dir.glob("*.png"):
@@ -101,9 +113,9 @@ def simulate_rig_session(spec: RigSessionSpec, out: str | Path, *, seed: int = 0
     jobs: list[_FrameJob] = []
     labels: list[str] = []
     for s, (station, distance) in enumerate(spec.stations.items()):
-        view = tripod_view(distance)
         for k in range(spec.frames_per_station):
             path = frames_dir / f"{len(jobs):05d}_{station}.png"
+            view = cab_camera_view(float(slew[k])) if spec.camera_mount == "cab" else tripod_view(distance)
             jobs.append(_FrameJob(str(path), true, camera, view, tuple(angles[k]), float(slew[k]), spec.options,
                                   seed + 1000 * s + k))
             labels.append(f"{station}_f{k:03d}")
@@ -126,8 +138,9 @@ def _with_folder(rig: Rig, folder: Path) -> Rig:
 
 def _write_session_toml(out: Path, spec: RigSessionSpec, seed: int) -> Path:
     o = spec.options
-    notes = (f"synthetic: {RIG_PRESET} (excavator twin, docs/rig.md); stations "
-             f"{', '.join(f'{k} {v / 1000:g} m' for k, v in spec.stations.items())}; {spec.frames_per_station} frames "
+    where = ("camera on the cab" if spec.camera_mount == "cab" else
+             "stations " + ", ".join(f"{k} {v / 1000:g} m" for k, v in spec.stations.items()))
+    notes = (f"synthetic: {RIG_PRESET} (excavator twin, docs/rig.md); {where}; {spec.frames_per_station} frames "
              f"each; seed {seed}; noise blur_px {o.blur_px}, noise {o.noise}, jpeg {o.jpeg_quality}, supersample "
              f"{o.supersample}; rig.toml is the as-measured rig (calibrate it with `workbench rig calibrate`)")
     cfg = new_session_config(out, name=out.name, marker="", images="frames/*.png", site="simulated",
