@@ -150,6 +150,30 @@ def evaluate(rig, frames: list[FrameOut], camera, label: str) -> dict:
     return out
 
 
+#: A cab camera's mount measured off by this much (rotation vector deg, mm): what a tape and a
+#: spirit level leave; the rig takes the mount as the machine frame's definition.
+CAMERA_MOUNT_ERROR = ((0.3, -0.4, 0.2), (10.0, -8.0, 6.0))
+
+
+def _camera_mount_error(measured, cal, test, camera) -> None:
+    """The cab camera's mount measured off (:data:`CAMERA_MOUNT_ERROR`), calibrated and run with that
+    same mount: the joint angles do not move (nothing in the images sees the frame's definition),
+    the tip - reported in the frame the mount defines - moves with the mount's error."""
+    from dataclasses import replace
+
+    from workbench.rig.model import CameraMount, Mount
+    from workbench.rig.transforms import rotation
+
+    d_rot, d_t = CAMERA_MOUNT_ERROR
+    m = measured.camera.mount
+    off = replace(measured, camera=CameraMount(measured.camera.link, Mount(rotation(np.radians(d_rot)) @ m.R,
+                                                                          m.t_mm + np.array(d_t), 0.0, 0.0)))
+    res = calibrate_rig(off, [observations(off, fr.markers) for fr in cal], camera,
+                        {k: fr.angles_deg for k, fr in enumerate(cal)}, session="bench calibration")
+    evaluate(res.rig, test, camera, f"test session, calibrated rig, the camera's mount measured "
+             f"{np.linalg.norm(d_rot):.2f} deg and {np.linalg.norm(d_t):.1f} mm off")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=60)
@@ -191,6 +215,8 @@ def main() -> None:
               f"{c.mount.sigma_deg:.3f}, {c.mount.sigma_mm:.2f} |")
     evaluate(measured, test, camera, "test session, as-measured rig (no calibration)")
     figures = evaluate(res.rig, test, camera, "test session, calibrated rig")
+    if on_cab:
+        _camera_mount_error(measured, cal, test, camera)
     timed = [fr for fr in test if math.isfinite(fr.t_single)]
     print("\ndetection CPU per frame, medians (one layout = the boom's; ratios frame by frame):")
     print("| frames | n | one layout ms | one search, 3 layouts ms (ratio) | 4 layouts ms (ratio) | "

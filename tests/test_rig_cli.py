@@ -166,6 +166,22 @@ def test_rig_new_and_its_errors(tmp_path, capsys):
     assert code == 2 and "--links cab,boom,stick,bucket" in err
 
 
+def test_rig_new_for_a_camera_on_the_cab(tmp_path, capsys):
+    from workbench.simulate.excavator import cab_camera_mount
+
+    code, out, _ = _run(capsys, "rig", "new", tmp_path / "cab", "--geometry", "excavator-13t", "--camera-on-root",
+                        "--json")
+    assert code == 0 and len(json.loads(out)["files"]) == 6  # no cab marker
+    code, out, _ = _run(capsys, "rig", "info", tmp_path / "cab" / "rig.toml", "--json")
+    info = json.loads(out)
+    assert [m["name"] for m in info["markers"]] == ["boom", "stick", "bucket"]
+    assert info["camera"]["t_mm"] == pytest.approx(cab_camera_mount().mount.t_mm.tolist())
+    code, out, _ = _run(capsys, "rig", "new", tmp_path / "plain", "--links", "base,arm", "--camera-on-root", "--json")
+    code, out, _ = _run(capsys, "rig", "info", tmp_path / "plain" / "rig.toml", "--json")
+    info = json.loads(out)
+    assert code == 0 and info["camera"] == {"link": "base", "rotation_deg": [0.0, 0.0, 0.0], "t_mm": [0.0, 0.0, 0.0]}
+
+
 def test_bad_input_is_one_line_exit_2(session, capsys, tmp_path):
     work = tmp_path / "s"
     shutil.copytree(session, work)

@@ -130,3 +130,51 @@ def test_checkpoints_append_instead_of_rewriting(pristine, tmp_path, monkeypatch
         monkeypatch.setattr(module, "write_text_atomic", counting)
     run_rig_session(folder, workers=1)
     assert sorted(written) == ["points.csv", "points.csv", "results.csv", "results.csv", "summary.json"]
+
+
+def _rows_on_disk(folder: Path) -> int:
+    """Data rows results.csv holds right now (header comment and column line left out)."""
+    return max(len((folder / "results.csv").read_text().splitlines()) - 2, 0)
+
+
+def test_checkpoint_every_n_frames_reaches_the_disk(pristine, tmp_path):
+    """`checkpoint_every` as in the one-marker run: every finished frame is on disk by then, whatever
+    the time interval; without it (and a long interval) the rows wait in the buffer."""
+    for every, expected in ((2, [1, 2, 3]), (None, [0, 0, 0])):
+        folder = tmp_path / f"every-{every}"
+        shutil.copytree(pristine, folder)
+        seen: list[int] = []
+        cancel = __import__("threading").Event()
+
+        def on_row(_row, folder=folder, seen=seen, cancel=cancel):
+            seen.append(_rows_on_disk(folder))
+            if len(seen) == 3:
+                cancel.set()
+
+        res = run_rig_session(folder, workers=1, on_row=on_row, cancel=cancel, checkpoint_every=every,
+                              checkpoint_s=1e9)
+        assert res.cancelled and res.n_done == 3 and seen == expected
+        assert json.loads((folder / "summary.json").read_text())["complete"] is False
+
+
+def test_a_resume_says_why_it_runs_frames_again(done, capsys):
+    from workbench.cli import main
+
+    with open(done / "rig.toml", "a") as fh:  # the rig file changed: every frame depends on it
+        fh.write("# edited\n")
+    res = run_rig_session(done, workers=1)
+    assert res.n_new == N_FRAMES
+    assert res.resume.lines() == [f"the rig file changed since the last run: re-running {N_FRAMES} frame(s)"]
+    frame = sorted((done / "frames").glob("*.png"))[2]
+    frame.write_bytes((done / "frames" / sorted(p.name for p in (done / "frames").glob("*.png"))[3]).read_bytes())
+    path = done / "results.csv"
+    text = path.read_text()
+    path.write_text(text[: len(text) - 100])  # and the last row cut short by a kill
+    assert main(["run", str(done), "--workers", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "workbench: 1 frame(s) changed since the last run: re-running them" in err
+    assert "workbench: 1 damaged checkpoint row(s) in results.csv/points.csv: re-running them" in err
+    camera = done / "camera.yaml"
+    camera.write_text(camera.read_text().replace("2400.", "2401.", 1))
+    res = run_rig_session(done, workers=1)
+    assert res.resume.changed_setup == ["the camera file"] and res.resume.n_changed_setup == N_FRAMES

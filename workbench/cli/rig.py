@@ -23,8 +23,11 @@ def register(sub) -> None:
                     description="Write FOLDER/rig.toml and FOLDER/markers/<link>.json and .pdf: one CALTag "
                     "per link, each with its own code-set offset so no ID is on two markers. The root "
                     "(first) link's marker defines the machine frame; measure its mount into rig.toml, "
-                    "then calibrate the others with `workbench rig calibrate`.",
-                    example="workbench rig new rigs/zx85 --links cab,boom,stick,bucket --geometry excavator-13t",
+                    "then calibrate the others with `workbench rig calibrate`. With --camera-on-root the camera "
+                    "is fixed on the root link (a cab camera): no root marker, a [camera] table whose mount defines "
+                    "the machine frame (docs/rig.md, \"A camera on the cab\").",
+                    example="workbench rig new rigs/zx85 --links cab,boom,stick,bucket --geometry excavator-13t\n"
+                    "workbench rig new rigs/zx85-cab --geometry excavator-13t --camera-on-root",
                     func=cmd_new)
     p.add_argument("folder", type=output_option("FOLDER", output_folder), metavar="FOLDER")
     p.add_argument("--links", default="cab,boom,stick,bucket", help="link names, root first (default "
@@ -35,6 +38,8 @@ def register(sub) -> None:
     p.add_argument("--geometry", default="none", help="excavator-13t (hinges, ranges, tip of a 13 t machine) "
                    "or none (placeholders to measure; default)")
     p.add_argument("--page", default="a4", help="PDF page size (default a4)")
+    p.add_argument("--camera-on-root", action="store_true", help="the camera is fixed on the root link (the cab): "
+                   "no marker there, its mount in [camera]")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.add_argument("--json", action="store_true", help="print a one-line JSON summary")
 
@@ -81,12 +86,14 @@ def cmd_new(args) -> int:
     from workbench.rig.template import new_rig, parse_links
 
     path, written = new_rig(args.folder, parse_links(args.links), rows=args.rows, cols=args.cols,
-                            square_mm=args.square_mm, geometry=args.geometry, page=args.page, force=args.force)
+                            square_mm=args.square_mm, geometry=args.geometry, page=args.page,
+                            camera_on_root=args.camera_on_root, force=args.force)
     if args.json:
         print_json({"rig": str(path), "files": [str(p) for p in written]})
     else:
-        print(f"wrote {path} and {len(written)} marker files in {path.parent / 'markers'}; measure the root "
-              f"marker's mount (and the hinges) into it, then `workbench rig calibrate {path} --session SESSION`")
+        what = "the camera's mount" if args.camera_on_root else "the root marker's mount"
+        print(f"wrote {path} and {len(written)} marker files in {path.parent / 'markers'}; measure {what} "
+              f"(and the hinges) into it, then `workbench rig calibrate {path} --session SESSION`")
     return 0
 
 
@@ -247,7 +254,10 @@ def _pose_text(line: dict) -> str:
 
 
 def cmd_run_rig(args) -> int:
-    """``workbench run SESSION`` for a rig session."""
+    """``workbench run SESSION`` for a rig session (``--no-track`` changes nothing: rig frames are
+    always detected)."""
+    import sys
+
     from workbench.sessions.rig_run import run_rig_session
 
     bar = Progress(0, "run")
@@ -255,6 +265,8 @@ def cmd_run_rig(args) -> int:
         result = run_rig_session(args.session, workers=args.workers, force=args.force, progress=bar.callback)
     finally:
         bar.close()
+    for line in result.resume.lines():
+        print(f"workbench: {line}", file=sys.stderr)
     s = result.summary
     if args.json:
         print_json({"results": str(result.results_path), "summary": str(result.summary_path),

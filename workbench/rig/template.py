@@ -7,6 +7,10 @@ house side; ``none`` chains the links in order with placeholder hinges (axis -y 
 origin) to be measured, and the root marker's board frame is the machine frame (identity
 mount: measure the hinges in it). Only the root marker gets a mount; the others are calibrated
 (``workbench rig calibrate``) or measured into the file.
+
+``camera_on_root``: the camera is fixed on the root link (a cab camera): no marker on that link,
+a ``[camera]`` table instead - the twin's cab camera mount with ``excavator-13t``, else the
+identity (the camera frame is the machine frame; measure the mount or the hinges in it).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from workbench.caltag.layout import create_layout
 from workbench.errors import UserError
 from workbench.fileio import check_overwrite
 from workbench.printing import write_marker
-from workbench.rig.model import Joint, Mount, Rig, RigMarker
+from workbench.rig.model import CameraMount, Joint, Mount, Rig, RigMarker
 from workbench.rig.rigfile import NAME_PATTERN, save_rig, with_reference_mount
 
 GEOMETRIES = ("excavator-13t", "none")
@@ -37,7 +41,8 @@ def parse_links(text: str) -> list[str]:
 
 
 def new_rig(folder: str | Path, links: list[str], *, rows: int = 4, cols: int = 4, square_mm: float = 45.6,
-            geometry: str = "none", page: str = "a4", force: bool = False) -> tuple[Path, list[Path]]:
+            geometry: str = "none", page: str = "a4", camera_on_root: bool = False,
+            force: bool = False) -> tuple[Path, list[Path]]:
     """Write ``FOLDER/rig.toml`` and ``FOLDER/markers/<link>.json|.pdf`` (module doc); refuses to
     overwrite any of them without ``force``. Returns (rig file, marker files)."""
     if geometry not in GEOMETRIES:
@@ -48,7 +53,10 @@ def new_rig(folder: str | Path, links: list[str], *, rows: int = 4, cols: int = 
     markers = [RigMarker(link, link, lay, f"markers/{link}.json") for link, lay in zip(links, layouts)]
     joints = [Joint(f"{p}-{c}" if geometry == "none" else c, p, c, np.zeros(3), np.array([0.0, -1.0, 0.0]))
               for p, c in zip(links[:-1], links[1:])]
-    rig = with_reference_mount(Rig(folder.name or "rig", tuple(markers), tuple(joints), None, None, folder))
+    camera = CameraMount(links[0], Mount(np.eye(3), np.zeros(3), 0.0, 0.0)) if camera_on_root else None
+    rig = Rig(folder.name or "rig", tuple(markers[1:] if camera_on_root else markers), tuple(joints), None, None,
+              folder, camera)
+    rig = with_reference_mount(rig)
     if geometry == "excavator-13t":
         rig = _excavator(rig, links)
     written = []
@@ -66,6 +74,9 @@ def _excavator(rig: Rig, links: list[str]) -> Rig:
 
     if links != list(LINKS):
         raise UserError(f"--geometry excavator-13t needs --links {','.join(LINKS)} (got {','.join(links)})")
+    if rig.camera is not None:
+        true, _ = twin("cab")
+        return replace(rig, name="excavator-13t", joints=true.joints, tip=true.tip, camera=true.camera)
     true, _ = twin()
     cab = true.mount_of(links[0])
     markers = (replace(rig.markers[0], mount=Mount(cab.R, cab.t_mm)),) + rig.markers[1:]

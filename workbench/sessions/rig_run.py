@@ -29,7 +29,7 @@ import json
 import math
 import threading
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -54,7 +54,8 @@ from workbench.sessions.fingerprint import frame_fingerprints, frames_fingerprin
     truth_fingerprint
 from workbench.sessions.frames import FrameSource, image_source, read_frame_file, video_source
 from workbench.sessions.lock import session_lock
-from workbench.sessions.run import CHECKPOINT_S, Checkpoint, drive_rows, keeping_done_frames, sigterm_as_interrupt
+from workbench.sessions.run import (CHECKPOINT_S, Checkpoint, ResumeReport, drive_rows, keeping_done_frames,
+                                    sigterm_as_interrupt)
 from workbench.sessions.session import check_frame_size
 
 RESULTS_FILE, POINTS_FILE, SUMMARY_FILE = "results.csv", "points.csv", "summary.json"
@@ -300,6 +301,7 @@ class RigRunResult:
     n_new: int
     cancelled: bool
     summary: dict
+    resume: ResumeReport = field(default_factory=ResumeReport)
 
 
 def _job(session: RigSession, index: int, image=None) -> RigFrameJob:
@@ -309,28 +311,87 @@ def _job(session: RigSession, index: int, image=None) -> RigFrameJob:
                        cfg.robust, cfg.refine, path, image)
 
 
-def setup_fingerprint(session: RigSession) -> str:
+@dataclass(frozen=True)
+class RigSetup:
     """What every frame's result depends on besides the frame: the camera file, the rig file and
-    its layout files, the pose options."""
+    its layout files, the pose options (recorded in summary.json, so a resume can say which changed)."""
+
+    camera_sha256: str
+    rig_sha256: str
+    layouts_sha256: tuple[str, ...]
+    robust: bool
+    refine: str
+
+    @property
+    def sha256(self) -> str:
+        parts = asdict(self)
+        parts["layouts_sha256"] = list(self.layouts_sha256)
+        return sha_text(json.dumps(parts, sort_keys=True))
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "layouts_sha256": list(self.layouts_sha256), "sha256": self.sha256}
+
+    def changed(self, recorded: dict) -> list[str]:
+        """Names of the inputs that differ from a recorded :meth:`to_dict` (in summary.json)."""
+        names = {"camera_sha256": "the camera file", "rig_sha256": "the rig file",
+                 "layouts_sha256": "the rig's layout files", "robust": "[pose] robust", "refine": "[pose] refine"}
+        now = self.to_dict()
+        return [label for key, label in names.items() if recorded.get(key) != now[key]]
+
+
+def rig_setup(session: RigSession) -> RigSetup:
+    """The :class:`RigSetup` of a loaded rig session."""
     cfg = session.config
-    parts = {"camera_sha256": sha_file(cfg.camera_path), "rig_sha256": sha_file(cfg.path(cfg.rig)),
-             "layouts_sha256": [sha_file(session.rig.folder / m.layout_file) for m in session.rig.markers],
-             "robust": bool(cfg.robust), "refine": cfg.refine}
-    return sha_text(json.dumps(parts, sort_keys=True))
+    return RigSetup(sha_file(cfg.camera_path), sha_file(cfg.path(cfg.rig)),
+                    tuple(sha_file(session.rig.folder / m.layout_file) for m in session.rig.markers),
+                    bool(cfg.robust), cfg.refine)
+
+
+def setup_fingerprint(session: RigSession) -> str:
+    """The fingerprint of :func:`rig_setup` (what each results.csv row records)."""
+    return rig_setup(session).sha256
+
+
+def _recorded_setup(folder: Path) -> dict:
+    """The set-up the earlier run recorded in summary.json (``{}`` when missing or unreadable)."""
+    try:
+        data = json.loads((folder / SUMMARY_FILE).read_text(encoding="utf-8"))
+        setup = data["fingerprints"]["setup"]
+    except (OSError, ValueError, RecursionError, KeyError, TypeError):
+        return {}
+    return setup if isinstance(setup, dict) else {}
 
 
 def _kept_rows(session: RigSession, path: Path, points: dict[int, PointRows], frame_sha: list[str],
-               setup_sha: str) -> dict[int, dict]:
+               setup: RigSetup) -> tuple[dict[int, dict], ResumeReport]:
     """Rows of an earlier (maybe killed) run whose frame (by name and content) and set-up are
-    unchanged and whose markers' points are all in ``points``."""
-    rows = {}
+    unchanged and whose markers' points are all in ``points``, and why the others are run again."""
+    rows: dict[int, dict] = {}
+    report = ResumeReport(n_damaged=int(_cut_short(path)))
     for rec in read_results(path, session.rig, partial=True).to_dict("records"):
         f = int(rec["frame"])
-        if f < len(session.frames) and rec["image"] == session.frames.names[f] and \
-                rec["frame_sha256"] == frame_sha[f] and rec["setup_sha256"] == setup_sha and \
-                _has_its_points(rec, points.get(f, []), session.rig):
+        if rec["setup_sha256"] != setup.sha256:
+            report.n_changed_setup += 1
+        elif f >= len(session.frames) or rec["image"] != session.frames.names[f] or rec["frame_sha256"] != frame_sha[f]:
+            report.n_changed_frames += 1
+        elif not _has_its_points(rec, points.get(f, []), session.rig):
+            report.n_damaged += 1  # a row whose points a kill left out of points.csv
+        else:
             rows[f] = rec
-    return rows
+    if report.n_changed_setup:
+        recorded = _recorded_setup(session.folder)
+        report.changed_setup = setup.changed(recorded) if recorded else []
+    return rows, report
+
+
+def _cut_short(path: Path) -> bool:
+    """Whether a checkpointed file's last line was cut short (by a kill): it is left out."""
+    with path.open("rb") as fh:
+        fh.seek(0, 2)
+        if fh.tell() == 0:
+            return False
+        fh.seek(-1, 2)
+        return fh.read(1) != b"\n"
 
 
 def _has_its_points(row: dict, items: PointRows, rig: Rig) -> bool:
@@ -351,25 +412,32 @@ def _jobs(session: RigSession, pending: list[int]) -> Iterator[RigFrameJob]:
 
 def run_rig_session(session_dir, workers: int | None = None, force: bool = False,
                     progress: Callable[[int, int], None] | None = None, cancel: threading.Event | None = None,
-                    on_row: Callable[[dict], None] | None = None, checkpoint_s: float = CHECKPOINT_S) -> RigRunResult:
+                    on_row: Callable[[dict], None] | None = None, checkpoint_every: int | None = None,
+                    checkpoint_s: float = CHECKPOINT_S) -> RigRunResult:
     """Run every frame of the rig session at ``session_dir`` (module doc); arguments as
-    :func:`workbench.sessions.run.run_session`. SIGTERM and Ctrl-C stop the run keeping every
-    finished frame (the exception propagates)."""
+    :func:`workbench.sessions.run.run_session` (finished frames reach the files every
+    ``checkpoint_s`` seconds, or every ``checkpoint_every`` frames when that is given; the
+    result's ``resume`` says why rows of an earlier run were run again). SIGTERM and Ctrl-C stop
+    the run keeping every finished frame (the exception propagates). Rig frames are detected in
+    every frame (one search for all markers), video frames too: no frame-to-frame tracking."""
     session = load_rig_session(session_dir)
     whole_marker_refiner(session.config.refine)
     with session_lock(session.folder, "run"), sigterm_as_interrupt():
-        return _run_locked(session, workers, force, progress, cancel, on_row, checkpoint_s)
+        return _run_locked(session, workers, force, progress, cancel, on_row, checkpoint_every or 0, checkpoint_s)
 
 
-def _run_locked(session: RigSession, workers, force, progress, cancel, on_row, checkpoint_s) -> RigRunResult:
+def _run_locked(session: RigSession, workers, force, progress, cancel, on_row, checkpoint_every: int,
+                checkpoint_s) -> RigRunResult:
     folder, rig = session.folder, session.rig
     results_path, points_path = folder / RESULTS_FILE, folder / POINTS_FILE
-    frame_sha, setup_sha = frame_fingerprints(session.frames), setup_fingerprint(session)
+    setup = rig_setup(session)
+    frame_sha, setup_sha = frame_fingerprints(session.frames), setup.sha256
     rows: dict[int, dict] = {}
     points: dict[int, PointRows] = {}
+    resume = ResumeReport()
     if results_path.exists() and not force:
         points = _read_point_rows(points_path)
-        rows = _kept_rows(session, results_path, points, frame_sha, setup_sha)
+        rows, resume = _kept_rows(session, results_path, points, frame_sha, setup)
         points = {f: v for f, v in points.items() if f in rows}
     for f, row in rows.items():
         apply_truth(row, session.truth.get(f), rig)
@@ -387,19 +455,20 @@ def _run_locked(session: RigSession, workers, force, progress, cancel, on_row, c
         points[index] = frame_points(frame, rig)
         return row, _fields(row, rig), _point_lines(index, points[index])
 
+    interval = 0.0 if checkpoint_every else checkpoint_s  # as the one-marker run
     with WorkerPool(min(WorkerPool(workers).workers, max(1, len(pending)))) as pool:
-        ckpt = Checkpoint(results_path, points_path, _results_text(rows, rig), _points_text(points), checkpoint_s)
-        with keeping_done_frames(folder, ckpt, rows, lambda: _finish(session, rows, points, frame_sha, setup_sha)):
+        ckpt = Checkpoint(results_path, points_path, _results_text(rows, rig), _points_text(points), interval)
+        with keeping_done_frames(folder, ckpt, rows, lambda: _finish(session, rows, points, frame_sha, setup)):
             n_new, cancelled = drive_rows(pool.imap(process_rig_frame, _jobs(session, pending)), record, ckpt,
-                                          done, n, on_row, progress, cancel)
+                                          done, n, on_row, progress, cancel, checkpoint_every)
     if not rows:
         raise UserError(f"{folder}: no frames were processed")
-    summary_path, summary = _finish(session, rows, points, frame_sha, setup_sha)
-    return RigRunResult(results_path, summary_path, n, len(rows), n_new, cancelled, summary)
+    summary_path, summary = _finish(session, rows, points, frame_sha, setup)
+    return RigRunResult(results_path, summary_path, n, len(rows), n_new, cancelled, summary, resume)
 
 
 def _finish(session: RigSession, rows: dict[int, dict], points: dict[int, PointRows], frame_sha: list[str],
-            setup_sha: str) -> tuple[Path, dict]:
+            setup: RigSetup) -> tuple[Path, dict]:
     """Rewrite both CSVs sorted (the kept rows with the current truth) and write summary.json from
     exactly the rows written, with the fingerprint of that results.csv."""
     folder, rig = session.folder, session.rig
@@ -407,8 +476,8 @@ def _finish(session: RigSession, rows: dict[int, dict], points: dict[int, PointR
     write_points(points, folder / POINTS_FILE)
     write_results(rows, rig, results_path)
     summary = rig_summary(session, read_results(results_path, rig), complete=len(rows) == len(session.frames))
-    summary["fingerprints"] = {"setup_sha256": setup_sha, "frames_sha256": frames_fingerprint(session.frames.names,
-                                                                                              frame_sha),
+    summary["fingerprints"] = {"setup_sha256": setup.sha256, "setup": setup.to_dict(),
+                               "frames_sha256": frames_fingerprint(session.frames.names, frame_sha),
                                "truth_sha256": truth_fingerprint(session.config.truth_path),
                                "results_sha256": sha_file(results_path)}
     summary_path = write_text_atomic(folder / SUMMARY_FILE, json.dumps(_jsonable(summary), indent=1) + "\n",
