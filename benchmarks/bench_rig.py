@@ -218,6 +218,12 @@ def main() -> None:
     if on_cab:
         _camera_mount_error(measured, cal, test, camera)
     timed = [fr for fr in test if math.isfinite(fr.t_single)]
+    if timed:
+        _print_timings(timed)
+    _print_targets(figures)
+
+
+def _print_timings(timed: list[FrameOut]) -> None:
     print("\ndetection CPU per frame, medians (one layout = the boom's; ratios frame by frame):")
     print("| frames | n | one layout ms | one search, 3 layouts ms (ratio) | 4 layouts ms (ratio) | "
           "3 separate searches ms (ratio) | costliest one-marker search ms (3 layouts / it) |")
@@ -233,6 +239,9 @@ def main() -> None:
             rc = med([f.t_multi3 / f.t_costliest for f in group])
             print(f"| {label} | {len(group)} | {ms[0]:.0f} | {ms[1]:.0f} ({r[0]:.2f}) | {ms[2]:.0f} ({r[1]:.2f}) | "
                   f"{ms[3]:.0f} ({r[2]:.2f}) | {ms[4]:.0f} ({rc:.2f}) |")
+
+
+def _print_targets(figures: dict) -> None:
     print("\ntargets: boom/stick mean <= 0.1 deg, max <= 0.5 deg; tip mean <= 10 mm; within 3 sigma >= 90 %; "
           "detection ratio <= 1.3")
     for j in ("boom", "stick"):

@@ -52,6 +52,8 @@ def test_a_cab_camera_session_from_the_cli(tmp_path, capsys):
     s = json.loads(out)
     assert code == 0 and s["n_processed"] == 2 and s["joints"]["boom"]["n"] == 2  # no cab marker needed
     assert s["joints"]["boom"]["error_deg_max"] < 1.5 and s["joints"]["boom"]["within_3sigma"] == 1.0
+    code, _, _ = _run(capsys, "report", out_dir)
+    assert code == 0 and (out_dir / "report" / "rig.pdf").stat().st_size > 20000
     for argv, message in ((["--preset", "paper-2021", "--camera", "cab"], "--camera is an option of --preset "
                            "excavator-rig"),
                           (["--preset", "excavator-rig", "--camera", "cab", "--parts", "d11"], "a camera on the cab "

@@ -229,6 +229,9 @@ def build_pdf(summary: dict, df: pd.DataFrame, rig: Rig, pngs: dict[str, bytes])
                 f"(RMS {cal.rms_px:.3f} px; zero angles from {cal.angle_source})" if cal else
                 "NOT calibrated: mounts and hinges as measured; sigmas include their stated uncertainty")
     incomplete = "" if summary.get("complete") else " — INCOMPLETE RUN: not every frame was processed"
+    if rig.camera is not None:
+        incomplete += (f" The camera is fixed on link {rig.camera.link}: its measured mount defines the machine "
+                       "frame; the tip is reported in that frame and its σ leaves out the mount's error.")
     story = [Paragraph(f"Rig accuracy report — {summary.get('session', '')}", st["title"]),
              Paragraph(f"Site: {summary.get('site') or '–'}; machine: {summary.get('machine') or '–'}; rig "
                        f"{rig.name!r} ({len(rig.markers)} markers, {len(rig.joints)} joints); {cal_text}.{incomplete}",
