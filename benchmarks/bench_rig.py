@@ -43,6 +43,9 @@ from workbench.simulate.excavator import (JOINTS, LINKS, cab_camera_view, joint_
 from workbench.simulate.presets import SESSION_OPTIONS
 from workbench.simulate.rig_session import STATIONS_MM
 
+#: The tip is "within 3 sigma" when its error lies inside the ellipsoid holding 99.73 % of a 3-D normal
+#: (chi-square, 3 degrees of freedom), as |error| <= 3 sigma holds 99.73 % of a 1-D one.
+TIP_3SIGMA_CHI2 = 14.16
 HIDDEN_BELOW = 6  # a marker with fewer visible saddle points (of 25) is hidden: its joints must be gaps
 
 
@@ -114,6 +117,7 @@ def evaluate(rig, frames: list[FrameOut], camera, label: str) -> dict:
     sig = {j: [] for j in JOINTS}
     gaps = {j: 0 for j in JOINTS}
     tip, hidden_frames, hidden_reported, hidden_max = [], 0, 0, 0.0
+    tip_within: list[bool] = []
     for fr in frames:
         rf = frame_from_markers(rig, fr.markers, camera)
         hidden = [rig.marker(m).link for m, n in fr.n_visible.items() if n < HIDDEN_BELOW]
@@ -131,7 +135,9 @@ def evaluate(rig, frames: list[FrameOut], camera, label: str) -> dict:
                 hidden_reported += 1
                 hidden_max = max(hidden_max, abs(e))
         if np.all(np.isfinite(rf.tip_mm)):
-            tip.append(float(np.linalg.norm(rf.tip_mm - fr.tip_mm)))
+            e = rf.tip_mm - fr.tip_mm
+            tip.append(float(np.linalg.norm(e)))
+            tip_within.append(float(e @ np.linalg.solve(rf.fit.cov_tip, e)) <= TIP_3SIGMA_CHI2)
     print(f"\n{label}")
     print("| joint | frames | gaps | mean error deg | max error deg | within 3 sigma | mean sigma deg |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
@@ -142,7 +148,8 @@ def evaluate(rig, frames: list[FrameOut], camera, label: str) -> dict:
         print(f"| {j} | {n} | {gaps[j]} | {mean:.4f} | {mx:.4f} | {100 * within:.0f} % | "
               f"{np.mean(sig[j]) if sig[j] else math.nan:.4f} |")
     tip_mean = float(np.mean(tip)) if tip else math.nan
-    print(f"tip error: {len(tip)} frames, mean {tip_mean:.2f} mm, max {max(tip) if tip else math.nan:.2f} mm")
+    print(f"tip error: {len(tip)} frames, mean {tip_mean:.2f} mm, max {max(tip) if tip else math.nan:.2f} mm; "
+          f"within its 3-sigma ellipsoid: {100 * np.mean(tip_within) if tip_within else math.nan:.0f} %")
     print(f"frames with a marker hidden (by another link, out of view or turned away): {hidden_frames}; joint angles "
           f"reported there with a hidden marker on one of their links: {hidden_reported} (max error "
           f"{hidden_max:.3f} deg)")
@@ -153,12 +160,15 @@ def evaluate(rig, frames: list[FrameOut], camera, label: str) -> dict:
 #: A cab camera's mount measured off by this much (rotation vector deg, mm): what a tape and a
 #: spirit level leave; the rig takes the mount as the machine frame's definition.
 CAMERA_MOUNT_ERROR = ((0.3, -0.4, 0.2), (10.0, -8.0, 6.0))
+CAMERA_MOUNT_SIGMA = (0.3, 8.0)  # what the engineer states for it (deg per axis, mm per coordinate)
 
 
 def _camera_mount_error(measured, cal, test, camera) -> None:
-    """The cab camera's mount measured off (:data:`CAMERA_MOUNT_ERROR`), calibrated and run with that
-    same mount: the joint angles do not move (nothing in the images sees the frame's definition),
-    the tip - reported in the frame the mount defines - moves with the mount's error."""
+    """The cab camera's mount measured off (:data:`CAMERA_MOUNT_ERROR`, stated sigma
+    :data:`CAMERA_MOUNT_SIGMA`), calibrated and run with that same mount: the joint angles do not
+    move (nothing in the images sees the frame's definition), the tip - reported in the frame the
+    mount defines - moves with the mount's error, and its sigma (with the stated mount sigma)
+    should cover that."""
     from dataclasses import replace
 
     from workbench.rig.model import CameraMount, Mount
@@ -167,11 +177,12 @@ def _camera_mount_error(measured, cal, test, camera) -> None:
     d_rot, d_t = CAMERA_MOUNT_ERROR
     m = measured.camera.mount
     off = replace(measured, camera=CameraMount(measured.camera.link, Mount(rotation(np.radians(d_rot)) @ m.R,
-                                                                          m.t_mm + np.array(d_t), 0.0, 0.0)))
+                                                                          m.t_mm + np.array(d_t), *CAMERA_MOUNT_SIGMA)))
     res = calibrate_rig(off, [observations(off, fr.markers) for fr in cal], camera,
                         {k: fr.angles_deg for k, fr in enumerate(cal)}, session="bench calibration")
     evaluate(res.rig, test, camera, f"test session, calibrated rig, the camera's mount measured "
-             f"{np.linalg.norm(d_rot):.2f} deg and {np.linalg.norm(d_t):.1f} mm off")
+             f"{np.linalg.norm(d_rot):.2f} deg and {np.linalg.norm(d_t):.1f} mm off (stated sigma "
+             f"{CAMERA_MOUNT_SIGMA[0]} deg, {CAMERA_MOUNT_SIGMA[1]} mm)")
 
 
 def main() -> None:

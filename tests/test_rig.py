@@ -13,7 +13,7 @@ import pytest
 from workbench.errors import UserError
 from workbench.pose.estimate import estimate_pose
 from workbench.rig.calibrate import calibrate_rig
-from workbench.rig.chain import MarkerPoints, calibration_parameters, fit_frame, groups
+from workbench.rig.chain import MarkerPoints, calibration_parameters, fit_frame, frame_shift_jacobian, groups
 from workbench.rig.relative import camera_sensitivity, relative_pose
 from workbench.rig.rigfile import load_rig, rig_text, save_rig
 from workbench.rig.transforms import apply, hinge, invert, rotation, transform, twist_angle
@@ -280,6 +280,12 @@ def test_cab_camera_rig_file_round_trip_and_its_checks(tmp_path, cab_rigs):
     back = load_rig(path)
     assert back.camera.link == "cab" and [m.name for m in back.markers] == list(JOINTS)
     np.testing.assert_allclose(back.camera.T_cam_link, measured.camera.T_cam_link, atol=1e-9)
+    assert back.camera.mount.sigma_deg == 0.0 and "sigma_deg" not in path.read_text().split("[camera]")[1]
+    from workbench.rig.model import CameraMount, Mount
+    stated = dataclasses.replace(measured, camera=CameraMount("cab", Mount(measured.camera.mount.R,
+                                                                           measured.camera.mount.t_mm, 0.3, 8.0)))
+    again = load_rig(save_rig(dataclasses.replace(stated, folder=tmp_path), tmp_path / "stated.toml"))
+    assert (again.camera.mount.sigma_deg, again.camera.mount.sigma_mm) == (0.3, 8.0)
     text = path.read_text()
     path.write_text(text.replace('[camera]\nlink = "cab"', '[camera]\nlink = "boom"'))
     with pytest.raises(UserError, match=r"\[camera\] link 'boom' must be the root link 'cab'") as err:
@@ -340,3 +346,39 @@ def test_cab_camera_calibration_recovers_mounts_and_hinges(cab_rigs, camera):
     res = calibrate_rig(bare, frames, camera, truth)
     for t, c in zip(true.markers, res.rig.markers):
         assert math.degrees(np.linalg.norm(cv2_rvec(c.mount.R @ t.mount.R.T))) < 0.1
+
+
+def _in_frame(rig, G):
+    """The rig written in another machine frame ``X' = G X`` (what calibrating with a camera mount
+    off by ``G`` gives): camera, hinges, marker mounts and tip all move with the frame."""
+    from workbench.rig.model import CameraMount, Joint, Mount, Tip
+    R, t = G[:3, :3], G[:3, 3]
+    markers = tuple(dataclasses.replace(m, mount=Mount(R @ m.mount.R, R @ m.mount.t_mm + t)) for m in rig.markers)
+    joints = tuple(Joint(j.name, j.parent, j.child, R @ j.point_mm + t, R @ j.axis, j.range_deg) for j in rig.joints)
+    cam = CameraMount(rig.camera.link, Mount(R @ rig.camera.mount.R, R @ rig.camera.mount.t_mm + t, 0.0, 0.0))
+    return dataclasses.replace(rig, markers=markers, joints=joints, tip=Tip(rig.tip.link, R @ rig.tip.point_mm + t),
+                               camera=cam)
+
+
+def test_a_camera_mount_error_moves_the_tip_not_the_angles_and_its_sigma_says_so(cab_rigs, camera):
+    from workbench.rig.model import CameraMount, Mount
+    true = cab_rigs[0]
+    angles = {"boom": 23.0, "stick": -97.0, "bucket": -41.0}
+    obs = _observe(true, true, camera, angles, seed=4)
+    r, d = np.radians([0.3, -0.4, 0.2]), np.array([10.0, -8.0, 6.0])
+    shifted = _in_frame(true, transform(rotation(r), d))
+    ref, fit = fit_frame(true, obs, camera), fit_frame(shifted, obs, camera)
+    for j in JOINTS:  # nothing in the images sees the frame's definition
+        assert fit.angles_rad[j] == pytest.approx(ref.angles_rad[j], abs=1e-7)
+    shift = fit.tip_mm - ref.tip_mm
+    assert np.linalg.norm(shift) > 30.0
+    np.testing.assert_allclose(frame_shift_jacobian(ref.tip_mm) @ np.concatenate([r, d]), shift, atol=0.5)
+    stated = dataclasses.replace(true, camera=CameraMount("cab", Mount(true.camera.mount.R, true.camera.mount.t_mm,
+                                                                       0.3, 8.0)))
+    fit_s = fit_frame(stated, obs, camera)
+    J = frame_shift_jacobian(fit_s.tip_mm)
+    np.testing.assert_allclose(fit_s.cov_tip - ref.cov_tip,
+                               J @ np.diag([math.radians(0.3) ** 2] * 3 + [64.0] * 3) @ J.T, rtol=1e-6, atol=1e-9)
+    assert shift @ np.linalg.solve(fit_s.cov_tip, shift) < 14.16  # the shift lies inside its 3-sigma ellipsoid
+    assert math.sqrt(ref.cov_tip[1, 1]) < 0.1 * abs(shift[1])      # ... and far outside without the term
+    assert fit_s.sigma_deg("boom") == pytest.approx(ref.sigma_deg("boom"))

@@ -230,8 +230,11 @@ def build_pdf(summary: dict, df: pd.DataFrame, rig: Rig, pngs: dict[str, bytes])
                 "NOT calibrated: mounts and hinges as measured; sigmas include their stated uncertainty")
     incomplete = "" if summary.get("complete") else " — INCOMPLETE RUN: not every frame was processed"
     if rig.camera is not None:
+        m = rig.camera.mount
+        stated = (f"its σ includes the mount's stated {m.sigma_deg:g}° and {m.sigma_mm:g} mm"
+                  if m.sigma_deg > 0 or m.sigma_mm > 0 else "its σ leaves out the mount's error (none stated)")
         incomplete += (f" The camera is fixed on link {rig.camera.link}: its measured mount defines the machine "
-                       "frame; the tip is reported in that frame and its σ leaves out the mount's error.")
+                       f"frame; the tip is reported in that frame and {stated}.")
     story = [Paragraph(f"Rig accuracy report — {summary.get('session', '')}", st["title"]),
              Paragraph(f"Site: {summary.get('site') or '–'}; machine: {summary.get('machine') or '–'}; rig "
                        f"{rig.name!r} ({len(rig.markers)} markers, {len(rig.joints)} joints); {cal_text}.{incomplete}",

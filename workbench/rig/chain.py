@@ -377,4 +377,25 @@ def _add_tip(fit: ChainFit, rig: Rig, params: RigParameters, cov_params, D_cal, 
         T_g = _jacobian_fd(lambda g: tip(fit.angles_rad, g), g0) if len(params) else np.zeros((3, 0))
         A = T_theta @ D_cal[sel] + T_g
         cov = cov + A @ cov_params @ A.T
-    fit.cov_tip = cov
+    fit.cov_tip = cov + camera_mount_tip_covariance(rig, fit.tip_mm)
+
+
+def camera_mount_tip_covariance(rig: Rig, tip_mm: np.ndarray) -> np.ndarray:
+    """The tip's covariance (mm²) from the stated uncertainty of a camera mount that defines the
+    machine frame (``rig.camera``, ``sigma_deg`` per rotation axis, ``sigma_mm`` per coordinate):
+    an error ``(r, d)`` of the mount moves the frame, and the tip in it, by ``r x tip + d``. Joint
+    angles do not see it (calibration and run share the mount); zero without a stated sigma."""
+    if rig.camera is None:
+        return np.zeros((3, 3))
+    m = rig.camera.mount
+    sd = math.radians(m.sigma_deg) if math.isfinite(m.sigma_deg) else 0.0
+    sm = m.sigma_mm if math.isfinite(m.sigma_mm) else 0.0
+    J = frame_shift_jacobian(tip_mm)
+    return J @ np.diag([sd ** 2] * 3 + [sm ** 2] * 3) @ J.T
+
+
+def frame_shift_jacobian(point_mm) -> np.ndarray:
+    """``(3, 6)``: how a point given in a frame moves when the frame is redefined by a small
+    rotation vector ``r`` (rad) and translation ``d`` (mm): ``dX = r x X + d``."""
+    x, y, z = np.asarray(point_mm, float)
+    return np.hstack([-np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]), np.eye(3)])

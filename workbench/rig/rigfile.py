@@ -159,7 +159,8 @@ def _tip(path: Path, table) -> Tip:
 
 def _camera(path: Path, table) -> CameraMount:
     """``[camera]``: the camera fixed on a link (``link``) with its mount ``rotation_deg``,
-    ``t_mm`` (``X_link = R X_cam + t``); no mount: the camera frame is the machine frame."""
+    ``t_mm`` (``X_link = R X_cam + t``) and the mount's stated ``sigma_deg`` / ``sigma_mm``
+    (default 0: exact; they enter the tip's sigma); no mount: the camera frame is the machine frame."""
     if not isinstance(table, dict):
         raise UserError(f"{path}: camera must be a table [camera] with link, rotation_deg and t_mm")
     r = _Reader(path, "[camera]", table)
@@ -167,7 +168,8 @@ def _camera(path: Path, table) -> CameraMount:
     if (rvec_deg is None) != (t is None):
         raise r.error("rotation_deg and t_mm", "go together: give both (the camera's mount) or neither")
     R = np.eye(3) if rvec_deg is None else rotation(np.radians(rvec_deg))
-    return CameraMount(r.name("link"), Mount(R, np.zeros(3) if t is None else t, 0.0, 0.0))
+    return CameraMount(r.name("link"), Mount(R, np.zeros(3) if t is None else t, r.number("sigma_deg", 0.0, True),
+                                             r.number("sigma_mm", 0.0, True)))
 
 
 def _calibration(path: Path, table) -> RigCalibration:
@@ -270,6 +272,8 @@ def rig_text(rig: Rig, folder: Path | None = None) -> str:
         lines += ["", "# the camera fixed on the root link: X_link = R(rotation_deg) X_cam + t_mm; it defines the "
                   "machine frame", "[camera]", f"link = {_str(cam.link)}",
                   f"rotation_deg = {_vec(np.degrees(rotation_vector(cam.mount.R)))}", f"t_mm = {_vec(cam.mount.t_mm)}"]
+        lines += [f"{k} = {_num(v)}" for k, v in (("sigma_deg", cam.mount.sigma_deg), ("sigma_mm", cam.mount.sigma_mm))
+                  if math.isfinite(v) and v > 0]
     if rig.tip is not None:
         lines += ["", "[tip]", f"link = {_str(rig.tip.link)}", f"point_mm = {_vec(rig.tip.point_mm)}"]
     c = rig.calibration
