@@ -25,6 +25,7 @@ import math
 import os
 import random
 import select
+import shutil
 import signal
 import subprocess
 import sys
@@ -52,6 +53,10 @@ def _child(indices: list[int], seed: int, bases: Path, scratch: Path, timeout_s:
     os.dup2(devnull, 1)  # OpenCV's and libpng's own messages on the C streams
     os.dup2(devnull, 2)
     for i in indices:
+        if not hostile.bases_complete(bases):  # gone under a loaded run once (cause unknown): re-make, say so
+            shutil.rmtree(bases, ignore_errors=True)
+            hostile.make_bases(bases)
+            os.write(fd, f"R {i}\n".encode())
         os.write(fd, f"S {i}\n".encode())
         case = case_of(i, seed, bases, scratch)
         outcome = hostile.run_case(case, timeout_s)
@@ -97,6 +102,9 @@ def fuzz(indices: list[int], seed: int, timeout_s: float, bases: Path, scratch: 
             *lines, buf = buf.split(b"\n")
             for line in lines:
                 tag, index, *rest = line.decode().split(" ", 3)
+                if tag == "R":
+                    print(f"  the valid input files had vanished before case {index}: re-made them", file=sys.stderr)
+                    continue
                 started, finished = int(index), tag == "D"
                 if finished:
                     results.append((started, rest[0], json.loads(rest[1])))

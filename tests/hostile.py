@@ -70,6 +70,10 @@ class Outcome:
 
 
 # ---- valid files to damage ----------------------------------------------------------------
+BASES_COMPLETE = ".complete"
+BASE_FILES = ("m.json", "m.mat", "cam.yaml", "f.png", "session/session.toml", "session/results.csv")
+
+
 def make_bases(folder: Path) -> Path:
     """Valid inputs of every kind in ``folder``: marker (.json and .mat), camera, an image of the
     marker, and a session that has been run (frames small for speed). Returns ``folder``."""
@@ -99,7 +103,13 @@ def make_bases(folder: Path) -> Path:
             text = text.replace('marker = "marker.json"', 'marker = "marker.json"\nground_truth = "ground_truth.csv"')
         (session / "session.toml").write_text(text, encoding="utf-8")
         assert main(["run", str(session), "--workers", "1", "-q"]) == 0
+    (folder / BASES_COMPLETE).touch()  # last: the set is whole only with it
     return folder
+
+
+def bases_complete(folder: Path) -> bool:
+    """Whether :func:`make_bases` finished in ``folder`` and its files are all still there."""
+    return (folder / BASES_COMPLETE).is_file() and all((folder / n).exists() for n in BASE_FILES)
 
 
 # ---- mutations ----------------------------------------------------------------------------

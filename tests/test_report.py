@@ -116,6 +116,19 @@ def test_cli_report_json(session, tmp_path, capsys):
     assert "--force" in capsys.readouterr().err
 
 
+def test_two_named_reports_in_one_folder_keep_their_own_files(session, tmp_path):
+    """--out yard-1.pdf then --out yard-2.pdf into one folder: neither needs --force and each
+    summary names its own PDF (a fixed acceptance.json would be refused, or with --force the
+    first report's summary silently replaced)."""
+    out = tmp_path / "reports"
+    for name in ("yard-1", "yard-2"):
+        assert main(["report", str(session), "--out", str(out / f"{name}.pdf"), "--json"]) == 0
+    one, two = (json.loads((out / f"{n}.json").read_text()) for n in ("yard-1", "yard-2"))
+    assert one["files"]["pdf"] == str(out / "yard-1.pdf") and two["files"]["pdf"] == str(out / "yard-2.pdf")
+    assert (out / "yard-1-configurations.csv").is_file() and (out / "yard-2-fig-sigma.png").is_file()
+    assert not (out / "acceptance.json").exists()
+
+
 def test_overrides_mapping_applies_after_file(session, tmp_path):
     analysis, _ = write_session_report(session, tmp_path / "o.pdf",
                                        overrides={"max_depth_error_mm": 1000, "required_depth_mm": "none"})

@@ -79,6 +79,8 @@ def test_run_report_and_resume(session, capsys, tmp_path):
     assert (work / "report" / "fig-joint-distance.png").is_file()
     code, _, err = _run(capsys, "report", work)
     assert code == 2 and "already exists; pass --force" in err and len(err.strip().splitlines()) == 1
+    code, _, _ = _run(capsys, "report", work, "--out", work / "report" / "boom.pdf")  # a second report beside it
+    assert code == 0 and (work / "report" / "boom-fig-joint-distance.png").is_file()
 
 
 def test_changed_inputs_rerun_frames_and_stale_results_are_not_reported(session, capsys, tmp_path):

@@ -13,7 +13,8 @@ def register(sub) -> None:
     p = add_command(sub, "report", help="site-acceptance PDF of a session that has been run",
                     description="Analyse a run session (Eq. 4/5 errors, per-configuration statistics, "
                     "maximum detectable depth, acceptance thresholds) and write the acceptance PDF with "
-                    "acceptance.json, configurations.csv and every figure as PNG beside it. A run that is "
+                    "acceptance.json, configurations.csv and every figure as PNG beside it (--out NAME.pdf: NAME.json, "
+                    "NAME-configurations.csv, NAME-fig-*.png). A run that is "
                     "incomplete, or whose frames, camera, marker or ground truth changed since, is refused "
                     "(INCOMPLETE, listing what is missing) unless --allow-incomplete; that report says "
                     "INCOMPLETE on every page and never PASS.",

@@ -80,9 +80,18 @@ def default_report_path(session_dir: str | Path) -> Path:
 
 
 def output_paths(pdf: str | Path) -> ReportFiles:
+    """The files of a report whose PDF is ``pdf``, all beside it. The default
+    ``acceptance.pdf`` has ``acceptance.json``, ``configurations.csv`` and ``fig-*.png``; any
+    other name prefixes them with its stem (``yard-1.pdf``: ``yard-1.json``,
+    ``yard-1-configurations.csv``, ``yard-1-fig-*.png``), so two reports in one folder never
+    share (or overwrite) a summary."""
     pdf = Path(pdf)
-    return ReportFiles(pdf, pdf.parent / "acceptance.json", pdf.parent / "configurations.csv",
-                       {name: pdf.parent / f"{name}.png" for name in FIGURES})
+    if pdf.stem == "acceptance":
+        return ReportFiles(pdf, pdf.parent / "acceptance.json", pdf.parent / "configurations.csv",
+                           {name: pdf.parent / f"{name}.png" for name in FIGURES})
+    stem = pdf.parent / pdf.stem
+    return ReportFiles(pdf, Path(f"{stem}.json"), Path(f"{stem}-configurations.csv"),
+                       {name: Path(f"{stem}-{name}.png") for name in FIGURES})
 
 
 # ---- helpers -----------------------------------------------------------------------

@@ -26,7 +26,7 @@ from reportlab.platypus import Image, KeepTogether, Paragraph, SimpleDocTemplate
 
 from workbench import __version__
 from workbench.errors import UserError
-from workbench.fileio import check_overwrite, write_bytes_atomic
+from workbench.fileio import check_overwrite, write_files_atomic
 from workbench.parallel import ProgressCallback
 from workbench.reports.figures import COLOURS, new_figure, png_bytes
 from workbench.rig.model import Rig
@@ -44,8 +44,11 @@ class RigReportFiles:
 
 
 def report_files(pdf: str | Path) -> RigReportFiles:
+    """The default ``rig.pdf`` has ``fig-*.png`` beside it; another name prefixes them with its
+    stem (``boom.pdf``: ``boom-fig-*.png``), so two reports in one folder keep their own figures."""
     pdf = Path(pdf)
-    return RigReportFiles(pdf, {n: pdf.with_name(f"{n}.png") for n in FIGURES})
+    prefix = "" if pdf.stem == "rig" else f"{pdf.stem}-"
+    return RigReportFiles(pdf, {n: pdf.with_name(f"{prefix}{n}.png") for n in FIGURES})
 
 
 # ---- figures ---------------------------------------------------------------------------------
@@ -308,9 +311,9 @@ def write_rig_report(session_dir: str | Path, out_pdf: str | Path | None = None,
     pdf = build_pdf(summary, df, session.rig, pngs)
     if progress:
         progress(1, 2)
-    for name, png in pngs.items():
-        write_bytes_atomic(files.figures[name], png, force=True)
-    write_bytes_atomic(files.pdf, pdf, force=True)
+    contents = {files.figures[name]: png for name, png in pngs.items()}
+    contents[files.pdf] = pdf  # last: a PDF is only ever there with its figures beside it
+    write_files_atomic(contents)
     if progress:
         progress(2, 2)
     return summary, files
