@@ -350,14 +350,14 @@ def test_cab_camera_calibration_recovers_mounts_and_hinges(cab_rigs, camera):
 
 def _in_frame(rig, G):
     """The rig written in another machine frame ``X' = G X`` (what calibrating with a camera mount
-    off by ``G`` gives): camera, hinges, marker mounts and tip all move with the frame."""
-    from workbench.rig.model import CameraMount, Joint, Mount, Tip
+    off by ``G`` gives): camera, hinges and marker mounts move with the frame (the images fix them
+    relative to the camera); the tip point stays as drawn (the calibration does not touch it)."""
+    from workbench.rig.model import CameraMount, Joint, Mount
     R, t = G[:3, :3], G[:3, 3]
     markers = tuple(dataclasses.replace(m, mount=Mount(R @ m.mount.R, R @ m.mount.t_mm + t)) for m in rig.markers)
     joints = tuple(Joint(j.name, j.parent, j.child, R @ j.point_mm + t, R @ j.axis, j.range_deg) for j in rig.joints)
     cam = CameraMount(rig.camera.link, Mount(R @ rig.camera.mount.R, R @ rig.camera.mount.t_mm + t, 0.0, 0.0))
-    return dataclasses.replace(rig, markers=markers, joints=joints, tip=Tip(rig.tip.link, R @ rig.tip.point_mm + t),
-                               camera=cam)
+    return dataclasses.replace(rig, markers=markers, joints=joints, camera=cam)
 
 
 def test_a_camera_mount_error_moves_the_tip_not_the_angles_and_its_sigma_says_so(cab_rigs, camera):
@@ -372,11 +372,13 @@ def test_a_camera_mount_error_moves_the_tip_not_the_angles_and_its_sigma_says_so
         assert fit.angles_rad[j] == pytest.approx(ref.angles_rad[j], abs=1e-7)
     shift = fit.tip_mm - ref.tip_mm
     assert np.linalg.norm(shift) > 30.0
-    np.testing.assert_allclose(frame_shift_jacobian(ref.tip_mm) @ np.concatenate([r, d]), shift, atol=0.5)
+    T = true.link_transforms(ref.angles_rad)["bucket"]
+    x = true.tip.point_mm
+    J = frame_shift_jacobian(T[:3, :3] @ x + T[:3, 3]) - T[:3, :3] @ frame_shift_jacobian(x)
+    np.testing.assert_allclose(J @ np.concatenate([r, d]), shift, atol=1.0)
     stated = dataclasses.replace(true, camera=CameraMount("cab", Mount(true.camera.mount.R, true.camera.mount.t_mm,
                                                                        0.3, 8.0)))
     fit_s = fit_frame(stated, obs, camera)
-    J = frame_shift_jacobian(fit_s.tip_mm)
     np.testing.assert_allclose(fit_s.cov_tip - ref.cov_tip,
                                J @ np.diag([math.radians(0.3) ** 2] * 3 + [64.0] * 3) @ J.T, rtol=1e-6, atol=1e-9)
     assert shift @ np.linalg.solve(fit_s.cov_tip, shift) < 14.16  # the shift lies inside its 3-sigma ellipsoid

@@ -377,20 +377,25 @@ def _add_tip(fit: ChainFit, rig: Rig, params: RigParameters, cov_params, D_cal, 
         T_g = _jacobian_fd(lambda g: tip(fit.angles_rad, g), g0) if len(params) else np.zeros((3, 0))
         A = T_theta @ D_cal[sel] + T_g
         cov = cov + A @ cov_params @ A.T
-    fit.cov_tip = cov + camera_mount_tip_covariance(rig, fit.tip_mm)
+    T_link = rig.with_mounts({}, joints).link_transforms(fit.angles_rad)[rig.tip.link]
+    fit.cov_tip = cov + camera_mount_tip_covariance(rig, T_link)
 
 
-def camera_mount_tip_covariance(rig: Rig, tip_mm: np.ndarray) -> np.ndarray:
+def camera_mount_tip_covariance(rig: Rig, T_root_link: np.ndarray) -> np.ndarray:
     """The tip's covariance (mm²) from the stated uncertainty of a camera mount that defines the
-    machine frame (``rig.camera``, ``sigma_deg`` per rotation axis, ``sigma_mm`` per coordinate):
-    an error ``(r, d)`` of the mount moves the frame, and the tip in it, by ``r x tip + d``. Joint
-    angles do not see it (calibration and run share the mount); zero without a stated sigma."""
-    if rig.camera is None:
+    machine frame (``rig.camera``, ``sigma_deg`` per rotation axis, ``sigma_mm`` per coordinate);
+    ``T_root_link`` places the tip's link at the frame's angles. An error ``G = (r, d)`` of the
+    mount shifts the frame in which the calibration places the hinges and mounts (they follow
+    the images), while the tip point stays as the rig file gives it on its link: the reported
+    tip is ``G T G^-1 x`` for the true ``T x``, so it moves by ``(J(T x) - R_T J(x)) (r, d)``
+    (:func:`frame_shift_jacobian`). Joint angles do not see it; zero without a stated sigma."""
+    if rig.camera is None or rig.tip is None:
         return np.zeros((3, 3))
     m = rig.camera.mount
     sd = math.radians(m.sigma_deg) if math.isfinite(m.sigma_deg) else 0.0
     sm = m.sigma_mm if math.isfinite(m.sigma_mm) else 0.0
-    J = frame_shift_jacobian(tip_mm)
+    x = rig.tip.point_mm
+    J = frame_shift_jacobian(T_root_link[:3, :3] @ x + T_root_link[:3, 3]) - T_root_link[:3, :3] @ frame_shift_jacobian(x)
     return J @ np.diag([sd ** 2] * 3 + [sm ** 2] * 3) @ J.T
 
 
