@@ -365,8 +365,11 @@ def test_a_camera_mount_error_moves_the_tip_not_the_angles_and_its_sigma_says_so
     true = cab_rigs[0]
     angles = {"boom": 23.0, "stick": -97.0, "bucket": -41.0}
     obs = _observe(true, true, camera, angles, seed=4)
-    r, d = np.radians([0.3, -0.4, 0.2]), np.array([10.0, -8.0, 6.0])
-    shifted = _in_frame(true, transform(rotation(r), d))
+    r, d = np.radians([0.3, -0.4, 0.2]), np.array([10.0, -8.0, 6.0])  # the mount: R = exp(r) R0, t = t0 + d
+    t0 = true.camera.mount.t_mm
+    G = transform(rotation(r), t0 + d - rotation(r) @ t0)  # the frame that mount defines
+    shifted = _in_frame(true, G)
+    np.testing.assert_allclose(shifted.camera.mount.t_mm, t0 + d, atol=1e-9)
     ref, fit = fit_frame(true, obs, camera), fit_frame(shifted, obs, camera)
     for j in JOINTS:  # nothing in the images sees the frame's definition
         assert fit.angles_rad[j] == pytest.approx(ref.angles_rad[j], abs=1e-7)
@@ -375,12 +378,16 @@ def test_a_camera_mount_error_moves_the_tip_not_the_angles_and_its_sigma_says_so
     T = true.link_transforms(ref.angles_rad)["bucket"]
     x = true.tip.point_mm
     J = frame_shift_jacobian(T[:3, :3] @ x + T[:3, 3]) - T[:3, :3] @ frame_shift_jacobian(x)
-    np.testing.assert_allclose(J @ np.concatenate([r, d]), shift, atol=1.0)
+    np.testing.assert_allclose(J @ np.concatenate([r, G[:3, 3]]), shift, atol=1.0)
     stated = dataclasses.replace(true, camera=CameraMount("cab", Mount(true.camera.mount.R, true.camera.mount.t_mm,
                                                                        0.3, 8.0)))
     fit_s = fit_frame(stated, obs, camera)
+    M = np.eye(6)  # mount error (r, d) -> frame shift (r, d + t0 x r)
+    M[3:, :3] = np.column_stack([np.cross(t0, e) for e in np.eye(3)])
+    Jm = J @ M
+    np.testing.assert_allclose(Jm @ np.concatenate([r, d]), shift, atol=1.0)
     np.testing.assert_allclose(fit_s.cov_tip - ref.cov_tip,
-                               J @ np.diag([math.radians(0.3) ** 2] * 3 + [64.0] * 3) @ J.T, rtol=1e-6, atol=1e-9)
+                               Jm @ np.diag([math.radians(0.3) ** 2] * 3 + [64.0] * 3) @ Jm.T, rtol=1e-6, atol=1e-9)
     assert shift @ np.linalg.solve(fit_s.cov_tip, shift) < 14.16  # the shift lies inside its 3-sigma ellipsoid
     assert math.sqrt(ref.cov_tip[1, 1]) < 0.1 * abs(shift[1])      # ... and far outside without the term
     assert fit_s.sigma_deg("boom") == pytest.approx(ref.sigma_deg("boom"))

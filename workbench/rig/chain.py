@@ -384,18 +384,22 @@ def _add_tip(fit: ChainFit, rig: Rig, params: RigParameters, cov_params, D_cal, 
 def camera_mount_tip_covariance(rig: Rig, T_root_link: np.ndarray) -> np.ndarray:
     """The tip's covariance (mm²) from the stated uncertainty of a camera mount that defines the
     machine frame (``rig.camera``, ``sigma_deg`` per rotation axis, ``sigma_mm`` per coordinate);
-    ``T_root_link`` places the tip's link at the frame's angles. An error ``G = (r, d)`` of the
-    mount shifts the frame in which the calibration places the hinges and mounts (they follow
-    the images), while the tip point stays as the rig file gives it on its link: the reported
-    tip is ``G T G^-1 x`` for the true ``T x``, so it moves by ``(J(T x) - R_T J(x)) (r, d)``
-    (:func:`frame_shift_jacobian`). Joint angles do not see it; zero without a stated sigma."""
+    ``T_root_link`` places the tip's link at the frame's angles. A mount error ``(r, d)``
+    (``R = exp(r) R0``, ``t = t0 + d``: the camera turned about its own centre and moved) is the
+    frame shift ``G = (r, d - r x t0)``; calibration places the hinges and mounts in the shifted
+    frame (they follow the images) while the tip point stays as the rig file gives it on its link,
+    so the reported tip is ``G T G^-1 x`` for the true ``T x`` and moves by
+    ``(J(T x) - R_T J(x)) G`` (:func:`frame_shift_jacobian`). Joint angles do not see it; zero
+    without a stated sigma."""
     if rig.camera is None or rig.tip is None:
         return np.zeros((3, 3))
     m = rig.camera.mount
     sd = math.radians(m.sigma_deg) if math.isfinite(m.sigma_deg) else 0.0
     sm = m.sigma_mm if math.isfinite(m.sigma_mm) else 0.0
-    x = rig.tip.point_mm
-    J = frame_shift_jacobian(T_root_link[:3, :3] @ x + T_root_link[:3, 3]) - T_root_link[:3, :3] @ frame_shift_jacobian(x)
+    x, R_T = rig.tip.point_mm, T_root_link[:3, :3]
+    to_frame = np.eye(6)
+    to_frame[3:, :3] = -frame_shift_jacobian(m.t_mm)[:, :3]  # d_frame = d - r x t0 = d + skew(t0) r
+    J = (frame_shift_jacobian(R_T @ x + T_root_link[:3, 3]) - R_T @ frame_shift_jacobian(x)) @ to_frame
     return J @ np.diag([sd ** 2] * 3 + [sm ** 2] * 3) @ J.T
 
 
