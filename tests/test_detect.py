@@ -320,6 +320,24 @@ def test_high_resolution_frame_finds_the_board_at_the_same_range():
         assert [len(d) for d in dets] == [25, 25]
 
 
+def test_large_frame_without_its_float_copy_gives_the_same_detection(monkeypatch):
+    """A 4000 x 3000 8-bit frame is read through LazyGrey (no 48 MB float copy): the detection
+    is identical, point for point, to the one on the whole float copy."""
+    import workbench.caltag.detect as det
+    k = 4000 / 1280
+    high = from_values(3172.2 * k, 3144.8 * k, 589.6 * k, 485.1 * k, 4000, 3000)
+    image = render_at(LAYOUT_228, 8000, pitch_deg=20, camera=high, options=BENCHMARK_OPTIONS, seed=1).image
+    grey, _ = det.search_images(image)
+    assert type(grey).__name__ == "LazyGrey"
+    lazy = detect(image, LAYOUT_228)
+    monkeypatch.setattr(det, "LAZY_GREY_PX", image.size)  # this frame now gets the float copy
+    assert isinstance(det.search_images(image)[0], np.ndarray)
+    whole = detect(image, LAYOUT_228)
+    assert len(lazy) == 25
+    np.testing.assert_array_equal(lazy.image_px, whole.image_px)
+    np.testing.assert_array_equal(lazy.quality, whole.quality)
+
+
 def _blurred_saddle(shape, centre, angles_rad, blur_px):
     """Grey image of two straight edges crossing at ``centre`` (px), each an erf of ``blur_px``."""
     from scipy.special import erf

@@ -49,3 +49,28 @@ def test_missing_and_empty_files(tmp_path):
     (tmp_path / "empty.png").write_bytes(b"")
     with pytest.raises(UserError, match="empty.png: not a readable image"):
         read_image(tmp_path / "empty.png")
+
+
+def test_lazy_grey_reads_exactly_what_to_grey_gives():
+    """LazyGrey (the detector's float view of a large 8-bit frame) converts only what is read,
+    and every read - slices, integer-array gathers, bilinear samples in and beyond the frame - is
+    bit for bit what the whole float copy gives."""
+    from workbench.caltag.saddle import sample
+    from workbench.imageio import LazyGrey
+    rng = np.random.default_rng(3)
+    frame = rng.integers(0, 256, (301, 517), dtype=np.uint8)
+    full, lazy = to_grey(frame), LazyGrey(frame)
+    crop = lazy[100:140, 200:300]
+    assert np.array_equal(crop, full[100:140, 200:300])
+    assert lazy._done.sum() == 4  # 2 x 2 tiles of 64 px hold that crop: nothing else converted
+    ys, xs = rng.integers(0, 301, 50), rng.integers(0, 517, 50)
+    assert np.array_equal(lazy[ys[:, None], xs[None, :]], full[ys[:, None], xs[None, :]])
+    assert np.array_equal(lazy[::3, 5:9], full[::3, 5:9])
+    x = rng.uniform(-20, 540, (7, 300))
+    y = rng.uniform(-20, 320, (7, 300))
+    x[0, :5] = np.nan
+    assert np.array_equal(sample(lazy, x, y), sample(full, x, y), equal_nan=True)
+    x_local, y_local = rng.uniform(250, 260, 40), rng.uniform(10, 12, 40)
+    assert np.array_equal(sample(lazy, x_local, y_local), sample(full, x_local, y_local))
+    with pytest.raises(ValueError):
+        LazyGrey(full)

@@ -106,6 +106,58 @@ def grey8(image: np.ndarray) -> np.ndarray:
     return np.round(np.clip(to_grey(img), 0.0, 1.0) * 255.0).astype(np.uint8)
 
 
+#: 1/255 as to_grey multiplies 8-bit frames by it (float32).
+_SCALE_U8 = np.float32(1.0 / 255.0)
+
+
+class LazyGrey:
+    """The float32 grey image :func:`to_grey` gives of an 8-bit grey frame, converted only
+    where it is read (tiles of :attr:`TILE` px, each at most once).
+
+    A 4000 x 3000 frame's float copy is 48 MB, and making it (page faults included) cost more
+    than the whole search on its downsampled image; the detector reads full resolution only
+    around its candidates. Indexing gives exactly the values of ``to_grey(frame)[key]``: basic
+    slices a view of the converted buffer, integer-array indices the gathered values converted;
+    :func:`workbench.caltag.saddle.sample` samples a converted crop. ``frame``: 2-D uint8.
+    """
+
+    TILE = 64
+
+    def __init__(self, frame: np.ndarray):
+        if frame.ndim != 2 or frame.dtype != np.uint8:
+            raise ValueError("LazyGrey needs a 2-D uint8 frame")
+        self.frame = frame
+        self.shape: tuple[int, int] = (int(frame.shape[0]), int(frame.shape[1]))
+        self.ndim, self.dtype = 2, np.dtype(np.float32)
+        self._buf = np.empty(self.shape, np.float32)  # pages are touched (and cost) only when filled
+        t = self.TILE
+        self._done = np.zeros((-(-self.shape[0] // t), -(-self.shape[1] // t)), bool)
+
+    def __getitem__(self, key):
+        if isinstance(key, tuple) and len(key) == 2 and all(isinstance(k, slice) for k in key):
+            ys, xs = (k.indices(n) for k, n in zip(key, self.shape))
+            if ys[2] == 1 and xs[2] == 1:
+                return self.region(ys[0], ys[1], xs[0], xs[1])[:, :]
+            return self.region(0, self.shape[0], 0, self.shape[1])[key]
+        return np.multiply(self.frame[key], _SCALE_U8, dtype=np.float32)
+
+    def region(self, y0: int, y1: int, x0: int, x1: int) -> np.ndarray:
+        """The converted view ``[y0:y1, x0:x1]`` (half-open px ranges, clipped to the frame)."""
+        h, w = self.shape
+        y0, y1, x0, x1 = max(0, y0), min(h, y1), max(0, x0), min(w, x1)
+        if y1 > y0 and x1 > x0:
+            t = self.TILE
+            ty0, ty1, tx0, tx1 = y0 // t, -(-y1 // t), x0 // t, -(-x1 // t)
+            todo = ~self._done[ty0:ty1, tx0:tx1]
+            for r in np.flatnonzero(todo.any(axis=1)):
+                cols = np.flatnonzero(todo[r])  # one span per tile row, first to last missing tile
+                ry, cx0, cx1 = (ty0 + r) * t, (tx0 + cols[0]) * t, (tx0 + cols[-1] + 1) * t
+                np.multiply(self.frame[ry:ry + t, cx0:cx1], _SCALE_U8, out=self._buf[ry:ry + t, cx0:cx1],
+                            dtype=np.float32)
+                self._done[ty0 + r, tx0 + cols[0]:tx0 + cols[-1] + 1] = True
+        return self._buf[y0:max(y0, y1), x0:max(x0, x1)]
+
+
 def _shown(path: str | os.PathLike) -> str:
     """The path as printable text: undecodable bytes of a file name are shown escaped."""
     return os.fsencode(path).decode("utf-8", "backslashreplace")

@@ -50,7 +50,7 @@ from workbench.caltag.boardmatch import Placement, match_board, sample_cells
 from workbench.caltag.layout import Layout
 from workbench.caltag.quads import (Lattice, Quads, find_quads, grow_lattices, local_mean, merge_quads,
                                     octagon_cells, to_uint8)
-from workbench.imageio import to_grey
+from workbench.imageio import LazyGrey, to_grey
 from workbench.caltag.saddle import (REFINERS, SaddleFit, refine_cornersubpix, refine_quadratic_local, sample,
                                      smooth_sigma_px)
 from workbench.errors import UserError
@@ -59,6 +59,10 @@ from workbench.errors import UserError
 #: is refused (no marker fits).
 MIN_SEARCH_PX = 16
 MIN_IMAGE_PX = MIN_SEARCH_PX
+#: 8-bit grey frames of more pixels than this are converted to float only where they are read
+#: (:class:`~workbench.imageio.LazyGrey`): at 4000 x 3000 the whole float copy cost ~6 ms,
+#: 20-25 ms with the page faults of a fresh 48 MB buffer per frame.
+LAZY_GREY_PX = 4_000_000
 #: Frames whose long side exceeds ``reference_px`` by less than this factor are searched at the
 #: plain ``scales``; larger ones at ``scales`` times their size ratio (same physical range),
 #: rounded down to a whole number from 2 on.
@@ -203,17 +207,20 @@ def detect(image: np.ndarray, layout: Layout, options: DetectOptions | None = No
     return _grid_points(grey, layout, placements, opts)
 
 
-def search_images(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def search_images(image: np.ndarray) -> tuple[np.ndarray | LazyGrey, np.ndarray]:
     """``(grey, grey8)``: the float grey image the search measures on and its contrast-stretched
-    8-bit copy it binarises; :class:`UserError` for an image too small or of no image shape."""
+    8-bit copy it binarises; :class:`UserError` for an image too small or of no image shape.
+    An 8-bit grey frame above :data:`LAZY_GREY_PX` gets a :class:`~workbench.imageio.LazyGrey`
+    (the same values, converted only where the detector reads them)."""
+    img = np.asarray(image)
     try:
-        grey = to_grey(image)
+        grey = LazyGrey(img) if img.ndim == 2 and img.dtype == np.uint8 and img.size > LAZY_GREY_PX else to_grey(img)
     except ValueError as exc:
         raise UserError(f"not an image: {exc}") from None
     if min(grey.shape) < MIN_IMAGE_PX:
         raise UserError(f"the image is {grey.shape[1]} x {grey.shape[0]} px, too small to hold a marker "
                         f"(at least {MIN_IMAGE_PX} px a side); give the camera's full frame")
-    return grey, to_uint8(grey, np.asarray(image))
+    return grey, to_uint8(grey, img)
 
 
 def search_scales(shape: tuple[int, ...], opts: DetectOptions) -> tuple[float, ...]:
@@ -387,9 +394,10 @@ def _single_seeds(grey, quads: Quads, opts: DetectOptions, search_scale: float =
 
 def _image_range(grey) -> float:
     """Grey range of the image (max - min of an 1/8 size copy, so noise does not count)."""
-    small = cv2.resize(grey, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA) if min(grey.shape) > 64 else grey
+    src, unit = (grey.frame, 1 / 255.0) if isinstance(grey, LazyGrey) else (grey, 1.0)  # 8-bit: half a level of rounding
+    small = cv2.resize(src, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA) if min(grey.shape) > 64 else src
     lo, hi, _, _ = cv2.minMaxLoc(small)
-    return float(hi - lo)
+    return float(hi - lo) * unit
 
 
 #: Cell-unit positions (own cell, diagonal neighbour, the two edge neighbours) sampled around

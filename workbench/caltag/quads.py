@@ -21,6 +21,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from workbench.imageio import LazyGrey
+
 
 @dataclass(frozen=True)
 class Quads:
@@ -62,14 +64,18 @@ class Lattice:
         return {(int(a), int(b)): i for i, (a, b) in enumerate(self.points)}
 
 
-def to_uint8(grey: np.ndarray, original: np.ndarray | None = None) -> np.ndarray:
+def to_uint8(grey: np.ndarray | LazyGrey, original: np.ndarray | None = None) -> np.ndarray:
     """Contrast-stretched 8-bit copy (16-bit files often use only 10-12 bits);
     an 8-bit ``original`` that already spans most of the range is used as is. The range is
     read on every second pixel: on an 1/8 size copy a small marker on a plain surface averaged
     away, and the stretch of the surface's narrow range amplified the noise past the
     binarisation offset."""
     eight_bit = original if original is not None and original.dtype == np.uint8 and original.ndim == 2 else None
-    src = grey if eight_bit is None else eight_bit  # the same levels (to_grey divides by 255); 4x less to read
+    if isinstance(grey, LazyGrey):
+        eight_bit = grey.frame
+    # the 8-bit frame has the same levels (to_grey divides by 255), 4x less to read
+    src = eight_bit if eight_bit is not None else grey
+    assert not isinstance(src, LazyGrey)  # a LazyGrey always has its 8-bit frame
     small = src[::2, ::2] if min(grey.shape) > 64 else src
     lo, hi, _, _ = cv2.minMaxLoc(small)
     if eight_bit is not None:
@@ -78,7 +84,8 @@ def to_uint8(grey: np.ndarray, original: np.ndarray | None = None) -> np.ndarray
             return eight_bit
     if hi - lo < 1e-6:
         return np.zeros(grey.shape, np.uint8)
-    return cv2.convertScaleAbs(grey, alpha=255.0 / (hi - lo), beta=-255.0 * lo / (hi - lo))
+    full = grey.region(0, grey.shape[0], 0, grey.shape[1]) if isinstance(grey, LazyGrey) else grey
+    return cv2.convertScaleAbs(full, alpha=255.0 / (hi - lo), beta=-255.0 * lo / (hi - lo))
 
 
 def local_mean(grey8: np.ndarray, block_px: int) -> np.ndarray:
