@@ -29,7 +29,8 @@ from workbench.simulate.scene import render_at
 
 LAYOUT = create_layout(4, 4, 45.6)
 OTHERS = (create_layout(4, 4, 45.6, offset=100), create_layout(6, 8, 30.0, offset=300))
-VARIANTS = {"detector": DetectOptions(), "codes only": DetectOptions(joint=False)}
+VARIANTS = {"detector": DetectOptions(), "codes only": DetectOptions(joint=False),
+            "round retry": DetectOptions(round_retry=True)}
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "reference" / "circles-ximea"
 
 

@@ -127,7 +127,11 @@ class DetectOptions:
     ``joint``: accept lattices by the joint dot match (False: only by two
     exact code reads, as the original); ``grow``: predict and test the grid
     points not seen on a quad; ``mirrored``: also read boards seen mirrored (webcams and
-    phone apps that mirror the picture; the detection then says ``mirrored``).
+    phone apps that mirror the picture; the detection then says ``mirrored``); ``round_retry``:
+    when the finest scale placed no board, search its squares once more separated by a round
+    erosion - boards turned ~35-55 deg in the image plane with squares under ~16 px, which the
+    square erosion leaves joined (docs/detector.md). Off by default: it costs every frame without
+    a board two more full-resolution passes (marker-free frames ~1.6x the CPU).
     """
 
     scales: tuple[float, ...] = (2, 1)
@@ -143,6 +147,7 @@ class DetectOptions:
     joint: bool = True
     grow: bool = True
     mirrored: bool = True
+    round_retry: bool = False
 
     def __post_init__(self):
         if self.refiner not in REFINERS:
@@ -275,8 +280,9 @@ class LatticeTarget(Protocol):
 
 def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget) -> None:
     """The quad search: scales coarse to fine, dark then light squares, lattices fed to
-    ``target`` until it is covered; then, if a board is still missing, single full-resolution
-    quads as seeds."""
+    ``target`` until it is covered (with ``opts.round_retry``, a finest scale that placed no
+    board is searched once more with a round erosion); then, if a board is still missing,
+    single full-resolution quads as seeds."""
     full_res: list[Quads] = []
     scales = search_scales(grey8.shape, opts)
     seed_scale = 1.0
@@ -308,6 +314,16 @@ def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget
                     full_res.append(quads)
                     seed_scale = s
             target.place(lattices)
+        for dark, light in ((True, False), (False, True)) if finest and kind == "checker" and opts.round_retry else ():
+            if target.has_strong():
+                break
+            # second try: squares touching along an image axis (a board turned ~45 deg in the
+            # image plane) stay joined through the square erosion; the disc separates them; its
+            # quads also seed the single-quad rescue
+            quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark,
+                               light=light, mean=mean, round_erosion=True)
+            target.place(grow_lattices(quads))
+            full_res.append(quads)
         if target.covered():  # the grid growth recovers the rest
             break
     if not target.has_strong() and full_res:

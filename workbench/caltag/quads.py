@@ -95,7 +95,7 @@ def local_mean(grey8: np.ndarray, block_px: int) -> np.ndarray:
 
 def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 10, scale: float = 1.0,
                min_side_px: float = 5.0, dark: bool = True, light: bool = True,
-               mean: np.ndarray | None = None, separate: bool = True) -> Quads:
+               mean: np.ndarray | None = None, separate: bool = True, round_erosion: bool = False) -> Quads:
     """Dark and light convex quadrilaterals of an 8-bit image.
 
     Binarisation is local: a pixel is dark below, light above its
@@ -106,6 +106,11 @@ def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 10, scale
     ``scale`` multiplies the corners (for images downsampled by ``1/scale``).
     ``separate=False`` skips the closing and erosion: the rotated layout's octagons never touch
     each other, and at cells under ~25 px their thin dark ring would not survive the erosion.
+    ``round_erosion``: erode with the 5 x 5 disc instead of the square. The square reaches 2 px
+    along the axes but 2.8 px along the diagonals, so squares touching along an axis - a board
+    turned ~35-55 deg in the image plane, squares under ~16 px - stay joined; the disc separates
+    them but keeps diagonal contacts (the upright board) joined more often (see
+    :func:`workbench.caltag.detect.search_lattices`, which runs it only as a second try).
     """
     if mean is None:
         mean = local_mean(grey8, block_px)
@@ -122,7 +127,7 @@ def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 10, scale
             # border ring of a small square; the erosion then separates the squares
             # (a 3 x 3 closing then a 3 x 3 erosion is a 3 x 3 dilation then a 5 x 5 erosion:
             # the same mask in one pass less)
-            mask = cv2.erode(cv2.dilate(mask, _KERNEL), _KERNEL_5)
+            mask = cv2.erode(cv2.dilate(mask, _KERNEL), _DISC_5 if round_erosion else _KERNEL_5)
         q = _quads_of_mask(mask, min_side_px)
         corners.append(q)
         polarity.append(np.full(len(q), is_dark))
@@ -137,6 +142,7 @@ def find_quads(grey8: np.ndarray, *, block_px: int = 31, offset: int = 10, scale
 
 _KERNEL = np.ones((3, 3), np.uint8)
 _KERNEL_5 = np.ones((5, 5), np.uint8)
+_DISC_5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
 #: How far the corners are pushed back out after the 3 x 3 erosion (px at the search scale):
 #: the erosion moves a straight edge by 1 px, a corner by up to sqrt(2).
 ERODE_PUSH_PX = 1.4
