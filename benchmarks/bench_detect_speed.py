@@ -18,8 +18,9 @@ taken. Target: ours <= 0.5 x ChArUco in each group, and ``free`` no slower than 
 
 High resolution: the same scenes rendered for a 4000 x 3000 camera with the same field of view
 (focal length x 3.125) at 4-16 m: points found at each resolution and the CPU per frame of the
-4000 x 3000 run over the 1280 x 960 one (target <= 3), whole processes as above and, apart, the
-detection alone in this process (decode excluded).
+4000 x 3000 run over the 1280 x 960 one (target <= 3), whole processes as above, as PNG (the
+target's case) and as JPEG (quality 95, to show the decode's share), with the decode alone
+measured apart; and the detection alone in this process (decode excluded).
 
     nice .venv/bin/python benchmarks/bench_detect_speed.py [--frames 12] [--repeats 3] [--no-highres | --highres-only]
 """
@@ -42,6 +43,7 @@ import numpy as np
 from workbench.caltag.detect import detect
 from workbench.camera import from_values, paper_camera
 from workbench.caltag.layout import create_layout, save_layout
+from workbench.imageio import read_image
 from workbench.simulate.options import BENCHMARK_OPTIONS
 from workbench.simulate.scene import render_at
 
@@ -49,6 +51,7 @@ LAYOUT = create_layout(4, 4, 45.6)
 GROUPS = {"near": (2.0, 3.0, 4.0, 5.0, 6.0), "far": (9.0, 10.0, 11.0, 12.0, 13.0), "free": (5.0,)}
 HIGHRES_DEPTHS_M = (4.0, 8.0, 12.0, 16.0)
 HIGHRES_SCALE = 4000 / 1280
+HIGHRES_PASSES = 3
 
 
 def _charuco_board():
@@ -161,29 +164,49 @@ def speed_table(tmp: Path, marker: Path, frames: int, repeats: int) -> None:
           f"(target <= 1.0); ratio target <= 0.5 in each group")
 
 
+def decode_ms(files: list[str], repeats: int) -> float:
+    """Median CPU ms of reading one file as ``workbench detect`` does (read_image, grey)."""
+    runs = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        for f in files:
+            read_image(f)
+        runs.append(1000 * (time.process_time() - t0) / len(files))
+    return statistics.median(runs)
+
+
 def highres_table(tmp: Path, marker: Path, repeats: int) -> None:
     low = paper_camera()
     K = low.K
     high = from_values(K[0, 0] * HIGHRES_SCALE, K[1, 1] * HIGHRES_SCALE, (K[0, 2] + 0.5) * HIGHRES_SCALE - 0.5,
                        (K[1, 2] + 0.5) * HIGHRES_SCALE - 0.5, 4000, 3000, k1=0.0353, k2=-0.7045, k3=-0.7541,
                        p1=-0.0015, p2=-0.0043, target="paper camera scaled to 4000 x 3000")
-    files: dict[str, list[str]] = {"1280x960": [], "4000x3000": []}
+    files: dict[tuple[str, str], list[str]] = {}
     for k, depth in enumerate(HIGHRES_DEPTHS_M):
         for name, cam in (("1280x960", low), ("4000x3000", high)):
             r = render_at(LAYOUT, depth * 1000, pitch_deg=20.0, camera=cam, options=BENCHMARK_OPTIONS, seed=k)
-            files[name].append(str(tmp / f"hires_{name}_{k}.png"))
-            cv2.imwrite(files[name][-1], r.image)
-    print(f"\nhigh resolution, same scenes (pitch 20 deg) at {', '.join(f'{d:g}' for d in HIGHRES_DEPTHS_M)} m")
-    ms, pts = {}, {}
-    for name, fl in files.items():
-        ms[name], out = per_frame_ms(lambda f: ours_cmd(marker, f), fl + fl[:1], repeats)
-        pts[name] = [len(json.loads(s)["points"]) for s in out.splitlines()][:len(fl)]
-        print(f"{name:>10}: {ms[name]:7.1f} ms per frame; points per depth {pts[name]}")
-    print(f"4000x3000 / 1280x960 CPU: {ms['4000x3000'] / ms['1280x960']:.2f} (target <= 3)")
+            for fmt in ("png", "jpg"):
+                files.setdefault((name, fmt), []).append(str(tmp / f"hires_{name}_{k}.{fmt}"))
+                cv2.imwrite(files[(name, fmt)][-1], r.image, [cv2.IMWRITE_JPEG_QUALITY, 95] if fmt == "jpg" else [])
+    print(f"\nhigh resolution, same scenes (pitch 20 deg) at {', '.join(f'{d:g}' for d in HIGHRES_DEPTHS_M)} m "
+          f"(whole processes; decode = read_image alone in this process)")
+    ms, dec = {}, {}
+    for (name, fmt), fl in files.items():
+        # each file three times (12 frames a run): four frames gave ratios that moved by 2x
+        ms[(name, fmt)], out = per_frame_ms(lambda f: ours_cmd(marker, f), fl * HIGHRES_PASSES + fl[:1], repeats)
+        dec[(name, fmt)] = decode_ms(fl, repeats)
+        pts = [len(json.loads(s)["points"]) for s in out.splitlines()][:len(fl)]
+        print(f"{name:>10} {fmt.upper():>4}: {ms[(name, fmt)]:7.1f} ms per frame, decode {dec[(name, fmt)]:6.1f} ms; "
+              f"points per depth {pts}")
+    for fmt in ("png", "jpg"):
+        hi, lo = ("4000x3000", fmt), ("1280x960", fmt)
+        print(f"{fmt.upper()}: 4000x3000 / 1280x960 CPU {ms[hi] / ms[lo]:.2f} (target <= 3); decode alone "
+              f"{dec[hi] / dec[lo]:.1f}x, {100 * dec[hi] / ms[hi]:.0f} % of the 4000x3000 frame; without decode "
+              f"{(ms[hi] - dec[hi]) / (ms[lo] - dec[lo]):.2f}")
     ratios = []
     cv2.setNumThreads(1)
-    for lo, hi in zip(files["1280x960"], files["4000x3000"]):
-        images = [imread(lo), imread(hi)]
+    for lo_f, hi_f in zip(files[("1280x960", "png")], files[("4000x3000", "png")]):
+        images = [imread(lo_f), imread(hi_f)]
         for _ in range(repeats):
             cpu = []
             for img in images:

@@ -60,6 +60,7 @@ def test_lazy_grey_reads_exactly_what_to_grey_gives():
     rng = np.random.default_rng(3)
     frame = rng.integers(0, 256, (301, 517), dtype=np.uint8)
     full, lazy = to_grey(frame), LazyGrey(frame)
+    lazy._buf[:] = np.nan  # what is read unconverted shows
     crop = lazy[100:140, 200:300]
     assert np.array_equal(crop, full[100:140, 200:300])
     assert lazy._done.sum() == 4  # 2 x 2 tiles of 64 px hold that crop: nothing else converted
@@ -74,3 +75,18 @@ def test_lazy_grey_reads_exactly_what_to_grey_gives():
     assert np.array_equal(sample(lazy, x_local, y_local), sample(full, x_local, y_local))
     with pytest.raises(ValueError):
         LazyGrey(full)
+
+
+def test_lazy_grey_samples_at_tile_edges_read_converted_pixels():
+    """remap reads both neighbours of a sample, the second even at weight 0: a sample on a tile's
+    last pixel column (or row) reads the next tile's first one, which must be converted (an
+    unconverted NaN would show), so the value is the whole image's."""
+    from workbench.caltag.saddle import sample
+    from workbench.imageio import LazyGrey
+    frame = np.random.default_rng(5).integers(0, 256, (200, 300), dtype=np.uint8)
+    t = LazyGrey.TILE
+    x = np.array([t - 1.0, 2 * t - 0.5, 299.0, -0.004, 150.0])
+    y = np.array([10.0, t - 1.0, 199.0, 130.0, 2 * t - 1.0])
+    lazy = LazyGrey(frame)
+    lazy._buf[:] = np.nan  # a pixel read before its tile is converted shows (even at weight 0)
+    assert np.array_equal(sample(lazy, x, y), sample(to_grey(frame), x, y))

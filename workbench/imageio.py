@@ -157,6 +157,33 @@ class LazyGrey:
                 self._done[ty0 + r, tx0 + cols[0]:tx0 + cols[-1] + 1] = True
         return self._buf[y0:max(y0, y1), x0:max(x0, x1)]
 
+    def sampled(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The float32 buffer with every pixel that bilinear samples at ``(x, y)`` px read
+        converted: remap it with the same maps. Read are the 2 x 2 neighbours ``floor`` and
+        ``floor + 1`` (the second even at weight 0, on a whole-pixel position), clamped to the
+        frame as BORDER_REPLICATE does, and the frame's edge tiles when a position is not finite."""
+        h, w = self.shape
+        t = self.TILE
+        fx, fy = np.asarray(x, np.float64).ravel(), np.asarray(y, np.float64).ravel()
+        finite = np.isfinite(fx) & np.isfinite(fy)
+        cx, cy = np.floor(np.clip(fx[finite], -1, w)), np.floor(np.clip(fy[finite], -1, h))
+        nx = self._done.shape[1]
+        ids = np.unique(np.concatenate([(np.clip(py, 0, h - 1).astype(np.int64) // t) * nx +
+                                        np.clip(px, 0, w - 1).astype(np.int64) // t
+                                        for py in (cy, cy + 1) for px in (cx, cx + 1)]))
+        if not finite.all():  # a NaN position reads an edge pixel
+            ny = self._done.shape[0]
+            edge = np.zeros_like(self._done)
+            edge[[0, ny - 1], :] = True
+            edge[:, [0, nx - 1]] = True
+            ids = np.union1d(ids, np.flatnonzero(edge))
+        for i in ids[~self._done.ravel()[ids]]:
+            r, c = divmod(int(i), nx)
+            np.multiply(self.frame[r * t:(r + 1) * t, c * t:(c + 1) * t], _SCALE_U8,
+                        out=self._buf[r * t:(r + 1) * t, c * t:(c + 1) * t], dtype=np.float32)
+            self._done[r, c] = True
+        return self._buf
+
 
 def _shown(path: str | os.PathLike) -> str:
     """The path as printable text: undecodable bytes of a file name are shown escaped."""

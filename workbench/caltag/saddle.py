@@ -78,7 +78,7 @@ def sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     if mx.size == 0:
         return np.zeros(shape, np.float32)
     if isinstance(image, LazyGrey):
-        image, mx, my = _crop_for(image, mx, my)
+        image = image.sampled(mx, my)  # only the pixels these samples read are converted
     n = mx.shape[1]
     if n <= 32000:
         return cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(shape)
@@ -89,22 +89,6 @@ def sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     my = np.pad(my, ((0, 0), (0, pad)), mode="edge").reshape(-1, width)
     out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return out.ravel()[:n].reshape(shape)
-
-
-def _crop_for(image: LazyGrey, mx: np.ndarray, my: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The converted crop of ``image`` that bilinear samples at ``(mx, my)`` read, and the maps
-    shifted into it. The crop keeps 2 px beyond the samples (so its own edge is never read) and
-    reaches the frame edge where samples lie beyond it (BORDER_REPLICATE sees the same pixels);
-    an integer shift of a float32 map is exact, so remap gives the whole image's values."""
-    finite = np.isfinite(mx) & np.isfinite(my)
-    if not finite.any():
-        return image.region(0, 1, 0, 1), mx, my
-    h, w = image.shape
-    x0 = int(min(max(np.floor(mx[finite].min()) - 2, 0), w - 1))
-    y0 = int(min(max(np.floor(my[finite].min()) - 2, 0), h - 1))
-    x1 = int(max(min(np.floor(mx[finite].max()) + 3, w), x0 + 1))
-    y1 = int(max(min(np.floor(my[finite].max()) + 3, h), y0 + 1))
-    return image.region(y0, y1, x0, x1), mx - np.float32(x0), my - np.float32(y0)
 
 
 def refine_quadratic(grey: np.ndarray, points_px, half_px: int, *, smooth: np.ndarray | None = None,
