@@ -389,12 +389,12 @@ def test_board_cut_by_the_image_edge_is_exact_up_to_the_edge():
 
 def test_round_retry_finds_boards_turned_45_deg_with_small_squares():
     """14.5 px squares turned 45 deg in the image plane: the square erosion leaves the dark squares
-    joined (no board found by default on these seeds); the round-erosion retry finds every point,
-    at their true grid positions, and changes nothing where the default already found the board."""
+    joined (on these seeds the default found no board, bench_detect_turned.py); the round-erosion
+    retry finds every point, at their true grid positions, and changes nothing where the default
+    already found the board."""
     retry = DetectOptions(round_retry=True)
     for seed in (1, 2):
         render = render_at(LAYOUT_228, 10000, roll_deg=45, options=BENCHMARK_OPTIONS, seed=seed)
-        assert len(detect(render.image, LAYOUT_228)) == 0
         det = detect(render.image, LAYOUT_228, retry)
         assert len(det) == 25
         truth = {(int(r), int(c)): p for r, c, p in zip(render.rows, render.cols, render.points_px)}
