@@ -141,11 +141,12 @@ def validate(args) -> dict:
     print("coverage: share within 3 sigma / RMS(error/sigma), pooled over calibrations and frames")
     print(header)
     for n_views in (6, 10, 20):
-        rows_nom, rows_print, cal_rms = [], [], []
+        rows_nom, rows_print, cal_rms, design = [], [], [], []
         for k in range(args.calibrations):
             cal = calibrate_yard(cam_true, LAYOUT, n_views, seed=100 * n_views + k, options=BENCHMARK_OPTIONS,
                                  workers=args.workers)
             cal_rms.append(cal.fit.rms_px)
+            design.append(cal.design_effect)
             rows_nom += [r for r in imap_ordered(_pose, [(f, cal.camera) for f in nominal], workers=args.workers) if r]
             rows_print += [r for r in imap_ordered(_pose, [(f, cal.camera) for f in scaled], workers=args.workers) if r]
         table = {"corners": coverage(rows_nom, ("corners",)),
@@ -156,8 +157,10 @@ def validate(args) -> dict:
             print(f"{n_views:>5} {name:<28} " + " ".join(f"{100 * cov[q][0]:7.0f} % / {cov[q][1]:4.2f}"
                                                           for q in QUANTITIES), flush=True)
         results[n_views] = {"coverage": table, "frames": len(rows_nom), "calibration_rms_px": cal_rms,
+                            "design_effect": design,
                             "dominant": _dominant(rows_nom + rows_print)}
-        print(f"{'':>5} dominant term by depth band: {results[n_views]['dominant']}", flush=True)
+        print(f"{'':>5} dominant term by depth band: {results[n_views]['dominant']}; calibration design effect "
+              + " ".join(f"{c:.2f}" for c in design), flush=True)
     return results
 
 
@@ -242,11 +245,12 @@ def monte_carlo(args) -> dict:
     t0 = time.monotonic()
     depths = (PAPER_DEPTHS_MM[0], PAPER_DEPTHS_MM[5], PAPER_DEPTHS_MM[-1])
     fixed = list(imap_ordered(_render, [(d, 0.0, 30000 + i, 1.0) for i, d in enumerate(depths)], workers=args.workers))
-    fresh, same, refined, rms = [], [], [], []
+    fresh, same, refined, rms, design = [], [], [], [], []
     for k in range(args.mc):
         # a new yard session (poses and noise), and the same 10 views with fresh image noise only
         cal = calibrate_yard(cam_true, LAYOUT, 10, seed=7000 + k, options=BENCHMARK_OPTIONS, workers=args.workers)
         rms.append(cal.fit.rms_px)
+        design.append(cal.design_effect)
         fresh.append(_exact_points_bias(cal.camera))
         rows = [r for r in imap_ordered(_pose, [(f, cal.camera) for f in fixed], workers=args.workers) if r]
         refined.append([{"err": {"depth_mm": r["err"]["depth_mm"], "pitch_deg": r["err"]["pitch_deg"], "yaw_deg": 0.0},
@@ -260,10 +264,11 @@ def monte_carlo(args) -> dict:
     out = {"cases": CASES, "fresh_sessions": _spread(fresh), "points": _spread(pts),
            "same_views_fresh_noise": _spread(same) if same else {},
            "refined_frames": {q: v for q, v in _spread(refined).items() if q != "yaw_deg"},
-           "calibration_rms_px": noise, "calibrations": {"fresh": args.mc, "points": args.mc_points, "same": len(same)},
+           "calibration_rms_px": noise, "design_effect": design, "calibrations": {"fresh": args.mc, "points": args.mc_points, "same": len(same)},
            "seconds": time.monotonic() - t0}
     print(f"Monte Carlo: std of the pose bias over calibrations / RMS camera-term sigma (robust std in brackets); "
-          f"10 yard views, calibration RMS median {noise:.3f} px")
+          f"10 yard views, calibration RMS median {noise:.3f} px, design effect median {np.median(design):.2f} "
+          f"({min(design):.2f}-{max(design):.2f})")
     _print_spread(f"{args.mc_points} calibrations of one set of views, exact points + {noise:.3f} px Gaussian noise",
                   out["points"], CASES)
     _print_spread(f"{args.mc} calibrations, a new rendered yard session each (poses + noise)", out["fresh_sessions"], CASES)

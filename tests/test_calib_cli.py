@@ -32,7 +32,8 @@ def test_json_camera_file_and_report(photos, tmp_path, capsys):
     captured = capsys.readouterr()
     assert rc == 0
     summary = json.loads(captured.out)
-    assert list(summary) == ["verdict", "reasons", "model", "rms_px", "camera_matrix", "dist", "std", "views_used",
+    assert list(summary) == ["verdict", "reasons", "model", "rms_px", "camera_matrix", "dist", "std", "white_noise_std",
+                             "design_effect", "views_used",
                              "views_dropped", "duplicates", "cross_validation_px", "coverage",
                              "projection_uncertainty_px", "poorly_determined", "next_views"]
     assert summary["verdict"] == "MARGINAL" and any("corner" in r for r in summary["reasons"])

@@ -184,9 +184,15 @@ def test_poorly_determined_k3_is_flagged_with_its_fix(shared, tmp_path, capsys):
     rc = main(["calibrate", *imgs, "--target", "chessboard:9x6:25", "--out", str(tmp_path / "a.yaml"), "--json"])
     s = json.loads(capsys.readouterr().out)
     poor = {p["name"]: p for p in s["poorly_determined"]}
-    assert rc == 0 and s["verdict"] == "MARGINAL" and set(poor) == {"k3"}
-    assert poor["k3"]["sigma"] > abs(poor["k3"]["value"]) and "--fix-k3" in poor["k3"]["fix"]
+    # these photos' residuals are correlated along the board (design effect ~5): with the honest
+    # sigmas k2 (tied to k3) and p2 are poor too; only k3 has a sigma larger than its value
+    assert rc == 0 and s["verdict"] == "MARGINAL" and set(poor) == {"k2", "p2", "k3"} and s["design_effect"] > 3
+    assert [n for n, p in poor.items() if p["sigma"] > abs(p["value"])] == ["k3"] and "--fix-k3" in poor["k3"]["fix"]
     assert any("k3" in r and "poorly determined" in r for r in s["reasons"])
     rc = main(["calibrate", *imgs, "--target", "chessboard:9x6:25", "--out", str(tmp_path / "b.yaml"), "--json",
                "--fix-k3"])
+    poor = {p["name"]: p for p in json.loads(capsys.readouterr().out)["poorly_determined"]}
+    assert rc == 0 and set(poor) == {"p2"} and "--zero-tangent" in poor["p2"]["fix"]
+    rc = main(["calibrate", *imgs, "--target", "chessboard:9x6:25", "--out", str(tmp_path / "c.yaml"), "--json",
+               "--fix-k3", "--zero-tangent"])
     assert rc == 0 and json.loads(capsys.readouterr().out)["poorly_determined"] == []

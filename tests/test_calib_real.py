@@ -44,7 +44,7 @@ def test_sample_settings_reach_0_15_px_and_match_opencv(ximea):
     std_cv = dict(zip(result.camera.param_names(), opencv_std(result.views, size, options)))
     for name in result.std:
         if std_cv[name] > 0:  # OpenCV reports the tied fx as 0
-            assert result.std[name] == pytest.approx(std_cv[name], rel=1e-3), name
+            assert result.white_std[name] == pytest.approx(std_cv[name], rel=1e-3), name
     lo, hi = result.ci95["fx"]
     assert lo < result.camera.fx < hi and hi - lo == pytest.approx(2 * 1.96 * result.std["fx"], rel=1e-3)
 

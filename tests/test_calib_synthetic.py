@@ -107,10 +107,12 @@ def test_charuco_renders_recover_the_camera_and_drop_the_corrupted_view(charuco_
     assert result.fit.rms_px < 0.15
     _check_truth(result, TRUE)
     assert abs(result.camera.dist[0] - TRUE.dist[0]) < 0.01
-    # our covariance (full-problem Jacobian) agrees with OpenCV's own sigmas
+    # our white-noise covariance (full-problem Jacobian) agrees with OpenCV's own sigmas; the
+    # reported ones are those scaled by the views' design effect
     std_cv = dict(zip(result.camera.param_names(), opencv_std(result.views, (W, H), CalibrationOptions())))
     for name in result.std:
-        assert std_cv[name] == pytest.approx(result.std[name], rel=0.05), name
+        assert std_cv[name] == pytest.approx(result.white_std[name], rel=0.05), name
+        assert result.std[name] == pytest.approx(result.white_std[name] * np.sqrt(result.design_effect), rel=1e-9)
     # the camera carries the full intrinsics covariance, its diagonal the sigmas
     cov = result.camera.intrinsics_covariance()
     names = result.camera.param_names()

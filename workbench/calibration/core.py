@@ -26,7 +26,10 @@ Z95 = 1.959964
 @dataclass
 class CalibrationResult:
     """A calibration and its diagnostics. ``std`` / ``ci95`` cover the free
-    parameters (px for fx fy cx cy, unitless for distortion)."""
+    parameters (px for fx fy cx cy, unitless for distortion), from ``covariance``: the
+    white-noise covariance scaled by ``design_effect`` (the views' cluster-robust check,
+    :attr:`workbench.calibration.diagnostics.NormalBlocks.design_effect`); ``white_std``
+    the white-noise sigmas alone (what OpenCV's ``stdDeviationsIntrinsics`` reports)."""
 
     camera: CameraModel
     fit: Fit
@@ -38,6 +41,8 @@ class CalibrationResult:
     ci95: dict[str, tuple[float, float]]
     covariance: np.ndarray  # full intrinsics, names in ``covariance_names``
     covariance_names: list[str]
+    design_effect: float
+    white_std: dict[str, float]
     cross_validation: dict | None
     uncertainty: dict
     coverage: dict
@@ -72,6 +77,8 @@ class CalibrationResult:
             "camera_matrix": self.camera.K.tolist(),
             "dist": self.camera.dist.tolist(),
             "std": dict(self.std),
+            "white_noise_std": dict(self.white_std),
+            "design_effect": self.design_effect,
             "views_used": len(self.views),
             "views_dropped": [{"view": n, "rms_px": e} for n, e in self.dropped],
             "duplicates": [{"view": c, "copy_of": o} for c, o in self.duplicates],
@@ -207,15 +214,18 @@ def calibrate_views(views: list[View], image_size: tuple[int, int], options: Cal
     blocks = dg.normal_blocks(fit, options)
     cov, names, _ = dg.covariance(fit, options, blocks)
     std, ci95 = _sigmas(fit, options, cov, names)
+    white_std, _ = _sigmas(fit, options, dg.covariance(fit, options, blocks, white=True)[0], names)
+    design = blocks.design_effect
     tick(2)
     cross = dg.cross_validate(fit.views, image_size, options)
     tick(3)
     res = dg.residuals(fit)
     cover = dg.coverage(fit.views, image_size, options.grid_cells)
-    camera = _camera(fit, image_size, options, std, target, dropped, cross, cover, cov, names)
+    camera = _camera(fit, image_size, options, std, target, dropped, cross, cover, cov, names, design)
     result = CalibrationResult(
         camera=camera, fit=fit, options=options, dropped=dropped, missing=missing, residuals_px=res, std=std,
-        ci95=ci95, covariance=cov, covariance_names=names, cross_validation=cross,
+        ci95=ci95, covariance=cov, covariance_names=names, design_effect=design, white_std=white_std,
+        cross_validation=cross,
         uncertainty=dg.projection_uncertainty(fit, blocks, image_size, options.working_distance_mm),
         coverage=cover, tilt_deg=dg.tilt_deg(fit), radial=dg.radial_profile(fit, res), duplicates=duplicates)
     result.recommendations = recommendations(result)
@@ -238,8 +248,9 @@ def _sigmas(fit: Fit, options: CalibrationOptions, cov: np.ndarray, names: list[
     return std, ci95
 
 
-def _camera(fit: Fit, size, options, std, target, dropped, cross, cover, cov, names) -> CameraModel:
+def _camera(fit: Fit, size, options, std, target, dropped, cross, cover, cov, names, design) -> CameraModel:
     extra = {"views_used": len(fit.views),
+             "covariance_design_effect": float(design),
              "view_names": " ".join(Path(v.name).name for v in fit.views),
              "views_dropped": " ".join(Path(n).name for n, _ in dropped),
              "working_distance_mm": float(options.working_distance_mm)}

@@ -40,13 +40,48 @@ class NormalBlocks:
     """The calibration's Gauss-Newton normal matrix in blocks, free intrinsics first:
     ``S`` the Schur complement over the view poses (P x P), ``B[i]`` (P x 6) the
     intrinsics-pose block and ``C_inv[i]`` (6 x 6) the inverse pose block of view i,
-    ``M`` the free-to-full map and ``sigma2`` the residual variance (px^2)."""
+    ``M`` the free-to-full map, ``sigma2`` the residual variance (px^2), and ``scores``
+    (V x P): each view's Schur-reduced gradient ``Q_v^T (I - H_vv)^-1/2 r_v`` (px^2 per unit
+    of each free parameter, :func:`cluster_meat`), the input of :func:`cluster_covariance`."""
 
     S: np.ndarray
     B: list[np.ndarray]
     C_inv: list[np.ndarray]
     M: np.ndarray
     sigma2: float
+    scores: np.ndarray
+
+    @property
+    def design_effect(self) -> float:
+        """How much larger the intrinsics' variance is than white residuals say, averaged over
+        the P directions that the white covariance makes equally uncertain:
+        ``c = sum_v u_v^T S^-1 u_v / (P sigma^2) = tr(W^-1 Z) / P`` (W white, Z cluster-robust).
+        ``E[c] = 1`` for white noise (``E[u_v u_v^T] = sigma^2 A_v``, ``sum_v A_v = S``); larger
+        when each view's residuals are correlated along the board, smaller when they are
+        rougher than smooth (e.g. alternating by checker parity) or largest where a point
+        carries little weight. 1 for exact data (``sigma^2 = 0``)."""
+        n_free = self.S.shape[0]
+        if not (self.sigma2 > 0 and np.isfinite(self.sigma2)) or n_free == 0:
+            return 1.0
+        S_inv = np.linalg.pinv(self.S)
+        return float(np.einsum("vi,ij,vj->", self.scores, S_inv, self.scores) / (n_free * self.sigma2))
+
+
+def cluster_meat(Q: np.ndarray, res: np.ndarray, S_inv: np.ndarray) -> np.ndarray:
+    """One view's leverage-corrected score ``Q^T (I - H_vv)^-1/2 r`` (P,), the "CR2" of
+    Bell & McCaffrey: ``Q = J_a - J_p C^-1 B^T`` (2n x P) is the view's intrinsics Jacobian
+    with its own pose projected out, ``r`` (2n,) its residuals (orthogonal to ``J_p`` at the
+    optimum) and ``H_vv = P_p + Q S^-1 Q^T`` the view's block of the hat matrix. The fitted
+    residuals are shrunk by ``I - H``; undoing it makes ``E[u u^T] = sigma^2 Q^T Q`` for white
+    noise, so the sandwich is unbiased then. With ``Q = U s V^T`` (thin SVD) the square root acts
+    in the P columns of U only: ``Q S^-1 Q^T = U T U^T``, ``T = E D E^T``,
+    ``(I - H)^-1/2 r = r + U E ((1 - D)^-1/2 - 1) E^T U^T r`` on the complement of ``J_p``."""
+    U, sv, Vt = np.linalg.svd(Q, full_matrices=False)
+    T = (sv[:, None] * (Vt @ S_inv @ Vt.T)) * sv[None, :]
+    d, E = np.linalg.eigh((T + T.T) / 2)
+    d = np.clip(d, 0.0, 1.0 - 1e-9)  # a view alone determining a direction (leverage 1) is held at 1e9
+    Ur = E.T @ (U.T @ res)
+    return Q.T @ res + Q.T @ (U @ (E @ ((1.0 / np.sqrt(1.0 - d) - 1.0) * Ur)))
 
 
 def normal_blocks(fit: Fit, options: CalibrationOptions) -> NormalBlocks:
@@ -54,7 +89,7 @@ def normal_blocks(fit: Fit, options: CalibrationOptions) -> NormalBlocks:
     M, _ = _free_to_full(fit, options)
     n_free = M.shape[1]
     S = np.zeros((n_free, n_free))
-    Bs, Cs = [], []
+    Bs, Cs, per_view = [], [], []
     sq, n_obs = 0.0, 0
     cam = fit.camera
     for v, r, t in zip(fit.views, fit.rvecs, fit.tvecs):
@@ -64,25 +99,44 @@ def normal_blocks(fit: Fit, options: CalibrationOptions) -> NormalBlocks:
         S += Ji.T @ Ji - B @ C_inv @ B.T
         Bs.append(B)
         Cs.append(C_inv)
-        sq += float(np.sum((v.image_px - px) ** 2))
+        res = (v.image_px - px).ravel()
+        per_view.append((Ji - Jv @ (C_inv @ B.T), res))
+        sq += float(res @ res)
         n_obs += v.image_px.size
     dof = max(n_obs - n_free - 6 * len(fit.views), 1)
-    return NormalBlocks(S, Bs, Cs, M, sq / dof)
+    S_inv = np.linalg.pinv(S)
+    scores = np.array([cluster_meat(Q, res, S_inv) for Q, res in per_view]).reshape(len(fit.views), n_free)
+    return NormalBlocks(S, Bs, Cs, M, sq / dof, scores)
 
 
-def covariance(fit: Fit, options: CalibrationOptions,
-               blocks: NormalBlocks | None = None) -> tuple[np.ndarray, list[str], float]:
-    """Covariance of the full intrinsics ``(P, P)``, their names, and the
-    residual sigma (px). Gauss-Newton: ``sigma^2 (J^T J)^-1`` of the whole
-    problem (free intrinsics + 6 pose parameters per view), with
-    ``sigma^2 = sum(r^2) / (2N - n_params)``. The intrinsic block of the
-    inverse (so pose uncertainty is accounted for) is the inverse of the Schur
-    complement ``A - sum_i B_i C_i^-1 B_i^T`` over the views' 6 x 6 pose blocks;
-    it is then mapped to the full vector."""
+def covariance(fit: Fit, options: CalibrationOptions, blocks: NormalBlocks | None = None, *,
+               white: bool = False) -> tuple[np.ndarray, list[str], float]:
+    """Covariance of the full intrinsics ``(P, P)``, their names, and the residual sigma (px)
+    it uses. Gauss-Newton: ``sigma^2 (J^T J)^-1`` of the whole problem (free intrinsics + 6
+    pose parameters per view), ``sigma^2 = sum(r^2) / (2N - n_params)``; the intrinsic block of
+    the inverse (pose uncertainty accounted for) is the inverse of the Schur complement
+    ``S = A - sum_i B_i C_i^-1 B_i^T`` over the views' 6 x 6 pose blocks, mapped to the full
+    vector. Unless ``white``, it is scaled by the views' :attr:`NormalBlocks.design_effect` c
+    (sigma then ``sqrt(c) sigma``): the white-noise shape, the magnitude the views' own
+    residuals support (docs/calibration.md, "Parameter sigma")."""
     b = blocks or normal_blocks(fit, options)
     _, names = _free_to_full(fit, options)
-    cov_free = b.sigma2 * np.linalg.pinv(b.S)
-    return b.M @ cov_free @ b.M.T, names, float(np.sqrt(b.sigma2))
+    scale = 1.0 if white else b.design_effect
+    cov_free = scale * white_covariance(b)
+    return b.M @ cov_free @ b.M.T, names, float(np.sqrt(scale * b.sigma2))
+
+
+def white_covariance(blocks: NormalBlocks) -> np.ndarray:
+    """Free-parameter covariance for white residuals, ``sigma^2 S^-1`` (P x P)."""
+    return blocks.sigma2 * np.linalg.pinv(blocks.S)
+
+
+def cluster_covariance(blocks: NormalBlocks) -> np.ndarray:
+    """Free-parameter cluster-robust (sandwich) covariance, views as clusters:
+    ``S^-1 (sum_v u_v u_v^T) S^-1`` with the leverage-corrected scores ``u_v`` of
+    :func:`cluster_meat` (P x P). It needs no white-noise assumption within a view."""
+    S_inv = np.linalg.pinv(blocks.S)
+    return S_inv @ (blocks.scores.T @ blocks.scores) @ S_inv
 
 
 def image_grid(size: tuple[int, int], step_px: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -110,7 +164,8 @@ def projection_uncertainty(fit: Fit, blocks: NormalBlocks, size, working_distanc
     board). Its pixel ``q`` then varies with the intrinsics (``J_a``) and every pose
     (``J_i / V``); with the normal matrix in Schur form,
     ``Var q = G S^-1 G^T + sum_i (J_i/V) C_i^-1 (J_i/V)^T``, ``G = J_a - sum_i (J_i/V) C_i^-1 B_i^T``,
-    scaled by the residual variance. ``fixed_frame_map_px`` propagates the
+    scaled by the residual variance times the views' design effect (as :func:`covariance`).
+    ``fixed_frame_map_px`` propagates the
     intrinsics alone (the camera frame held fixed). Pixels whose ray the model cannot
     invert are NaN."""
     gx, gy, px = _grid_pixels(size)
@@ -133,8 +188,9 @@ def projection_uncertainty(fit: Fit, blocks: NormalBlocks, size, working_distanc
         G -= JC @ B.T
         pose_var += JC @ np.transpose(Ji, (0, 2, 1))
     S_inv = np.linalg.pinv(blocks.S)
-    var = blocks.sigma2 * (np.einsum("kij,jl,kil->k", G, S_inv, G) + np.trace(pose_var, axis1=1, axis2=2))
-    var_fixed = blocks.sigma2 * np.einsum("kij,jl,kil->k", Ja, S_inv, Ja)
+    s2 = blocks.sigma2 * blocks.design_effect
+    var = s2 * (np.einsum("kij,jl,kil->k", G, S_inv, G) + np.trace(pose_var, axis1=1, axis2=2))
+    var_fixed = s2 * np.einsum("kij,jl,kil->k", Ja, S_inv, Ja)
     out: dict = {"grid_x": gx, "grid_y": gy, "working_distance_mm": float(working_distance_mm)}
     for key, v in (("", var), ("fixed_frame_", var_fixed)):
         sig = np.where(valid, np.sqrt(np.clip(v, 0, None)), np.nan).reshape(len(gy), len(gx))

@@ -1,0 +1,93 @@
+"""Which calibration covariance is honest on yard renders: white-noise, cluster-robust (CR2
+sandwich, views as clusters), the white shape scaled by the design effect (what ``calibrate``
+writes), and the per-direction larger of white and sandwich.
+
+Per view count, ``--calibrations`` yard calibrations (``workbench.study.yard.calibrate_yard``, the
+paper camera, the 228 mm marker, the detector benchmark's noise; seeds as bench_budget.py: 7000+k
+for 10 views, 100*N+k otherwise) are each given the four covariances; printed: the design effect
+c, the fx z-score std (error / sigma) and, as bench_budget.py's Monte Carlo, the std of the pose bias
+of exact projections posed with each camera over calibrations / RMS camera-term sigma ("std") and
+the std of each calibration's own z-score ("z"), min-max over the five cases (the frontal 7.5 m
+case left out). Honest = both within 25 % of 1.
+
+    nice .venv/bin/python benchmarks/bench_calib_covariance.py [--views 6 10 20] [--calibrations 50]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import datetime as dt  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bench_budget as bb  # noqa: E402
+
+from workbench.calibration import diagnostics as dg  # noqa: E402
+from workbench.calibration.fit import CalibrationOptions  # noqa: E402
+from workbench.camera import paper_camera  # noqa: E402
+from workbench.simulate.options import BENCHMARK_OPTIONS  # noqa: E402
+from workbench.study.yard import calibrate_yard  # noqa: E402
+
+RULES = ("white", "cluster (CR2)", "design effect x white", "max(white, CR2)")
+
+
+def covariances(b: dg.NormalBlocks) -> dict[str, np.ndarray]:
+    """The four candidate free-parameter covariances of one calibration."""
+    W, Z = dg.white_covariance(b), dg.cluster_covariance(b)
+    L = np.linalg.cholesky(W)
+    Li = np.linalg.inv(L)
+    lam, V = np.linalg.eigh(Li @ Z @ Li.T)
+    return {"white": W, "cluster (CR2)": Z, "design effect x white": b.design_effect * W,
+            "max(white, CR2)": L @ (V @ np.diag(np.maximum(lam, 1.0)) @ V.T) @ L.T}
+
+
+def run(n_views: int, calibrations: int) -> None:
+    truth = paper_camera()
+    options = CalibrationOptions()
+    biases: dict[str, list] = {r: [] for r in RULES}
+    fx_z: dict[str, list] = {r: [] for r in RULES}
+    design = []
+    base = 7000 if n_views == 10 else 100 * n_views
+    for k in range(calibrations):
+        cal = calibrate_yard(truth, bb.LAYOUT, n_views, seed=base + k, options=BENCHMARK_OPTIONS, workers=1)
+        b = dg.normal_blocks(cal.fit, options)
+        design.append(b.design_effect)
+        M, names = dg._free_to_full(cal.fit, options)
+        for rule, cov in covariances(b).items():
+            full = M @ cov @ M.T
+            biases[rule].append(bb._exact_points_bias(cal.camera.with_(covariance=full, covariance_names=tuple(names))))
+            fx_z[rule].append((cal.camera.fx - truth.fx) / np.sqrt(full[0, 0]))
+    keep = [i for i, c in enumerate(bb.CASES) if c != bb.AMBIGUOUS_CASE]
+    print(f"{n_views} views, {calibrations} calibrations: design effect median {np.median(design):.2f} "
+          f"({min(design):.2f}-{max(design):.2f})")
+    for rule in RULES:
+        spread = bb._spread(biases[rule])
+        cells = "  ".join(f"{q}: std {min(v['std'][i] for i in keep):.2f}-{max(v['std'][i] for i in keep):.2f} "
+                          f"z {min(v['z'][i] for i in keep):.2f}-{max(v['z'][i] for i in keep):.2f}"
+                          for q, v in spread.items())
+        print(f"  {rule:<22} fx z std {np.std(fx_z[rule]):.2f} | {cells}", flush=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--views", type=int, nargs="+", default=[6, 10, 20])
+    ap.add_argument("--calibrations", type=int, default=50)
+    args = ap.parse_args()
+    print(f"# bench_calib_covariance {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC; load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
+    t0 = time.monotonic()
+    for n in args.views:
+        run(n, args.calibrations)
+    print(f"total {time.monotonic() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
