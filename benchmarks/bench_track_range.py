@@ -14,7 +14,9 @@ range, on every ``--detect-every``-th frame of the same video: the largest depth
 every 0.5 m bin has >= 2/3 of its frames detected (bench_detect_range's rule). Pose along the
 track: corner pose (EPnP + LM, no whole-marker refinement, as the live view) per 1 m bin, median
 absolute depth and pitch errors, the median signed depth error (a bias), the median reported
-sigmas and the share of frames whose pose says ``ambiguous`` (planar ambiguity unresolved).
+sigmas, the share of frames whose pose says ``ambiguous`` (planar ambiguity unresolved), the share
+whose depth error is within 3 sigma and the median small-square allowance (relative depth sigma,
+workbench.pose.small_squares) in the sigma.
 
     nice .venv/bin/python benchmarks/bench_track_range.py [--speed-m-s 2] [--detect-every 5] [--workers 2]
 """
@@ -95,17 +97,19 @@ def run_pitch(pitch: float, args, camera) -> None:
             if p.ok:
                 per_m.setdefault(int(depth_mm // 1000), []).append(
                     (abs(p.depth_mm - depth_mm), abs(p.pitch_deg - pitch), p.sigma["depth_mm"], p.sigma["pitch_deg"],
-                     p.depth_mm - depth_mm, float(p.ambiguous)))
+                     p.depth_mm - depth_mm, float(p.ambiguous), float(abs(p.depth_mm - depth_mm) <= 3 * p.sigma["depth_mm"]),
+                     res.small_square_sigma))
     print(f"pitch {pitch:4.0f} deg: {len(jobs)} frames, track held to {held_to:.2f} m "
           f"(first frame not held at {lost_at:.2f} m); single-frame detection range {single_frame_range(single):.1f} m "
           f"(every {args.detect_every}th frame); points at a wrong grid position: {wrong_total}; events {events}")
     print(f"  {'depth m':>7} {'frames':>6} {'|dz| mm':>8} {'|dz| %':>7} {'dz mm':>8} {'sigma z mm':>10} "
-          f"{'|dpitch| deg':>12} {'sigma pitch':>11} {'ambiguous':>9}")
+          f"{'|dpitch| deg':>12} {'sigma pitch':>11} {'ambiguous':>9} {'dz in 3 sigma':>13} {'small-square %':>14}")
     for m in sorted(per_m):
         a = np.array(per_m[m])
         med = np.median(a, axis=0)
         print(f"  {m:3d}-{m + 1:<3d} {len(a):6d} {med[0]:8.1f} {100 * med[0] / (1000 * m + 500):7.2f} {med[4]:8.1f} "
-              f"{med[2]:10.1f} {med[1]:12.2f} {med[3]:11.2f} {np.mean(a[:, 5]):9.0%}")
+              f"{med[2]:10.1f} {med[1]:12.2f} {med[3]:11.2f} {np.mean(a[:, 5]):9.0%} {np.mean(a[:, 6]):13.0%} "
+              f"{100 * med[7]:14.2f}")
 
 
 def main() -> None:

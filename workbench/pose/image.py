@@ -21,14 +21,18 @@ from workbench.parallel import imap_ordered
 from workbench.pose import marker_refine
 from workbench.pose.estimate import (PoseEstimate, estimate_joint_pose, estimate_pose, failed_pose,
                                      pose_from_rt, set_sigma_term)
+from workbench.pose.angles import R_FACING_CAMERA
 from workbench.pose.printed import PrintModel, print_model
+from workbench.pose.small_squares import add_small_square_allowance, square_px
 
 REFINE_MODES = ("auto", "on", "off")
 
 
 @dataclass
 class ImagePose:
-    """Pose of one image plus what the detector found (rows, cols, image_px of the points used)."""
+    """Pose of one image plus what the detector found (rows, cols, image_px of the points used);
+    ``small_square_sigma``: the relative depth allowance of an unrefined pose on squares under
+    13 px (:mod:`workbench.pose.small_squares`; 0 when none was added)."""
 
     pose: PoseEstimate
     n_ids: int = 0
@@ -36,6 +40,7 @@ class ImagePose:
     rows: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     cols: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     image_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    small_square_sigma: float = 0.0
 
 
 def whole_marker_refiner(mode: str = "auto"):
@@ -125,7 +130,11 @@ def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, r
                                R_ref, centre, printed)
         if better is not None:
             pose, refined = better, True
-    return ImagePose(pose, n_ids, refined, rows, cols, img)
+    small = 0.0
+    if pose.ok and not refined:   # the saddle fits' bias on small squares (the refinement has none)
+        small = add_small_square_allowance(pose, square_px(rows, cols, img), np.array([*centre, 0.0]),
+                                           R_FACING_CAMERA if R_ref is None else np.asarray(R_ref, float))
+    return ImagePose(pose, n_ids, refined, rows, cols, img, small)
 
 
 def _check_size(path, image: np.ndarray, camera: CameraModel) -> None:
