@@ -67,6 +67,10 @@ class NormalBlocks:
         return float(np.einsum("vi,ij,vj->", self.scores, S_inv, self.scores) / (n_free * self.sigma2))
 
 
+#: Largest leverage of a view in one direction the CR2 correction undoes (factor 1/sqrt(1 - h) <= 10).
+MAX_LEVERAGE = 0.99
+
+
 def cluster_meat(Q: np.ndarray, res: np.ndarray, S_inv: np.ndarray) -> np.ndarray:
     """One view's leverage-corrected score ``Q^T (I - H_vv)^-1/2 r`` (P,), the "CR2" of
     Bell & McCaffrey: ``Q = J_a - J_p C^-1 B^T`` (2n x P) is the view's intrinsics Jacobian
@@ -79,7 +83,9 @@ def cluster_meat(Q: np.ndarray, res: np.ndarray, S_inv: np.ndarray) -> np.ndarra
     U, sv, Vt = np.linalg.svd(Q, full_matrices=False)
     T = (sv[:, None] * (Vt @ S_inv @ Vt.T)) * sv[None, :]
     d, E = np.linalg.eigh((T + T.T) / 2)
-    d = np.clip(d, 0.0, 1.0 - 1e-9)  # a view alone determining a direction (leverage 1) is held at 1e9
+    # a view that alone determines a direction has leverage ~1 there and a residual ~0 along it:
+    # the correction is capped at 10x (leverage 0.99) so that round-off cannot be amplified
+    d = np.clip(d, 0.0, MAX_LEVERAGE)
     Ur = E.T @ (U.T @ res)
     return Q.T @ res + Q.T @ (U @ (E @ ((1.0 / np.sqrt(1.0 - d) - 1.0) * Ur)))
 
