@@ -320,6 +320,24 @@ def test_high_resolution_frame_finds_the_board_at_the_same_range():
         assert [len(d) for d in dets] == [25, 25]
 
 
+def test_large_frame_without_its_float_copy_gives_the_same_detection(monkeypatch):
+    """A 4000 x 3000 8-bit frame is read through LazyGrey (no 48 MB float copy): the detection
+    is identical, point for point, to the one on the whole float copy."""
+    import workbench.caltag.detect as det
+    k = 4000 / 1280
+    high = from_values(3172.2 * k, 3144.8 * k, 589.6 * k, 485.1 * k, 4000, 3000)
+    image = render_at(LAYOUT_228, 8000, pitch_deg=20, camera=high, options=BENCHMARK_OPTIONS, seed=1).image
+    grey, _ = det.search_images(image)
+    assert type(grey).__name__ == "LazyGrey"
+    lazy = detect(image, LAYOUT_228)
+    monkeypatch.setattr(det, "LAZY_GREY_PX", image.size)  # this frame now gets the float copy
+    assert isinstance(det.search_images(image)[0], np.ndarray)
+    whole = detect(image, LAYOUT_228)
+    assert len(lazy) == 25
+    np.testing.assert_array_equal(lazy.image_px, whole.image_px)
+    np.testing.assert_array_equal(lazy.quality, whole.quality)
+
+
 def _blurred_saddle(shape, centre, angles_rad, blur_px):
     """Grey image of two straight edges crossing at ``centre`` (px), each an erf of ``blur_px``."""
     from scipy.special import erf
@@ -367,3 +385,22 @@ def test_board_cut_by_the_image_edge_is_exact_up_to_the_edge():
     det = detect(render.image, LAYOUT_228)
     assert len(det) == int(render.visible.sum()) == 25
     assert _errors(render, det).max() <= 0.1
+
+
+def test_round_retry_finds_boards_turned_45_deg_with_small_squares():
+    """14.5 px squares turned 45 deg in the image plane: the square erosion leaves the dark squares
+    joined (on these seeds the default found no board, bench_detect_turned.py); the round-erosion
+    retry finds every point, at their true grid positions, and changes nothing where the default
+    already found the board."""
+    retry = DetectOptions(round_retry=True)
+    for seed in (1, 2):
+        render = render_at(LAYOUT_228, 10000, roll_deg=45, options=BENCHMARK_OPTIONS, seed=seed)
+        det = detect(render.image, LAYOUT_228, retry)
+        assert len(det) == 25
+        truth = {(int(r), int(c)): p for r, c, p in zip(render.rows, render.cols, render.points_px)}
+        err = [np.hypot(*(p - truth[(int(r), int(c))])) for r, c, p in zip(det.rows, det.cols, det.image_px)]
+        assert max(err) < 0.5
+    upright = render_at(LAYOUT_228, 10000, options=BENCHMARK_OPTIONS, seed=1).image
+    a, b = detect(upright, LAYOUT_228), detect(upright, LAYOUT_228, retry)
+    assert len(a) == 25
+    np.testing.assert_array_equal(a.image_px, b.image_px)

@@ -28,6 +28,8 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from workbench.imageio import LazyGrey
+
 
 #: A fit counts as converged when its last step is at most this (px). A window that does not
 #: hold the saddle (a straight edge: no stationary point) keeps stepping along the edge.
@@ -75,6 +77,8 @@ def sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     my = np.ascontiguousarray(np.reshape(y, (1, -1)), dtype=np.float32)
     if mx.size == 0:
         return np.zeros(shape, np.float32)
+    if isinstance(image, LazyGrey):
+        image = image.sampled(mx, my)  # only the pixels these samples read are converted
     n = mx.shape[1]
     if n <= 32000:
         return cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(shape)
