@@ -178,3 +178,40 @@ def test_a_resume_says_why_it_runs_frames_again(done, capsys):
     camera.write_text(camera.read_text().replace("2400.", "2401.", 1))
     res = run_rig_session(done, workers=1)
     assert res.resume.changed_setup == ["the camera file"] and res.resume.n_changed_setup == N_FRAMES
+
+
+def test_a_cancelled_run_is_reported_incomplete_never_pass(pristine, tmp_path, capsys):
+    """A run stopped after 3 of 8 frames meets loose thresholds on those frames; its report (PDF
+    banner, CLI line) says INCOMPLETE, not PASS - the rest of the session was never looked at."""
+    import threading
+
+    from workbench.cli import main
+    from workbench.reports.rig import rig_verdict
+
+    folder = tmp_path / "s"
+    shutil.copytree(pristine, folder)
+    toml = folder / "session.toml"
+    text = toml.read_text()
+    start = text.index("[acceptance]")
+    end = text.find("\n[", start + 1)
+    toml.write_text(text[:start] + "[acceptance]\njoint_deg = 90.0\ntip_mm = 100000.0\n"
+                    + (text[end + 1:] if end >= 0 else ""))
+    cancel = threading.Event()
+    seen: list[int] = []
+
+    def on_row(_row):
+        seen.append(1)
+        if len(seen) == 3:
+            cancel.set()
+
+    res = run_rig_session(folder, workers=1, on_row=on_row, cancel=cancel)
+    summary = json.loads((folder / "summary.json").read_text())
+    assert res.cancelled and summary["complete"] is False
+    assert summary["acceptance"]["passed"] is True  # the frames run are within the loose limits ...
+    assert rig_verdict(summary) == "INCOMPLETE"  # ... but the session is not judged on them
+    assert main(["report", str(folder)]) == 0
+    out = capsys.readouterr().out
+    assert out.strip().endswith(": INCOMPLETE") and "PASS" not in out
+    assert main(["run", str(folder), "--workers", "1"]) == 0  # the rest of the frames
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["complete"] is True and rig_verdict(summary) == "PASS"

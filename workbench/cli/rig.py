@@ -285,16 +285,15 @@ def cmd_run_rig(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from workbench.reports.rig import write_rig_report
+    from workbench.reports.rig import rig_verdict, write_rig_report
 
     bar = Progress(2, "report")
     try:
         summary, files = write_rig_report(args.session, args.out, force=args.force, progress=bar.callback)
     finally:
         bar.close()
-    verdict = (summary.get("acceptance") or {}).get("passed")
     if args.json:
         print_json({"pdf": str(files.pdf), "figures": {k: str(v) for k, v in files.figures.items()}, **summary})
     else:
-        print(f"wrote {files.pdf}: {'PASS' if verdict else ('FAIL' if verdict is False else 'no truth to judge')}")
+        print(f"wrote {files.pdf}: {rig_verdict(summary)}")
     return 0

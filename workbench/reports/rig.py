@@ -196,6 +196,16 @@ def _verdict_rows(summary: dict, joints: list[str]) -> tuple[list, list]:
     return rows, marks
 
 
+def rig_verdict(summary: dict) -> str:
+    """The report's verdict of a rig session's summary.json: ``INCOMPLETE`` when not every frame
+    was processed (never PASS on part of a session), else ``PASS`` / ``FAIL`` against its
+    thresholds, or ``NO TRUTH`` when nothing could be judged."""
+    if not summary.get("complete"):
+        return "INCOMPLETE"
+    passed = (summary.get("acceptance") or {}).get("passed")
+    return "NO TRUTH" if passed is None else ("PASS" if passed else "FAIL")
+
+
 def _mark(ok) -> str:
     return "no truth" if ok is None else ("PASS" if ok else "FAIL")
 
@@ -223,9 +233,8 @@ def build_pdf(summary: dict, df: pd.DataFrame, rig: Rig, pngs: dict[str, bytes])
     """The rig report PDF as bytes."""
     st = _styles()
     joints = [j.name for j in rig.joints]
-    rows, marks = _verdict_rows(summary, joints)
-    judged = [m for m in marks if m is not None]
-    overall = "NO TRUTH" if not judged else ("PASS" if all(judged) else "FAIL")
+    rows, _ = _verdict_rows(summary, joints)
+    overall = rig_verdict(summary)
     colour = {"PASS": colors.HexColor("#2e7d32"), "FAIL": colors.HexColor("#c62828")}.get(overall, colors.grey)
     cal = rig.calibration
     cal_text = (f"calibrated from {cal.n_frames} frames of session {cal.session!r} on {cal.date} "

@@ -117,9 +117,9 @@ class JointsPane(Pane):
                          f"{_f(lo, 1)} … {_f(hi, 1)}"))
         self.query_one("#joints-summary", SortableTable).fill(
             ["joint", "frames", "gaps", "mean err °", "max err °", "% in 3σ", "range °"], rows)
-        acc = summary.get("acceptance") or {}
-        passed = acc.get("passed")
-        verdict = "no truth" if passed is None else ("PASS" if passed else "FAIL")
+        from workbench.reports.rig import rig_verdict
+
+        verdict = rig_verdict(summary)
         tip = summary["tip"]
         self.query_one("#joints-status", Label).update(
             f"{summary['n_processed']}/{summary['n_frames']} frames; tip error mean {_f(tip['error_mm_mean'], 1)} mm, "
