@@ -129,6 +129,25 @@ def test_two_named_reports_in_one_folder_keep_their_own_files(session, tmp_path)
     assert not (out / "acceptance.json").exists()
 
 
+def test_a_report_never_replaces_the_session_s_own_files(session, tmp_path, capsys):
+    """--out SESSION/summary.pdf names its summary SESSION/summary.json: the run record. Refused
+    with and without --force (--force replaced it, and the session then read as never run); and
+    the text output names the figures a named report really wrote (STEM-fig-*.png)."""
+    import shutil
+
+    work = tmp_path / "s"
+    shutil.copytree(session, work)
+    record = (work / "summary.json").read_bytes()
+    for force in ([], ["--force"]):
+        assert main(["report", str(work), "--out", str(work / "summary.pdf"), *force]) == 2
+        err = capsys.readouterr().err
+        assert "the session's own file" in err and len(err.strip().splitlines()) == 1
+    assert (work / "summary.json").read_bytes() == record and not (work / "summary.pdf").exists()
+    assert main(["report", str(work), "--out", str(work / "r" / "yard-3.pdf")]) == 0
+    out = capsys.readouterr().out
+    assert f"figures:  {work / 'r' / 'yard-3-fig-*.png'}\n" in out and (work / "r" / "yard-3-fig-sigma.png").is_file()
+
+
 def test_overrides_mapping_applies_after_file(session, tmp_path):
     analysis, _ = write_session_report(session, tmp_path / "o.pdf",
                                        overrides={"max_depth_error_mm": 1000, "required_depth_mm": "none"})

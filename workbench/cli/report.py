@@ -80,7 +80,7 @@ def _print_analysis(analysis, files) -> None:
     print(f"report:   {files.pdf}")
     print(f"summary:  {files.acceptance_json}")
     print(f"table:    {files.configurations_csv}")
-    print(f"figures:  {files.pdf.parent}/fig-*.png")
+    print(f"figures:  {files.figures_pattern}")
     from workbench.analysis.advice import max_depth_words
 
     for m in analysis.max_depths:

@@ -68,6 +68,12 @@ class ReportFiles:
     configurations_csv: Path
     figures: dict
 
+    @property
+    def figures_pattern(self) -> str:
+        """The figures as one shell pattern, ``DIR/fig-*.png`` or ``DIR/STEM-fig-*.png``."""
+        key, path = next(iter(self.figures.items()))
+        return str(path.with_name(path.name[: len(path.name) - len(f"{key}.png")] + "fig-*.png"))
+
     def to_dict(self) -> dict:
         return {"pdf": str(self.pdf), "acceptance_json": str(self.acceptance_json),
                 "configurations_csv": str(self.configurations_csv),
@@ -510,6 +516,7 @@ def build_acceptance_report(a: Analysis, out_pdf: str | Path, force: bool = Fals
     files = output_paths(out_pdf)
     if files.pdf.suffix.lower() != ".pdf":
         raise UserError(f"{files.pdf}: the report must be a .pdf file; pass --out NAME.pdf")
+    _check_not_the_session_files(files, a)
     _check_outputs(files, a, force)  # refuse before any work so nothing half-replaced is left
     step = lambda done: progress and progress(done, 4)  # noqa: E731
     step(0)
@@ -531,6 +538,19 @@ def build_acceptance_report(a: Analysis, out_pdf: str | Path, force: bool = Fals
     write_files_atomic(contents)
     step(4)
     return files
+
+
+def _check_not_the_session_files(files: ReportFiles, a: Analysis) -> None:
+    """UserError if a report file would replace one of the session's own (``--out SESSION/summary.pdf``
+    names its summary ``SESSION/summary.json``, the run record; even ``--force`` must not replace it)."""
+    session = a.info.get("session_dir", "")
+    if not session:
+        return
+    own = {(Path(session) / name).resolve() for name in ("summary.json", "results.csv", "points.csv", "session.toml")}
+    for path in (files.pdf, files.acceptance_json, files.configurations_csv, *files.figures.values()):
+        if path.resolve() in own:
+            raise UserError(f"{files.pdf}: this report would write {path}, the session's own file; pass --out "
+                            f"with another name (default {default_report_path(session)})")
 
 
 def _check_outputs(files: ReportFiles, a: Analysis, force: bool) -> None:
