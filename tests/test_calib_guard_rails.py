@@ -104,10 +104,8 @@ def test_three_fronto_parallel_views_are_redo_and_write_no_camera(tmp_path, caps
     assert any("focal length" in r or "frontal" in r for r in result.verdict.reasons)
 
 
-def test_redo_calibration_writes_no_camera_file(tmp_path, capsys):
-    src = ROOT.parent / "shared" / "reference" / "chessboard-opencv"
-    if not src.is_dir():
-        pytest.skip("reference photos not found")
+def test_redo_calibration_writes_no_camera_file(shared, tmp_path, capsys):
+    src = shared / "reference" / "chessboard-opencv"  # the fixture: $WORKBENCH_SHARED, and no silent skip in CI
     out = tmp_path / "cam.yaml"
     imgs = [str(src / f"left0{i}.jpg") for i in (1, 2, 3)]
     rc = main(["calibrate", *imgs, "--target", "chessboard:9x6:25", "--out", str(out), "--json"])
