@@ -327,12 +327,18 @@ def test_tui_run_tracks_a_video_session_unless_unticked(clip, tmp_path):
             app.query_one("#session-track").value = track
             pane.action_run()
             await pilot.pause()
-            await app.workers.wait_for_complete([w for w in app.workers if w.group == "session"])
+            ours = [w for w in app.workers if w.group == "session"]
+            assert ours, "Run started no session worker"
+            # bounded: a run that never completes is a failure with a message, not a hung suite
+            await asyncio.wait_for(app.workers.wait_for_complete(ours), timeout=180)
             await pilot.pause()
 
-    asyncio.run(run(track=True))
-    tracked = read_results_csv(session / "results.csv")
+    async def both() -> tuple:
+        await run(track=True)
+        tracked = read_results_csv(session / "results.csv")
+        await run(track=False)  # the choice is in the setup fingerprint: the frames are re-run
+        return tracked, read_results_csv(session / "results.csv")
+
+    tracked, detected = asyncio.run(both())  # one event loop for both apps
     assert tracked["ok"].all() and tracked["tracked"].sum() >= FRAMES - 3
-    asyncio.run(run(track=False))  # the choice is in the setup fingerprint: the frames are re-run
-    detected = read_results_csv(session / "results.csv")
     assert detected["ok"].all() and detected["tracked"].sum() == 0
