@@ -98,6 +98,19 @@ def test_changed_fx_reruns_every_frame_instead_of_keeping_old_numbers(done, refe
     assert (df["err_depth_mm"] > ref["err_depth_mm"]).sum() >= 8  # the old numbers are not kept
 
 
+def test_rows_of_an_older_results_model_are_rerun_not_kept(done, monkeypatch):
+    """A workbench whose pose or sigma computation changed (fingerprint.RESULTS_MODEL) re-runs a
+    finished session's rows instead of keeping the old version's numbers beside new ones."""
+    from workbench.sessions import fingerprint
+
+    assert run_session(done, workers=1).n_new == 0
+    monkeypatch.setattr(fingerprint, "RESULTS_MODEL", "a later model")
+    with pytest.raises(UserError, match="INCOMPLETE.*results model"):
+        analyse_session(done)
+    res = run_session(done, workers=1)
+    assert res.n_new == 12 and any("results model" in line for line in res.resume.lines())
+
+
 def test_a_changed_frame_is_rerun_alone(done, reference):
     frames = sorted((done / "frames").glob("*.png"))
     shutil.copy(frames[3], frames[2])  # same name, other content

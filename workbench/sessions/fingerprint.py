@@ -21,6 +21,13 @@ from workbench.errors import UserError
 DIGITS = 16
 _CHUNK = 1 << 20
 
+#: The version of the computation behind a frame's result (detector, pose, the sigma terms). It is
+#: part of every set-up fingerprint, so rows computed by an older workbench are re-run, not kept
+#: and reported beside new ones. Bump it with any change that alters a pose or its sigma
+#: (2026-12-24: the calibration covariance's design effect, the small-square depth allowance).
+RESULTS_MODEL = "2026-12-24"
+MODEL_CHANGED = "the workbench version that computed them (results model)"
+
 
 def sha_bytes(data: bytes) -> str:
     """The fingerprint of ``data``."""
@@ -52,6 +59,7 @@ class SetupFingerprint:
     robust: bool
     refine: str
     track: bool = False  # points tracked from frame to frame (video sessions) instead of detected in each
+    results_model: str = ""  # RESULTS_MODEL, given by setup_fingerprint
 
     @property
     def sha256(self) -> str:
@@ -60,7 +68,8 @@ class SetupFingerprint:
     def changed(self, other: dict) -> list[str]:
         """Names of the inputs that differ from ``other`` (a recorded :meth:`to_dict`)."""
         names = {"camera_sha256": "the camera file", "marker_sha256": "the marker file",
-                 "robust": "[pose] robust", "refine": "[pose] refine", "track": "tracking (run --no-track)"}
+                 "robust": "[pose] robust", "refine": "[pose] refine", "track": "tracking (run --no-track)",
+                 "results_model": MODEL_CHANGED}
         return [names[k] for k, v in asdict(self).items() if other.get(k) != v]
 
     def to_dict(self) -> dict:
@@ -72,7 +81,7 @@ def setup_fingerprint(session, track: bool = False) -> SetupFingerprint:
     (``track``: whether its frames are tracked)."""
     cfg = session.config
     return SetupFingerprint(sha_file(cfg.camera_path), sha_file(cfg.marker_path), bool(cfg.robust), cfg.refine,
-                            bool(track))
+                            bool(track), RESULTS_MODEL)
 
 
 def frame_fingerprints(frames) -> list[str]:

@@ -50,8 +50,9 @@ from workbench.rig.rigfile import load_rig
 from workbench.rig.transforms import transform
 from workbench.rig.truth import JointTruth, load_joint_truth
 from workbench.sessions.config import SESSION_FILE, SessionConfig, load_session_config
-from workbench.sessions.fingerprint import frame_fingerprints, frames_fingerprint, sha_file, sha_text, \
-    truth_fingerprint
+from workbench.sessions import fingerprint
+from workbench.sessions.fingerprint import MODEL_CHANGED, frame_fingerprints, frames_fingerprint, sha_file, \
+    sha_text, truth_fingerprint
 from workbench.sessions.frames import FrameSource, image_source, read_frame_file, video_source
 from workbench.sessions.lock import session_lock
 from workbench.sessions.run import (CHECKPOINT_S, Checkpoint, ResumeReport, drive_rows, keeping_done_frames,
@@ -321,6 +322,7 @@ class RigSetup:
     layouts_sha256: tuple[str, ...]
     robust: bool
     refine: str
+    results_model: str = ""  # fingerprint.RESULTS_MODEL, given by rig_setup
 
     @property
     def sha256(self) -> str:
@@ -334,7 +336,7 @@ class RigSetup:
     def changed(self, recorded: dict) -> list[str]:
         """Names of the inputs that differ from a recorded :meth:`to_dict` (in summary.json)."""
         names = {"camera_sha256": "the camera file", "rig_sha256": "the rig file",
-                 "layouts_sha256": "the rig's layout files", "robust": "[pose] robust", "refine": "[pose] refine"}
+                 "layouts_sha256": "the rig's layout files", "robust": "[pose] robust", "refine": "[pose] refine", "results_model": MODEL_CHANGED}
         now = self.to_dict()
         return [label for key, label in names.items() if recorded.get(key) != now[key]]
 
@@ -344,7 +346,7 @@ def rig_setup(session: RigSession) -> RigSetup:
     cfg = session.config
     return RigSetup(sha_file(cfg.camera_path), sha_file(cfg.path(cfg.rig)),
                     tuple(sha_file(session.rig.folder / m.layout_file) for m in session.rig.markers),
-                    bool(cfg.robust), cfg.refine)
+                    bool(cfg.robust), cfg.refine, fingerprint.RESULTS_MODEL)
 
 
 def setup_fingerprint(session: RigSession) -> str:
