@@ -40,7 +40,8 @@ class NormalBlocks:
     """The calibration's Gauss-Newton normal matrix in blocks, free intrinsics first:
     ``S`` the Schur complement over the view poses (P x P), ``B[i]`` (P x 6) the
     intrinsics-pose block and ``C_inv[i]`` (6 x 6) the inverse pose block of view i,
-    ``M`` the free-to-full map, ``sigma2`` the residual variance (px^2), and ``scores``
+    ``M`` the free-to-full map, ``sigma2`` the residual variance (px^2), ``S_inv`` the
+    (pseudo-)inverse of ``S``, and ``scores``
     (V x P): each view's Schur-reduced gradient ``Q_v^T (I - H_vv)^-1/2 r_v`` (px^2 per unit
     of each free parameter, :func:`cluster_meat`), the input of :func:`cluster_covariance`."""
 
@@ -49,6 +50,7 @@ class NormalBlocks:
     C_inv: list[np.ndarray]
     M: np.ndarray
     sigma2: float
+    S_inv: np.ndarray
     scores: np.ndarray
 
     @property
@@ -63,8 +65,7 @@ class NormalBlocks:
         n_free = self.S.shape[0]
         if not (self.sigma2 > 0 and np.isfinite(self.sigma2)) or n_free == 0:
             return 1.0
-        S_inv = np.linalg.pinv(self.S)
-        return float(np.einsum("vi,ij,vj->", self.scores, S_inv, self.scores) / (n_free * self.sigma2))
+        return float(np.einsum("vi,ij,vj->", self.scores, self.S_inv, self.scores) / (n_free * self.sigma2))
 
 
 #: Largest leverage of a view in one direction the CR2 correction undoes (factor 1/sqrt(1 - h) <= 10).
@@ -112,7 +113,7 @@ def normal_blocks(fit: Fit, options: CalibrationOptions) -> NormalBlocks:
     dof = max(n_obs - n_free - 6 * len(fit.views), 1)
     S_inv = np.linalg.pinv(S)
     scores = np.array([cluster_meat(Q, res, S_inv) for Q, res in per_view]).reshape(len(fit.views), n_free)
-    return NormalBlocks(S, Bs, Cs, M, sq / dof, scores)
+    return NormalBlocks(S, Bs, Cs, M, sq / dof, S_inv, scores)
 
 
 def covariance(fit: Fit, options: CalibrationOptions, blocks: NormalBlocks | None = None, *,
@@ -134,15 +135,14 @@ def covariance(fit: Fit, options: CalibrationOptions, blocks: NormalBlocks | Non
 
 def white_covariance(blocks: NormalBlocks) -> np.ndarray:
     """Free-parameter covariance for white residuals, ``sigma^2 S^-1`` (P x P)."""
-    return blocks.sigma2 * np.linalg.pinv(blocks.S)
+    return blocks.sigma2 * blocks.S_inv
 
 
 def cluster_covariance(blocks: NormalBlocks) -> np.ndarray:
     """Free-parameter cluster-robust (sandwich) covariance, views as clusters:
     ``S^-1 (sum_v u_v u_v^T) S^-1`` with the leverage-corrected scores ``u_v`` of
     :func:`cluster_meat` (P x P). It needs no white-noise assumption within a view."""
-    S_inv = np.linalg.pinv(blocks.S)
-    return S_inv @ (blocks.scores.T @ blocks.scores) @ S_inv
+    return blocks.S_inv @ (blocks.scores.T @ blocks.scores) @ blocks.S_inv
 
 
 def image_grid(size: tuple[int, int], step_px: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -193,7 +193,7 @@ def projection_uncertainty(fit: Fit, blocks: NormalBlocks, size, working_distanc
         JC = Ji @ C_inv
         G -= JC @ B.T
         pose_var += JC @ np.transpose(Ji, (0, 2, 1))
-    S_inv = np.linalg.pinv(blocks.S)
+    S_inv = blocks.S_inv
     s2 = blocks.sigma2 * blocks.design_effect
     var = s2 * (np.einsum("kij,jl,kil->k", G, S_inv, G) + np.trace(pose_var, axis1=1, axis2=2))
     var_fixed = s2 * np.einsum("kij,jl,kil->k", Ja, S_inv, Ja)

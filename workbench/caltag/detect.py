@@ -314,21 +314,29 @@ def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget
                     full_res.append(quads)
                     seed_scale = s
             target.place(lattices)
-        for dark, light in ((True, False), (False, True)) if finest and kind == "checker" and opts.round_retry else ():
-            if target.has_strong():
-                break
-            # second try: squares touching along an image axis (a board turned ~45 deg in the
-            # image plane) stay joined through the square erosion; the disc separates them; its
-            # quads also seed the single-quad rescue
-            quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark,
-                               light=light, mean=mean, round_erosion=True)
-            target.place(grow_lattices(quads))
-            full_res.append(quads)
+        if finest and kind == "checker" and opts.round_retry:
+            full_res += _round_retry(small, s, mean, opts, target)
         if target.covered():  # the grid growth recovers the rest
             break
     if not target.has_strong() and full_res:
         # long range: squares that never paired up as quads may still seed a board alone
         target.rescue(merge_quads(full_res), seed_scale)
+
+
+def _round_retry(small, s: float, mean, opts: DetectOptions, target: LatticeTarget) -> list[Quads]:
+    """Search the finest scale once more, dark then light squares, separated by the round
+    erosion, while no board is placed: squares touching along an image axis (a board turned
+    ~45 deg in the image plane) stay joined through the square erosion. Returns the quads
+    found, which also seed the single-quad rescue."""
+    found: list[Quads] = []
+    for dark in (True, False):
+        if target.has_strong():
+            break
+        quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark,
+                           light=not dark, mean=mean, round_erosion=True)
+        target.place(grow_lattices(quads))
+        found.append(quads)
+    return found
 
 
 class _OneBoard:

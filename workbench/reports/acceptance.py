@@ -71,8 +71,8 @@ class ReportFiles:
     @property
     def figures_pattern(self) -> str:
         """The figures as one shell pattern, ``DIR/fig-*.png`` or ``DIR/STEM-fig-*.png``."""
-        key, path = next(iter(self.figures.items()))
-        return str(path.with_name(path.name[: len(path.name) - len(f"{key}.png")] + "fig-*.png"))
+        key, path = next(iter(self.figures.items()))  # keys are the FIGURES names, "fig-..."
+        return str(path.with_name(path.name.removesuffix(f"{key}.png") + "fig-*.png"))
 
     def to_dict(self) -> dict:
         return {"pdf": str(self.pdf), "acceptance_json": str(self.acceptance_json),

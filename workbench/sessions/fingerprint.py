@@ -15,6 +15,7 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import ClassVar
 
 from workbench.errors import UserError
 
@@ -51,8 +52,36 @@ def sha_text(text: str) -> str:
 
 
 @dataclass(frozen=True)
-class SetupFingerprint:
+class RecordedSetup:
+    """Base of a frozen dataclass of what every frame's result depends on besides the frame:
+    its fingerprint, its record (summary.json) and which inputs differ from a record, by the
+    subclass's ``LABELS`` (field name: how the resume line names it)."""
+
+    LABELS: ClassVar[dict[str, str]]
+
+    def _fields(self) -> dict:
+        return json.loads(json.dumps(asdict(self)))  # as JSON records them (a tuple is a list)
+
+    @property
+    def sha256(self) -> str:
+        return sha_text(json.dumps(asdict(self), sort_keys=True))
+
+    def to_dict(self) -> dict:
+        return {**self._fields(), "sha256": self.sha256}
+
+    def changed(self, recorded: dict) -> list[str]:
+        """Names of the inputs that differ from ``recorded`` (an earlier :meth:`to_dict`)."""
+        now = self._fields()
+        return [label for key, label in self.LABELS.items() if recorded.get(key) != now[key]]
+
+
+@dataclass(frozen=True)
+class SetupFingerprint(RecordedSetup):
     """What every frame's result depends on besides the frame itself."""
+
+    LABELS: ClassVar[dict[str, str]] = {
+        "camera_sha256": "the camera file", "marker_sha256": "the marker file", "robust": "[pose] robust",
+        "refine": "[pose] refine", "track": "tracking (run --no-track)", "results_model": MODEL_CHANGED}
 
     camera_sha256: str
     marker_sha256: str
@@ -60,20 +89,6 @@ class SetupFingerprint:
     refine: str
     track: bool = False  # points tracked from frame to frame (video sessions) instead of detected in each
     results_model: str = ""  # RESULTS_MODEL, given by setup_fingerprint
-
-    @property
-    def sha256(self) -> str:
-        return sha_text(json.dumps(asdict(self), sort_keys=True))
-
-    def changed(self, other: dict) -> list[str]:
-        """Names of the inputs that differ from ``other`` (a recorded :meth:`to_dict`)."""
-        names = {"camera_sha256": "the camera file", "marker_sha256": "the marker file",
-                 "robust": "[pose] robust", "refine": "[pose] refine", "track": "tracking (run --no-track)",
-                 "results_model": MODEL_CHANGED}
-        return [names[k] for k, v in asdict(self).items() if other.get(k) != v]
-
-    def to_dict(self) -> dict:
-        return {**asdict(self), "sha256": self.sha256}
 
 
 def setup_fingerprint(session, track: bool = False) -> SetupFingerprint:

@@ -29,9 +29,9 @@ import json
 import math
 import threading
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -51,12 +51,12 @@ from workbench.rig.transforms import transform
 from workbench.rig.truth import JointTruth, load_joint_truth
 from workbench.sessions.config import SESSION_FILE, SessionConfig, load_session_config
 from workbench.sessions import fingerprint
-from workbench.sessions.fingerprint import MODEL_CHANGED, frame_fingerprints, frames_fingerprint, sha_file, \
-    sha_text, truth_fingerprint
+from workbench.sessions.fingerprint import MODEL_CHANGED, RecordedSetup, frame_fingerprints, frames_fingerprint, \
+    sha_file, truth_fingerprint
 from workbench.sessions.frames import FrameSource, image_source, read_frame_file, video_source
 from workbench.sessions.lock import session_lock
 from workbench.sessions.run import (CHECKPOINT_S, Checkpoint, ResumeReport, drive_rows, keeping_done_frames,
-                                    sigterm_as_interrupt)
+                                    recorded_summary, sigterm_as_interrupt)
 from workbench.sessions.session import check_frame_size
 
 RESULTS_FILE, POINTS_FILE, SUMMARY_FILE = "results.csv", "points.csv", "summary.json"
@@ -313,9 +313,13 @@ def _job(session: RigSession, index: int, image=None) -> RigFrameJob:
 
 
 @dataclass(frozen=True)
-class RigSetup:
+class RigSetup(RecordedSetup):
     """What every frame's result depends on besides the frame: the camera file, the rig file and
     its layout files, the pose options (recorded in summary.json, so a resume can say which changed)."""
+
+    LABELS: ClassVar[dict[str, str]] = {
+        "camera_sha256": "the camera file", "rig_sha256": "the rig file", "layouts_sha256": "the rig's layout files",
+        "robust": "[pose] robust", "refine": "[pose] refine", "results_model": MODEL_CHANGED}
 
     camera_sha256: str
     rig_sha256: str
@@ -323,22 +327,6 @@ class RigSetup:
     robust: bool
     refine: str
     results_model: str = ""  # fingerprint.RESULTS_MODEL, given by rig_setup
-
-    @property
-    def sha256(self) -> str:
-        parts = asdict(self)
-        parts["layouts_sha256"] = list(self.layouts_sha256)
-        return sha_text(json.dumps(parts, sort_keys=True))
-
-    def to_dict(self) -> dict:
-        return {**asdict(self), "layouts_sha256": list(self.layouts_sha256), "sha256": self.sha256}
-
-    def changed(self, recorded: dict) -> list[str]:
-        """Names of the inputs that differ from a recorded :meth:`to_dict` (in summary.json)."""
-        names = {"camera_sha256": "the camera file", "rig_sha256": "the rig file",
-                 "layouts_sha256": "the rig's layout files", "robust": "[pose] robust", "refine": "[pose] refine", "results_model": MODEL_CHANGED}
-        now = self.to_dict()
-        return [label for key, label in names.items() if recorded.get(key) != now[key]]
 
 
 def rig_setup(session: RigSession) -> RigSetup:
@@ -356,11 +344,8 @@ def setup_fingerprint(session: RigSession) -> str:
 
 def _recorded_setup(folder: Path) -> dict:
     """The set-up the earlier run recorded in summary.json (``{}`` when missing or unreadable)."""
-    try:
-        data = json.loads((folder / SUMMARY_FILE).read_text(encoding="utf-8"))
-        setup = data["fingerprints"]["setup"]
-    except (OSError, ValueError, RecursionError, KeyError, TypeError):
-        return {}
+    prints = recorded_summary(folder / SUMMARY_FILE).get("fingerprints")
+    setup = prints.get("setup") if isinstance(prints, dict) else None
     return setup if isinstance(setup, dict) else {}
 
 

@@ -221,7 +221,7 @@ def _kept_rows(session: Session, results_path: Path, points_path: Path, frame_sh
     return kept, kept_points, report
 
 
-def _recorded(summary_path: Path) -> dict:
+def recorded_summary(summary_path: Path) -> dict:
     """The earlier run's summary.json (``{}`` when missing or unreadable)."""
     import json
 
@@ -457,7 +457,7 @@ def _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_eve
     track = track and session.frames.kind == "video"
     setup = setup_fingerprint(session, track)
     frame_sha = frame_fingerprints(session.frames)
-    recorded = _recorded(summary_path)
+    recorded = recorded_summary(summary_path)
     R_ref = _reference_rotation(session)
     rows: dict[int, dict] = {}
     points: dict[int, FramePoints] = {}
