@@ -140,6 +140,50 @@ def test_calibrate_writes_a_new_rig_file_and_never_overwrites(session, capsys, t
     assert json.loads(out)["calibration"]["n_frames"] == 8
 
 
+def test_a_joint_seen_in_too_few_frames_is_said_not_calibrated_everywhere(session, capsys, tmp_path):
+    """8 frames: the bucket is seen in 4 (< 5), so its hinge is not calibrated; the rig file, rig info,
+    the run's summary and the report say so instead of "calibrated"."""
+    from pdfcheck import page_texts
+
+    work = tmp_path / "s"
+    shutil.copytree(session, work)
+    code, out, _ = _run(capsys, "rig", "calibrate", work / "rig.toml", "--session", work, "--force", "--json")
+    res = json.loads(out)
+    assert code == 0 and res["joint_frames"]["bucket"] == 4 and res["joints_not_calibrated"] == ["bucket"]
+    assert not any(p["name"].startswith("bucket.") for p in res["parameters"])
+    assert any(p["name"] == "stick.axis.a" for p in res["parameters"])
+    assert 'joints_not_calibrated = ["bucket"]' in (work / "rig.toml").read_text()
+    code, out, _ = _run(capsys, "rig", "info", work / "rig.toml")
+    assert code == 0 and "joint(s) NOT calibrated (too few frames): bucket" in out
+    code, out, _ = _run(capsys, "run", work, "--workers", "1")
+    assert code == 0 and "joint(s) NOT calibrated: bucket" in out
+    s = json.loads((work / "summary.json").read_text())
+    assert s["calibrated"] and s["joints_not_calibrated"] == ["bucket"]
+    code, _, _ = _run(capsys, "report", work)
+    text = page_texts(work / "report" / "rig.pdf")[0].text
+    assert code == 0 and "joint(s) NOT calibrated (too few frames in that session" in text and "bucket" in text
+
+
+def test_calibrate_refuses_a_session_too_short_to_calibrate_any_joint(session, capsys, tmp_path):
+    """4 of the 8 frames: no joint is seen in 5 frames over 10°, nothing would be estimated; the
+    calibration refuses in one line naming the session and the frames needed, writes nothing."""
+    work = tmp_path / "short"
+    shutil.copytree(session, work)
+    toml = work / "session.toml"
+    toml.write_text(toml.read_text().replace('images = "frames/*.png"', 'images = "frames/0000[0-3]_*.png"'))
+    truth = (work / "ground_truth.csv").read_text().splitlines()
+    (work / "ground_truth.csv").write_text("\n".join(line for line in truth if line.startswith(("#", "config"))
+                                                     or int(line.split(",")[1]) < 4) + "\n")
+    before = (work / "rig.toml").read_text()
+    code, out, err = _run(capsys, "rig", "calibrate", work / "rig.toml", "--session", work, "--force")
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    assert f"{work}: too few frames to calibrate any joint (boom 3 frames over" in err
+    assert "a joint needs at least 5 frames spanning 10°" in err and "no rig file written" in err
+    assert (work / "rig.toml").read_text() == before
+    code, _, err = _run(capsys, "rig", "calibrate", work / "rig.toml", "--session", work, "--out", work / "cal.toml")
+    assert code == 2 and "too few frames" in err and not (work / "cal.toml").exists()
+
+
 def test_pose_rig_json(session, capsys):
     frames = sorted((session / "frames").glob("*.png"))[:2]
     code, out, _ = _run(capsys, "pose", *frames, "--rig", session / "rig.toml", "--camera", session / "camera.yaml",

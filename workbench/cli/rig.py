@@ -117,7 +117,8 @@ def rig_info(rig) -> dict:
                "axis": j.axis.tolist(), "range_deg": list(j.range_deg) if j.range_deg else None} for j in rig.joints]
     c = rig.calibration
     cal = None if c is None else {"session": c.session, "date": c.date, "n_frames": c.n_frames, "rms_px": c.rms_px,
-                                  "angle_source": c.angle_source, "parameters": len(c.names)}
+                                  "angle_source": c.angle_source, "parameters": len(c.names),
+                                  "joints_not_calibrated": list(c.joints_not_calibrated)}
     cam = None if rig.camera is None else {
         "link": rig.camera.link, "rotation_deg": np.degrees(rotation_vector(rig.camera.mount.R)).tolist(),
         "t_mm": rig.camera.mount.t_mm.tolist()}
@@ -151,7 +152,9 @@ def cmd_info(args) -> int:
               f"through [{', '.join(f'{v:.1f}' for v in j['point_mm'])}] mm{rng}")
     c = info["calibration"]
     print("  calibrated: " + ("no" if c is None else f"{c['date']} from {c['n_frames']} frames of {c['session']} "
-                              f"(RMS {c['rms_px']:.3f} px, zero from {c['angle_source']})"))
+                              f"(RMS {c['rms_px']:.3f} px, zero from {c['angle_source']})"
+                              + (f"; joint(s) NOT calibrated (too few frames): {', '.join(c['joints_not_calibrated'])}"
+                                 if c["joints_not_calibrated"] else "")))
     if not rig.mounted:
         print("  not ready for joint angles: markers without a mount; run `workbench rig calibrate`")
     return 0
@@ -184,6 +187,8 @@ def cmd_calibrate(args) -> int:
     summary = {"rig": str(out), "n_frames": result.n_frames, "n_points": result.n_points, "rms_px": result.rms_px,
                "angle_source": result.angle_source, "fixed": result.fixed, "joint_frames": result.joint_frames,
                "joint_span_deg": result.joint_span_deg,
+               "joints_not_calibrated": list(result.rig.calibration.joints_not_calibrated
+                                             if result.rig.calibration else ()),
                "parameters": [{"name": p.name, "correction": p.correction, "sigma": p.sigma}
                               for p in result.parameters]}
     if args.json:
@@ -194,9 +199,9 @@ def cmd_calibrate(args) -> int:
     for m in result.rig.markers:
         if m.name not in result.fixed and m.mount is not None:
             print(f"  {m.name}: mount ± {m.mount.sigma_deg:.3f}°, ± {m.mount.sigma_mm:.2f} mm")
-    calibrated = {p.name.split(".")[0] for p in result.parameters if ".axis." in p.name}
+    missing = result.rig.calibration.joints_not_calibrated if result.rig.calibration else ()
     for j in result.rig.joints:
-        note = "" if j.name in calibrated else " - NOT calibrated (needs more frames over a wider range; its " \
+        note = "" if j.name not in missing else " - NOT calibrated (needs more frames over a wider range; its " \
             "drawn hinge and measured mount stay, with their uncertainty)"
         print(f"  joint {j.name}: {result.joint_frames[j.name]} frames over {result.joint_span_deg[j.name]:.0f}°{note}")
     return 0
@@ -258,7 +263,7 @@ def cmd_run_rig(args) -> int:
     always detected)."""
     import sys
 
-    from workbench.sessions.rig_run import run_rig_session
+    from workbench.sessions.rig_run import calibration_note, run_rig_session
 
     bar = Progress(0, "run")
     try:
@@ -273,7 +278,7 @@ def cmd_run_rig(args) -> int:
                     "n_frames": result.n_frames, "n_done": result.n_done, "n_new": result.n_new, **s})
         return 0
     print(f"{result.results_path}: {result.n_done}/{result.n_frames} frames ({result.n_new} new), "
-          f"{s['n_ok']} with joint angles" + ("" if s["calibrated"] else "; the rig is NOT calibrated"))
+          f"{s['n_ok']} with joint angles" + calibration_note(s))
     for name, j in s["joints"].items():
         err = "" if not j["n_truth"] else f", error mean {j['error_deg_mean']:.3f}° max {j['error_deg_max']:.3f}°, " \
             f"{100 * j['within_3sigma']:.0f} % within 3σ"

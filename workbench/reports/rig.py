@@ -238,7 +238,9 @@ def build_pdf(summary: dict, df: pd.DataFrame, rig: Rig, pngs: dict[str, bytes])
     colour = {"PASS": colors.HexColor("#2e7d32"), "FAIL": colors.HexColor("#c62828")}.get(overall, colors.grey)
     cal = rig.calibration
     cal_text = (f"calibrated from {cal.n_frames} frames of session {cal.session!r} on {cal.date} "
-                f"(RMS {cal.rms_px:.3f} px; zero angles from {cal.angle_source})" if cal else
+                f"(RMS {cal.rms_px:.3f} px; zero angles from {cal.angle_source})"
+                + (f"; joint(s) NOT calibrated (too few frames in that session: drawn hinge, its prior σ): "
+                   f"{', '.join(cal.joints_not_calibrated)}" if cal.joints_not_calibrated else "") if cal else
                 "NOT calibrated: mounts and hinges as measured; sigmas include their stated uncertainty")
     incomplete = "" if summary.get("complete") else " — INCOMPLETE RUN: not every frame was processed"
     if rig.camera is not None:

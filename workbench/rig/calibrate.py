@@ -77,7 +77,9 @@ def calibrate_rig(rig: Rig, frames: list[list[MarkerPoints]], camera: CameraMode
                   session: str = "") -> CalibrationResult:
     """Calibrate ``rig``'s mounts and hinges from ``frames`` (per frame, the seen markers'
     points and own poses), optionally with true joint angles ``truth_deg`` (frame index ->
-    joint -> deg). Raises :class:`UserError` when the frames cannot fix what is asked."""
+    joint -> deg). Raises :class:`UserError` when the frames cannot fix what is asked, or fix
+    nothing at all (no joint seen in :data:`MIN_JOINT_FRAMES` frames over :data:`MIN_JOINT_SPAN_DEG`,
+    no free mount); joints too little seen are listed in the calibration's ``joints_not_calibrated``."""
     truth_deg = truth_deg or {}
     rig = _with_start_mounts(rig, frames, truth_deg)
     models = [FrameModel(rig, obs) for obs in frames]
@@ -89,6 +91,8 @@ def calibrate_rig(rig: Rig, frames: list[list[MarkerPoints]], camera: CameraMode
                     rig.joint_name_to(m.link) in [None, *free_joints]]
     _check_zero_fixed(rig, free_joints, truth_deg, models)
     params = RigParameters(rig, free_markers, free_joints)
+    if not len(params):
+        raise UserError(_nothing_to_calibrate(rig, session, joint_frames, span))
     problem = _Problem(rig, models, params, camera, truth_deg, angle_sigma_deg)
     x = problem.start()
     sigma_px = START_SIGMA_PX
@@ -288,6 +292,14 @@ def _joint_coverage(rig: Rig, models: list[FrameModel], frames) -> tuple[dict[st
     return count, span
 
 
+def _nothing_to_calibrate(rig: Rig, session: str, joint_frames: dict[str, int], span: dict[str, float]) -> str:
+    """The refusal of a session too short to calibrate any joint or mount."""
+    seen = ", ".join(f"{j.name} {joint_frames[j.name]} frames over {span[j.name]:.0f}°" for j in rig.joints)
+    return (f"{session or 'the session'}: too few frames to calibrate any joint ({seen}); a joint needs at least "
+            f"{MIN_JOINT_FRAMES} frames spanning {MIN_JOINT_SPAN_DEG:g}°: record a session that moves every joint "
+            "through its range (no rig file written)")
+
+
 def _check_zero_fixed(rig: Rig, free_joints, truth_deg, models) -> None:
     for name in free_joints:
         j = rig.joint(name)
@@ -359,7 +371,7 @@ def _result(rig, params: RigParameters, g, cov_g, problem: _Problem, x, joint_fr
               "measured mounts of the rig file")
     cal = RigCalibration(session, _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
                          sum(1 for m in problem.models if m.n), problem.pixel_rms(x) * math.sqrt(2), names, cov,
-                         source)
+                         source, tuple(j.name for j in rig.joints if j.name not in params.joints))
     out = out.with_mounts({}, calibration=cal)
     estimates = [ParameterEstimate(n, float(v), float(s)) for n, v, s in zip(params.names, g, sd)]
     return CalibrationResult(out, cal.n_frames, n_pts, cal.rms_px, estimates, joint_frames, span, fixed, source)

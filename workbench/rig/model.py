@@ -104,7 +104,8 @@ class CameraMount:
 class RigCalibration:
     """What a mount calibration found: the session, when, over how many frames, the RMS
     re-projection error, and the covariance of the calibrated parameters (named, in
-    :func:`workbench.rig.chain.parameter_names` order)."""
+    :func:`workbench.rig.chain.parameter_names` order). ``joints_not_calibrated``: joints the
+    session saw too little of, kept at their drawn hinge with its prior uncertainty."""
 
     session: str
     date: str
@@ -113,6 +114,7 @@ class RigCalibration:
     names: tuple[str, ...]
     covariance: np.ndarray = field(repr=False)
     angle_source: str = ""  # where the joint angles' zero came from
+    joints_not_calibrated: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -181,9 +181,12 @@ def _calibration(path: Path, table) -> RigCalibration:
     if not (isinstance(names, list) and all(isinstance(n, str) for n in names)) or \
             cov.shape != (len(names), len(names)) or not np.all(np.isfinite(cov)):
         raise r.error("covariance", "must be a square matrix over names (rerun `workbench rig calibrate`)")
+    missing = table.get("joints_not_calibrated", [])
+    if not (isinstance(missing, list) and all(isinstance(n, str) for n in missing)):
+        raise r.error("joints_not_calibrated", "must be a list of joint names (rerun `workbench rig calibrate`)")
     return RigCalibration(str(table.get("session", "")), str(table.get("date", "")),
                           int(r.number("n_frames", 0)), r.number("rms_px"), tuple(names), cov,
-                          str(table.get("angle_source", "")))
+                          str(table.get("angle_source", "")), tuple(missing))
 
 
 def _check_structure(path: Path, rig: Rig) -> None:
@@ -282,6 +285,8 @@ def rig_text(rig: Rig, folder: Path | None = None) -> str:
                   "(rad and mm; names in docs/rig.md)", "[calibration]", f"session = {_str(c.session)}",
                   f"date = {_str(c.date)}", f"n_frames = {int(c.n_frames)}", f"rms_px = {_num(c.rms_px)}",
                   f"angle_source = {_str(c.angle_source)}",
+                  *([f"joints_not_calibrated = [{', '.join(_str(n) for n in c.joints_not_calibrated)}]  "
+                     "# too few frames: drawn hinge, prior sigma"] if c.joints_not_calibrated else []),
                   "names = [" + ", ".join(_str(n) for n in c.names) + "]",
                   "covariance = [" + ",\n  ".join(_vec(row) for row in np.asarray(c.covariance)) + "]"]
     return "\n".join(lines) + "\n"

@@ -482,9 +482,19 @@ def rig_summary(session: RigSession, df: pd.DataFrame, complete: bool) -> dict:
     return {"format": 1, "type": "workbench-rig-session-summary", "session": session.config.name,
             "site": session.config.site, "machine": session.config.machine, "rig": rig.name,
             "calibrated": rig.calibration is not None, "complete": bool(complete),
+            "joints_not_calibrated": list(rig.calibration.joints_not_calibrated) if rig.calibration else [],
             "n_frames": len(session.frames), "n_processed": int(len(df)),
             "n_ok": int(pd.to_numeric(df["ok"], errors="coerce").fillna(0).sum()), "markers": markers,
             **acc.to_dict()}
+
+
+def calibration_note(summary: dict) -> str:
+    """What a run's status line adds about the rig's calibration (:func:`rig_summary`): "" when
+    every joint is calibrated, else which are not."""
+    if not summary.get("calibrated"):
+        return "; the rig is NOT calibrated"
+    missing = summary.get("joints_not_calibrated") or []
+    return f"; joint(s) NOT calibrated: {', '.join(missing)}" if missing else ""
 
 
 def _jsonable(obj):

@@ -118,13 +118,13 @@ class JointsPane(Pane):
         self.query_one("#joints-summary", SortableTable).fill(
             ["joint", "frames", "gaps", "mean err °", "max err °", "% in 3σ", "range °"], rows)
         from workbench.reports.rig import rig_verdict
+        from workbench.sessions.rig_run import calibration_note
 
         verdict = rig_verdict(summary)
         tip = summary["tip"]
         self.query_one("#joints-status", Label).update(
             f"{summary['n_processed']}/{summary['n_frames']} frames; tip error mean {_f(tip['error_mm_mean'], 1)} mm, "
-            f"max {_f(tip['error_mm_max'], 1)} mm; {verdict}" + ("" if summary.get("calibrated") else
-                                                               "; rig NOT calibrated"))
+            f"max {_f(tip['error_mm_max'], 1)} mm; {verdict}" + calibration_note(summary))
 
     # ---- run -----------------------------------------------------------------------------
     @on(Button.Pressed, "#joints-run")
@@ -224,6 +224,8 @@ class JointsPane(Pane):
             return
         message = (f"calibrated {rig_path}: {result.n_frames} frames, RMS {result.rms_px:.3f} px, zero from "
                    f"{result.angle_source}")
+        missing = result.rig.calibration.joints_not_calibrated if result.rig.calibration else ()
+        message += f"; joint(s) NOT calibrated (too few frames): {', '.join(missing)}" if missing else ""
         self.app.log_action(f"rig calibrate: {message}")
         self.app.ui(self._busy, False, message + "; run with force to use it")
 
