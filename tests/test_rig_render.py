@@ -162,3 +162,33 @@ def test_a_camera_on_the_cab_slews_with_it_and_measures_the_joints():
     frame = rig_frame(f2.render.image, true, cam)
     assert f2.n_visible["stick"] == 0 and abs(frame.angles_deg["boom"] - 52.0) < 0.05
     assert math.isnan(frame.angles_deg["stick"]) and "no marker seen on link stick" in frame.gaps["stick"]
+
+
+def test_unrefined_rig_marker_poses_carry_the_small_square_depth_allowance():
+    """At the 11 m station (d11) the twin's squares image at 10-11 px: each marker's own corner pose gets
+    the one-marker pose's far-range depth allowance (the same function), its depth sigma growing
+    by sigma_s * depth in quadrature."""
+    from workbench.pose.estimate import estimate_pose
+    from workbench.pose.image import pose_from_image
+    from workbench.pose.printed import print_model
+    from workbench.pose.small_squares import SMALL_SQUARE_PX, scale_sigma, square_px
+
+    true, _ = twin()
+    cam = site_camera()
+    angles = {"boom": 20.0, "stick": -95.0, "bucket": -30.0}
+    image = render_twin(true, cam, tripod_view(11000), angles, 2.0, SMOKE_OPTIONS, seed=4).render.image
+    frame = rig_frame(image, true, cam)  # refine="off": the rig's default
+    dets = detect_markers(image, true.layouts, rig_detect_options(image.shape))
+    for m, res, det in zip(true.markers, frame.markers, dets):
+        square = square_px(res.rows, res.cols, res.image_px)
+        assert res.pose.ok and not res.refined and 5.0 < square < SMALL_SQUARE_PX
+        assert res.small_square_sigma == pytest.approx(scale_sigma(square)) and res.small_square_sigma > 0.002
+        one = pose_from_image(image, m.layout, cam, refine="off", detection=det)  # the one-marker pose
+        assert one.small_square_sigma == res.small_square_sigma
+        assert res.pose.sigma["depth_mm"] == pytest.approx(one.pose.sigma["depth_mm"], rel=1e-12)
+        printed = print_model(m.layout)
+        bare = estimate_pose(printed.board_points(m.layout.point_mm(res.rows, res.cols)), res.image_px, cam,
+                             centre_mm=m.layout.centre_mm(), printed=printed)
+        grown = np.sqrt(res.pose.sigma["depth_mm"] ** 2 - bare.sigma["depth_mm"] ** 2)
+        assert grown == pytest.approx(res.small_square_sigma * res.pose.depth_mm, rel=0.05)
+        assert res.pose.sigma["depth_mm"] > 1.2 * bare.sigma["depth_mm"]

@@ -118,23 +118,34 @@ def pose_from_image(image: np.ndarray, layout: Layout, camera: CameraModel, *, r
     if not det.ok or n < 4:
         return ImagePose(failed_pose("no marker found" if not det.ok else f"only {n} points found", n), n_ids)
     rows, cols = np.asarray(det.rows, int), np.asarray(det.cols, int)
+    img = np.asarray(det.image_px, float).reshape(-1, 2)
+    pose, refined, small = pose_from_detection(image, det, layout, camera, robust=robust, refine=refine, R_ref=R_ref)
+    return ImagePose(pose, n_ids, refined, rows, cols, img, small)
+
+
+def pose_from_detection(image: np.ndarray, det: Detection, layout: Layout, camera: CameraModel, *,
+                        robust: bool = False, refine: str = "auto", R_ref=None) -> tuple[PoseEstimate, bool, float]:
+    """The pose of one found marker ``det`` in ``image``: the corner pose (print-corrected board
+    points), refined against the whole marker unless ``refine`` is "off" (or no refiner), and, when
+    it was not refined, the small-square depth allowance (:mod:`workbench.pose.small_squares`).
+    Returns ``(pose, refined, small_square_sigma)``. The one-marker pose and each rig marker's pose."""
+    rows, cols = np.asarray(det.rows, int), np.asarray(det.cols, int)
     printed = print_model(layout)
     board = printed.board_points(layout.point_mm(rows, cols))
     img = np.asarray(det.image_px, float).reshape(-1, 2)
     centre = layout.centre_mm()
     pose = estimate_pose(board, img, camera, robust=robust, R_ref=R_ref, centre_mm=centre, printed=printed)
-    refined = False
     fn = whole_marker_refiner(refine)
     if pose.ok and fn is not None:
         better = _refined_pose(pose, fn(image, layout, camera, pose.R, pose.t_mm), board, img, camera,
                                R_ref, centre, printed)
         if better is not None:
-            pose, refined = better, True
+            return better, True, 0.0
     small = 0.0
-    if pose.ok and not refined:   # the saddle fits' bias on small squares (the refinement has none)
+    if pose.ok:   # the saddle fits' bias on small squares (the refinement has none)
         small = add_small_square_allowance(pose, square_px(rows, cols, img), np.array([*centre, 0.0]),
                                            R_FACING_CAMERA if R_ref is None else np.asarray(R_ref, float))
-    return ImagePose(pose, n_ids, refined, rows, cols, img, small)
+    return pose, False, small
 
 
 def _check_size(path, image: np.ndarray, camera: CameraModel) -> None:

@@ -14,8 +14,8 @@ import numpy as np
 from workbench.camera import CameraModel
 from workbench.caltag.detect import Detection, DetectOptions
 from workbench.caltag.multi import detect_markers
-from workbench.pose.estimate import PoseEstimate, estimate_pose, failed_pose
-from workbench.pose.image import _check_size, _refined_pose, whole_marker_refiner
+from workbench.pose.estimate import PoseEstimate, failed_pose
+from workbench.pose.image import _check_size, pose_from_detection, whole_marker_refiner
 from workbench.pose.printed import print_model
 from workbench.rig.chain import MIN_MARKER_POINTS, ChainFit, MarkerPoints, fit_frame, uncertain_parameters
 from workbench.rig.model import Rig
@@ -35,6 +35,7 @@ class MarkerResult:
     rows: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     cols: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     image_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    small_square_sigma: float = 0.0  # relative depth allowance of an unrefined pose (pose.small_squares)
 
 
 @dataclass
@@ -58,22 +59,14 @@ class RigFrame:
 
 
 def marker_pose(image, det: Detection, layout, camera: CameraModel, *, robust: bool = False,
-                refine: str = "off") -> tuple[PoseEstimate, bool]:
-    """The marker's own pose from its detection (corner pose, then the whole-marker
-    refinement unless ``refine`` is "off"); ``(pose, refined)``."""
+                refine: str = "off") -> tuple[PoseEstimate, bool, float]:
+    """The marker's own pose from its detection, as the one-marker pose
+    (:func:`workbench.pose.image.pose_from_detection`: corner pose, the whole-marker refinement
+    unless ``refine`` is "off", the small-square depth allowance when not refined);
+    ``(pose, refined, small_square_sigma)``."""
     if not det.ok:
-        return failed_pose("not found"), False
-    printed = print_model(layout)
-    board = printed.board_points(layout.point_mm(det.rows, det.cols))
-    img = np.asarray(det.image_px, float).reshape(-1, 2)
-    pose = estimate_pose(board, img, camera, robust=robust, centre_mm=layout.centre_mm(), printed=printed)
-    fn = whole_marker_refiner(refine)
-    if pose.ok and fn is not None:
-        better = _refined_pose(pose, fn(image, layout, camera, pose.R, pose.t_mm), board, img, camera, None,
-                               layout.centre_mm(), printed)
-        if better is not None:
-            return better, True
-    return pose, False
+        return failed_pose("not found"), False, 0.0
+    return pose_from_detection(image, det, layout, camera, robust=robust, refine=refine)
 
 
 def rig_detect_options(shape: tuple[int, ...]) -> DetectOptions:
@@ -93,9 +86,10 @@ def rig_markers(image: np.ndarray, rig: Rig, camera: CameraModel, *, robust: boo
     dets = detect_markers(image, rig.layouts, detect_options or rig_detect_options(image.shape))
     results = []
     for m, det in zip(rig.markers, dets):
-        pose, refined = marker_pose(image, det, m.layout, camera, robust=robust, refine=refine)
+        pose, refined, small = marker_pose(image, det, m.layout, camera, robust=robust, refine=refine)
         results.append(MarkerResult(m.name, m.link, pose, len(det.ids), refined, np.asarray(det.rows, int),
-                                    np.asarray(det.cols, int), np.asarray(det.image_px, float).reshape(-1, 2)))
+                                    np.asarray(det.cols, int), np.asarray(det.image_px, float).reshape(-1, 2),
+                                    small))
     return results
 
 
@@ -202,7 +196,7 @@ def frame_dict(frame: RigFrame, rig: Rig, camera: CameraModel) -> dict:
     markers = {}
     for m in frame.markers:
         d = m.pose.to_dict()
-        d.update(link=m.link, n_ids=m.n_ids, refined=m.refined)
+        d.update(link=m.link, n_ids=m.n_ids, refined=m.refined, small_square_sigma=m.small_square_sigma)
         markers[m.name] = d
     by_link = {}
     for rm, res in zip(rig.markers, frame.markers):

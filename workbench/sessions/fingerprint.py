@@ -25,8 +25,9 @@ _CHUNK = 1 << 20
 #: The version of the computation behind a frame's result (detector, pose, the sigma terms). It is
 #: part of every set-up fingerprint, so rows computed by an older workbench are re-run, not kept
 #: and reported beside new ones. Bump it with any change that alters a pose or its sigma
-#: (2026-12-24: the calibration covariance's design effect, the small-square depth allowance).
-RESULTS_MODEL = "2026-12-24"
+#: (2026-12-24: the calibration covariance's design effect, the small-square depth allowance;
+#: 2026-12-24.2: that allowance on the rig markers' own unrefined poses too).
+RESULTS_MODEL = "2026-12-24.2"
 MODEL_CHANGED = "the workbench version that computed them (results model)"
 
 
