@@ -227,7 +227,17 @@ def test_rig_new_for_a_camera_on_the_cab(tmp_path, capsys):
     code, out, _ = _run(capsys, "rig", "new", tmp_path / "plain", "--links", "base,arm", "--camera-on-root", "--json")
     code, out, _ = _run(capsys, "rig", "info", tmp_path / "plain" / "rig.toml", "--json")
     info = json.loads(out)
-    assert code == 0 and info["camera"] == {"link": "base", "rotation_deg": [0.0, 0.0, 0.0], "t_mm": [0.0, 0.0, 0.0]}
+    assert code == 0 and info["camera"] == {"link": "base", "rotation_deg": [0.0, 0.0, 0.0], "t_mm": [0.0, 0.0, 0.0],
+                                            "sigma_deg": 0.0, "sigma_mm": 0.0}
+    # the template shows the optional mount sigmas (commented: default 0); uncommented they are read
+    rig_file = tmp_path / "plain" / "rig.toml"
+    text = rig_file.read_text()
+    camera_table = text[text.index("[camera]"):].split("\n\n")[0]
+    assert "\n# sigma_deg = 0.3 " in camera_table and "\n# sigma_mm = 8.0 " in camera_table
+    rig_file.write_text(text.replace("# sigma_deg = 0.3 ", "sigma_deg = 0.3 ").replace("# sigma_mm = 8.0 ",
+                                                                                      "sigma_mm = 8.0 "))
+    code, out, _ = _run(capsys, "rig", "info", rig_file, "--json")
+    assert code == 0 and (json.loads(out)["camera"]["sigma_deg"], json.loads(out)["camera"]["sigma_mm"]) == (0.3, 8.0)
 
 
 def test_bad_input_is_one_line_exit_2(session, capsys, tmp_path):

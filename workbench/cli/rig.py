@@ -121,7 +121,8 @@ def rig_info(rig) -> dict:
                                   "joints_not_calibrated": list(c.joints_not_calibrated)}
     cam = None if rig.camera is None else {
         "link": rig.camera.link, "rotation_deg": np.degrees(rotation_vector(rig.camera.mount.R)).tolist(),
-        "t_mm": rig.camera.mount.t_mm.tolist()}
+        "t_mm": rig.camera.mount.t_mm.tolist(), "sigma_deg": rig.camera.mount.sigma_deg,
+        "sigma_mm": rig.camera.mount.sigma_mm}
     return {"name": rig.name, "root": rig.root, "links": rig.links(), "markers": markers, "joints": joints,
             "tip": None if rig.tip is None else {"link": rig.tip.link, "point_mm": rig.tip.point_mm.tolist()},
             "camera": cam, "mounted": rig.mounted, "calibration": cal}

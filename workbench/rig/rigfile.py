@@ -172,6 +172,11 @@ def _camera(path: Path, table) -> CameraMount:
                                              r.number("sigma_mm", 0.0, True)))
 
 
+#: The [camera] table's optional mount sigmas, shown commented when the file states none (default 0).
+CAMERA_SIGMA_TEMPLATE = ["# sigma_deg = 0.3   # optional 1-sigma of the measured mount (deg per axis, mm per coordinate);",
+                         "# sigma_mm = 8.0    #   default 0, not stated. They enter the tip's sigma, not the joint angles'"]
+
+
 def _calibration(path: Path, table) -> RigCalibration:
     if not isinstance(table, dict):
         raise UserError(f"{path}: calibration must be a table [calibration]")
@@ -275,8 +280,9 @@ def rig_text(rig: Rig, folder: Path | None = None) -> str:
         lines += ["", "# the camera fixed on the root link: X_link = R(rotation_deg) X_cam + t_mm; it defines the "
                   "machine frame", "[camera]", f"link = {_str(cam.link)}",
                   f"rotation_deg = {_vec(np.degrees(rotation_vector(cam.mount.R)))}", f"t_mm = {_vec(cam.mount.t_mm)}"]
-        lines += [f"{k} = {_num(v)}" for k, v in (("sigma_deg", cam.mount.sigma_deg), ("sigma_mm", cam.mount.sigma_mm))
+        stated = [f"{k} = {_num(v)}" for k, v in (("sigma_deg", cam.mount.sigma_deg), ("sigma_mm", cam.mount.sigma_mm))
                   if math.isfinite(v) and v > 0]
+        lines += stated or CAMERA_SIGMA_TEMPLATE
     if rig.tip is not None:
         lines += ["", "[tip]", f"link = {_str(rig.tip.link)}", f"point_mm = {_vec(rig.tip.point_mm)}"]
     c = rig.calibration
