@@ -35,7 +35,10 @@ from workbench.camera import paper_camera  # noqa: E402
 from workbench.simulate.options import BENCHMARK_OPTIONS  # noqa: E402
 from workbench.study.yard import calibrate_yard  # noqa: E402
 
-RULES = ("white", "cluster (CR2)", "design effect x white", "max(white, CR2)")
+#: views' worth of weight the white value c = 1 is given against a design effect below 1, per shrunk rule
+PRIOR_VIEWS = (3.0, 6.0, 10.0)
+RULES = ("white", "cluster (CR2)", "design effect x white", "max(white, CR2)", "max(c, 1) x white",
+         *(f"c<1 shrunk, {v:g} views" for v in PRIOR_VIEWS))
 
 
 def covariances(b: dg.NormalBlocks) -> dict[str, np.ndarray]:
@@ -44,8 +47,12 @@ def covariances(b: dg.NormalBlocks) -> dict[str, np.ndarray]:
     L = np.linalg.cholesky(W)
     Li = np.linalg.inv(L)
     lam, V = np.linalg.eigh(Li @ Z @ Li.T)
-    return {"white": W, "cluster (CR2)": Z, "design effect x white": b.design_effect * W,
-            "max(white, CR2)": L @ (V @ np.diag(np.maximum(lam, 1.0)) @ V.T) @ L.T}
+    c, n_views = b.design_effect, len(b.B)
+    out = {"white": W, "cluster (CR2)": Z, "design effect x white": c * W,
+           "max(white, CR2)": L @ (V @ np.diag(np.maximum(lam, 1.0)) @ V.T) @ L.T, "max(c, 1) x white": max(c, 1.0) * W}
+    for v in PRIOR_VIEWS:
+        out[f"c<1 shrunk, {v:g} views"] = dg.shrunk_design_effect(c, n_views, v) * W
+    return out
 
 
 def run(n_views: int, calibrations: int) -> None:
@@ -72,7 +79,7 @@ def run(n_views: int, calibrations: int) -> None:
         cells = "  ".join(f"{q}: std {min(v['std'][i] for i in keep):.2f}-{max(v['std'][i] for i in keep):.2f} "
                           f"z {min(v['z'][i] for i in keep):.2f}-{max(v['z'][i] for i in keep):.2f}"
                           for q, v in spread.items())
-        print(f"  {rule:<22} fx z std {np.std(fx_z[rule]):.2f} | {cells}", flush=True)
+        print(f"  {rule:<24} fx z std {np.std(fx_z[rule]):.2f} | {cells}", flush=True)
 
 
 def main() -> int:

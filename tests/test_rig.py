@@ -280,7 +280,9 @@ def test_cab_camera_rig_file_round_trip_and_its_checks(tmp_path, cab_rigs):
     back = load_rig(path)
     assert back.camera.link == "cab" and [m.name for m in back.markers] == list(JOINTS)
     np.testing.assert_allclose(back.camera.T_cam_link, measured.camera.T_cam_link, atol=1e-9)
-    assert back.camera.mount.sigma_deg == 0.0 and "sigma_deg" not in path.read_text().split("[camera]")[1]
+    camera_table = path.read_text().split("[camera]")[1]
+    assert back.camera.mount.sigma_deg == 0.0 and "\nsigma_deg" not in camera_table  # only the commented option
+    assert "\n# sigma_deg = 0.3" in camera_table
     from workbench.rig.model import CameraMount, Mount
     stated = dataclasses.replace(measured, camera=CameraMount("cab", Mount(measured.camera.mount.R,
                                                                            measured.camera.mount.t_mm, 0.3, 8.0)))

@@ -68,8 +68,25 @@ class NormalBlocks:
         return float(np.einsum("vi,ij,vj->", self.scores, self.S_inv, self.scores) / (n_free * self.sigma2))
 
 
+def shrunk_design_effect(design_effect: float, n_views: int, prior_views: float | None = None) -> float:
+    """The design effect the covariance is scaled by: a measured ``c`` below 1 (the white-noise
+    sigma over-cautious) is moved towards 1 as if the white value had ``prior_views`` views of
+    evidence, ``(V c + V0) / (V + V0)``; ``c >= 1`` is used as measured. From V clusters ``c`` is
+    noisy (6 views: 0.24-1.99 on yard renders), and trusting a low one makes that calibration's
+    sigma over-confident; a high one only makes it cautious (docs/calibration.md, "Parameter sigma")."""
+    v0 = DESIGN_EFFECT_PRIOR_VIEWS if prior_views is None else prior_views
+    if not design_effect < 1.0:
+        return float(design_effect)
+    return float((n_views * design_effect + v0) / (n_views + v0))
+
+
 #: Largest leverage of a view in one direction the CR2 correction undoes (factor 1/sqrt(1 - h) <= 10).
 MAX_LEVERAGE = 0.99
+
+
+#: Views' worth of evidence the white-noise design effect 1 carries against a lower measured one
+#: (:func:`shrunk_design_effect`; chosen by benchmarks/bench_calib_covariance.py, docs/benchmarks.md).
+DESIGN_EFFECT_PRIOR_VIEWS = 6.0
 
 
 def cluster_meat(Q: np.ndarray, res: np.ndarray, S_inv: np.ndarray) -> np.ndarray:
