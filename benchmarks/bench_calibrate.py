@@ -5,7 +5,7 @@ OpenCV), and a Monte Carlo check of the reported sigmas and projection uncertain
 
     nice .venv/bin/python benchmarks/bench_calibrate.py [--repeat 5] [--trials 100]
 
-Data: the 25 real photos of ../shared/reference/circles-ximea (acircles:4x11:20,
+Data: the 25 real photos of $WORKBENCH_SHARED (else ../shared)/reference/circles-ximea (acircles:4x11:20,
 44 points each) and 25 synthetic views of a 9 x 7 chessboard grid (48 points).
 """
 
@@ -23,10 +23,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from workbench.calibration import CalibrationOptions, View, calibrate_views, detect_views, fit_views
-from workbench.targets import parse_target
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))  # the reference data helper shared with the tests
+
+from reference_data import reference_dir  # noqa: E402
+
+from workbench.calibration import CalibrationOptions, View, calibrate_views, detect_views, fit_views  # noqa: E402
+from workbench.targets import parse_target  # noqa: E402
 
 
 def best_of(n, func):
@@ -147,7 +150,7 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--trials", type=int, default=100, help="Monte Carlo trials of the honesty check")
     args = ap.parse_args()
-    photos = sorted(str(p) for p in (ROOT.parent / "shared" / "reference" / "circles-ximea").glob("*.jpg"))
+    photos = sorted(str(p) for p in reference_dir("circles-ximea").glob("*.jpg"))
     if not photos:
         print("circles-ximea photos not found", file=sys.stderr)
         return 1

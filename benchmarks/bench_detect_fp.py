@@ -4,7 +4,7 @@
 clutter (shapes, lines, discs, text) with the marker out of view, 60 with a
 *different* CALTag board in view (other code IDs, 4 x 4 and 6 x 8), 40 with
 plain checkerboards pasted into the clutter; plus the real photos in
-../shared/reference/circles-ximea/*.jpg. Prints the frames with any detection
+$WORKBENCH_SHARED (else ../shared)/reference/circles-ximea/*.jpg. Prints the frames with any detection
 (target 0) for the detector and, on the same frames, for the codes-only
 variant (exact code reads only); as a control, the other CALTag boards must
 be found when their own layout is given.
@@ -15,23 +15,26 @@ be found when their own layout is given.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from workbench.caltag.detect import DetectOptions, detect
-from workbench.imageio import read_image
-from workbench.caltag.layout import create_layout
-from workbench.parallel import imap_ordered
-from workbench.simulate.options import BENCHMARK_OPTIONS
-from workbench.simulate.scene import render_at
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the reference data helper of the tests
+from reference_data import reference_dir  # noqa: E402
+
+from workbench.caltag.detect import DetectOptions, detect  # noqa: E402
+from workbench.imageio import read_image  # noqa: E402
+from workbench.caltag.layout import create_layout  # noqa: E402
+from workbench.parallel import imap_ordered  # noqa: E402
+from workbench.simulate.options import BENCHMARK_OPTIONS  # noqa: E402
+from workbench.simulate.scene import render_at  # noqa: E402
 
 LAYOUT = create_layout(4, 4, 45.6)
 OTHERS = (create_layout(4, 4, 45.6, offset=100), create_layout(6, 8, 30.0, offset=300))
 VARIANTS = {"detector": DetectOptions(), "codes only": DetectOptions(joint=False),
             "round retry": DetectOptions(round_retry=True)}
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "reference" / "circles-ximea"
 
 
 def checkerboard_scene(seed: int) -> np.ndarray:
@@ -80,8 +83,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=None)
     args = ap.parse_args()
+    photos = sorted(reference_dir("circles-ximea").glob("*.jpg"))
     jobs = [("clutter", s) for s in range(100)] + [("other CALTag", s) for s in range(60)] + \
-        [("checkerboards", s) for s in range(40)] + [("circles-ximea", str(p)) for p in sorted(SHARED.glob("*.jpg"))]
+        [("checkerboards", s) for s in range(40)] + [("circles-ximea", str(p)) for p in photos]
     results = list(imap_ordered(run, jobs, workers=args.workers))
     print(f"{'scenes':>14} {'frames':>6} " + " ".join(f"{n + ' false':>18} {'points':>6}" for n in VARIANTS))
     for kind in ("clutter", "other CALTag", "checkerboards", "circles-ximea"):

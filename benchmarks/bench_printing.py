@@ -6,7 +6,7 @@ pixels that differ from the original's picture, and the time to make a PDF
 against the time to rasterise the same pattern at 300 dpi (workbench's own
 raster renderer, the peer).
 
-    nice .venv/bin/python benchmarks/bench_printing.py [--shared ../shared]
+    nice .venv/bin/python benchmarks/bench_printing.py [--shared DIR]   (default $WORKBENCH_SHARED, else ../shared)
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # reuse the test helpers that render and measure PDFs
 
+from reference_data import shared_dir  # noqa: E402
 from test_printing import MM_PER_INCH, _compare_with_original, pattern_box_px, render_ink  # noqa: E402
 
 from workbench.caltag.layout import create_layout  # noqa: E402
@@ -42,7 +43,8 @@ def best_time(func, repeat=5):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--shared", default=str(ROOT.parent / "shared"))
+    parser.add_argument("--shared", default=str(shared_dir()), help="reference data folder (default "
+                        "%(default)s: $WORKBENCH_SHARED, else ../shared)")
     args = parser.parse_args()
     ref = Path(args.shared) / "reference" / "caltag-original"
 

@@ -23,12 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.calibration import CalibrationOptions, calibrate_views, detect_views
-from workbench.calibration.diagnostics import _grid_pixels
-from workbench.targets import parse_target
-
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared" / "reference"
+sys.path.insert(0, str(ROOT / "tests"))  # the reference data helper shared with the tests
+
+from reference_data import reference_dir  # noqa: E402
+
+from workbench.calibration import CalibrationOptions, calibrate_views, detect_views  # noqa: E402
+from workbench.calibration.diagnostics import _grid_pixels  # noqa: E402
+from workbench.targets import parse_target  # noqa: E402
 SETS = (("chessboard-opencv", "chessboard:9x6:25"), ("circles-ximea", "acircles:4x11:20"))
 
 
@@ -46,7 +48,7 @@ def _grid_observations(target, views) -> tuple[np.ndarray, tuple[int, int]]:
 
 
 def run_set(name: str, spec: str, workdir: Path) -> dict:
-    paths = sorted(str(p) for p in (SHARED / name).glob("*.jpg"))
+    paths = sorted(str(p) for p in reference_dir(name).glob("*.jpg"))
     target = parse_target(spec)
     views, _, size = detect_views(paths, target, workers=2)
     first = calibrate_views(views, size, CalibrationOptions(drop_outliers=False))
@@ -77,6 +79,8 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--install", action="store_true", help="apt-get install -y python3-mrcal first")
     args = ap.parse_args()
+    for name, _ in SETS:
+        reference_dir(name)  # before any work: stops naming where it looked
     if args.install:
         subprocess.run(["apt-get", "install", "-y", "-q", "python3-mrcal"], check=True)
     if subprocess.run(["/usr/bin/python3", "-c", "import mrcal"], capture_output=True).returncode:

@@ -6,11 +6,9 @@ from pathlib import Path
 
 import pytest
 
+from reference_data import shared_dir
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def shared_dir() -> Path:
-    return Path(os.environ.get("WORKBENCH_SHARED", ROOT.parent / "shared"))
 
 
 def in_ci() -> bool:
