@@ -1,6 +1,7 @@
 """Which calibration covariance is honest on yard renders: white-noise, cluster-robust (CR2
-sandwich, views as clusters), the white shape scaled by the design effect (what ``calibrate``
-writes), and the per-direction larger of white and sandwich.
+sandwich, views as clusters), the white shape scaled by the design effect c, the per-direction
+larger of white and sandwich, c floored at 1, and c below 1 shrunk towards 1 as if the white value
+were worth 3, 6 or 10 views (``calibrate`` writes the 3-view one, ``dg.shrunk_design_effect``).
 
 Per view count, ``--calibrations`` yard calibrations (``workbench.study.yard.calibrate_yard``, the
 paper camera, the 228 mm marker, the detector benchmark's noise; seeds as bench_budget.py: 7000+k

@@ -33,9 +33,9 @@ def test_json_camera_file_and_report(photos, tmp_path, capsys):
     assert rc == 0
     summary = json.loads(captured.out)
     assert list(summary) == ["verdict", "reasons", "model", "rms_px", "camera_matrix", "dist", "std", "white_noise_std",
-                             "design_effect", "views_used",
+                             "design_effect", "covariance_scale", "views_used",
                              "views_dropped", "duplicates", "cross_validation_px", "coverage",
-                             "projection_uncertainty_px", "poorly_determined", "next_views"]
+                             "projection_uncertainty_px", "poorly_determined", "recommendations", "next_views"]
     assert summary["verdict"] == "MARGINAL" and any("corner" in r for r in summary["reasons"])
     assert summary["model"] == "pinhole" and summary["next_views"]
     assert summary["rms_px"] < 0.15 and summary["views_used"] == 25 and summary["views_dropped"] == []
@@ -50,6 +50,9 @@ def test_json_camera_file_and_report(photos, tmp_path, capsys):
     assert len(pdf) >= 3
     text = " ".join(pdf[i].get_textpage().get_text_range() for i in range(len(pdf)))
     assert "Recommendations" in text and "Cover the right border" in text and "blank.png" in text
+    assert f"σ² scaled by {summary['covariance_scale']:.2f}: the views' design effect" in " ".join(text.split())
+    assert summary["design_effect"] > 3 and any(r.startswith("Design effect") for r in summary["recommendations"])
+    assert "Design effect" in text  # the report's recommendations are the same core list
     assert sorted(p.name for p in tmp_path.iterdir()) == ["blank.png", "calib.pdf", "cam.yaml"]
     # a guess from that file, principal point held at the guess: the same camera again
     again = tmp_path / "again.yaml"

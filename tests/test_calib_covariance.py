@@ -1,5 +1,6 @@
 """The calibration covariance is honest for correlated residuals: the white-noise
-``sigma^2 (J^T J)^-1`` scaled by the views' design effect (cluster-robust, views as clusters)."""
+``sigma^2 (J^T J)^-1`` scaled by the views' design effect (cluster-robust, views as clusters),
+a design effect below 1 moved towards 1 as the number of views allows."""
 
 from __future__ import annotations
 
@@ -57,7 +58,7 @@ def _fx_sigmas(views):
     b = dg.normal_blocks(fit, OPTIONS)
     honest = dg.covariance(fit, OPTIONS, b)[0][0, 0] ** 0.5
     white = dg.covariance(fit, OPTIONS, b, white=True)[0][0, 0] ** 0.5
-    return fit.K[0, 0], honest, white, b.design_effect
+    return fit.K[0, 0], honest, white, b.design_effect, b.covariance_scale
 
 
 def test_cluster_scores_match_the_dense_hat_matrix():
@@ -76,10 +77,31 @@ def test_cluster_scores_match_the_dense_hat_matrix():
 
 
 def test_white_residuals_leave_the_covariance_nearly_unchanged_correlated_ones_grow_it():
-    _, honest, white, c = _fx_sigmas(_views(_white, 1))
-    assert 0.6 < c < 1.5 and honest == pytest.approx(white * np.sqrt(c), rel=1e-9)
-    _, honest, white, c = _fx_sigmas(_views(_smooth, 1))
-    assert c > 1.3 and honest > 1.15 * white
+    _, honest, white, c, k = _fx_sigmas(_views(_white, 1))
+    assert 0.6 < c < 1.5 and honest == pytest.approx(white * np.sqrt(k), rel=1e-9)
+    _, honest, white, c, k = _fx_sigmas(_views(_smooth, 1))
+    assert c > 1.3 and k == c and honest > 1.15 * white
+
+
+def test_a_design_effect_below_1_is_moved_towards_1_by_the_views_evidence():
+    """From V views a measured c < 1 counts as V views against 3 views' worth of the white value 1:
+    the 6-view yard low of 0.24 gives 0.49 (sigma x0.70 of white, not x0.49); 20 views keep most of
+    a 0.6. c >= 1 is used as measured (a cautious sigma is never made smaller)."""
+    assert dg.DESIGN_EFFECT_PRIOR_VIEWS == 3.0
+    assert dg.shrunk_design_effect(0.24, 6) == pytest.approx((6 * 0.24 + 3) / 9) == pytest.approx(0.4933, abs=1e-4)
+    assert dg.shrunk_design_effect(0.6, 6) == pytest.approx(0.7333, abs=1e-4)
+    assert dg.shrunk_design_effect(0.6, 20) == pytest.approx(0.6522, abs=1e-4)
+    assert dg.shrunk_design_effect(1.9, 6) == 1.9 and dg.shrunk_design_effect(1.0, 3) == 1.0
+    # on a real 6-view calibration whose residuals are rougher than white (alternating by point)
+    rough = lambda rng: np.where((np.arange(len(BOARD)) % 2)[:, None] == 0, 1.0, -1.0) * 0.1 \
+        + rng.normal(0, 0.01, (len(BOARD), 2))  # noqa: E731
+    fit = fit_views(_views(rough, 5)[:6], (640, 480), OPTIONS)
+    b = dg.normal_blocks(fit, OPTIONS)
+    assert b.design_effect < 0.8 and b.covariance_scale == pytest.approx((6 * b.design_effect + 3) / 9)
+    honest = dg.covariance(fit, OPTIONS, b)[0][0, 0] ** 0.5
+    white = dg.covariance(fit, OPTIONS, b, white=True)[0][0, 0] ** 0.5
+    assert honest == pytest.approx(white * np.sqrt(b.covariance_scale), rel=1e-9)
+    assert white * np.sqrt(b.design_effect) < honest < white
 
 
 @pytest.mark.parametrize("noise, white_ok", [(_white, True), (_smooth, False)])
@@ -87,7 +109,7 @@ def test_focal_sigma_matches_the_monte_carlo_spread(noise, white_ok):
     """30 calibrations of the same poses with fresh residuals: the spread of fx against the RMS of
     the reported sigma is ~1 for white and for correlated residuals; the white-noise sigma alone
     under-states the correlated case."""
-    fx, honest, white, c = np.array([_fx_sigmas(_views(noise, 100 + k)) for k in range(30)]).T
+    fx, honest, white, c, _ = np.array([_fx_sigmas(_views(noise, 100 + k)) for k in range(30)]).T
     assert (0.8 < np.median(c) < 1.2) == white_ok and (np.median(c) > 1.5) != white_ok
     spread = np.std(fx - K[0, 0])
     assert 0.7 < spread / np.sqrt(np.mean(honest ** 2)) < 1.35

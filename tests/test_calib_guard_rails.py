@@ -187,6 +187,14 @@ def test_poorly_determined_k3_is_flagged_with_its_fix(shared, tmp_path, capsys):
     assert rc == 0 and s["verdict"] == "MARGINAL" and set(poor) == {"k2", "p2", "k3"} and s["design_effect"] > 3
     assert [n for n, p in poor.items() if p["sigma"] > abs(p["value"])] == ["k3"] and "--fix-k3" in poor["k3"]["fix"]
     assert any("k3" in r and "poorly determined" in r for r in s["reasons"])
+    # one line of advice on the design effect (5.3), from the core's recommendations: --json and text
+    advice = [r for r in s["recommendations"] if r.startswith("Design effect")]
+    assert len(advice) == 1 and advice[0].startswith(f"Design effect {s['design_effect']:.1f}: each view's residuals")
+    assert s["covariance_scale"] == s["design_effect"]
+    rc = main(["calibrate", *imgs, "--target", "chessboard:9x6:25", "--out", str(tmp_path / "a.yaml"), "--force"])
+    out = capsys.readouterr().out
+    assert rc == 0 and f"  - {advice[0]}\n" in out
+    assert f"sigma^2 scaled by {s['design_effect']:.2f}: the views' design effect {s['design_effect']:.2f}" in out
     rc = main(["calibrate", *imgs, "--target", "chessboard:9x6:25", "--out", str(tmp_path / "b.yaml"), "--json",
                "--fix-k3"])
     poor = {p["name"]: p for p in json.loads(capsys.readouterr().out)["poorly_determined"]}

@@ -58,6 +58,14 @@ def test_diagnostics_tell_the_truth_about_these_photos(ximea):
     assert result.coverage["regions"]["right"] == 0.0
     text = " ".join(result.recommendations)
     assert "Cover the right border" in text and "corner" in text
+    # the residuals are correlated along the board: the sigmas are scaled by the design effect (as
+    # measured: above 1 it is never moved) and the advice says what that means and what to do
+    assert result.design_effect > 10 and result.covariance_scale == result.design_effect
+    assert result.std["fx"] == pytest.approx(result.white_std["fx"] * np.sqrt(result.design_effect), rel=1e-9)
+    advice = [r for r in result.recommendations if r.startswith("Design effect")]
+    assert advice == [r for r in advice if f"Design effect {result.design_effect:.1f}: each view's residuals are "
+                      "correlated along the board" in r and "already scaled by it" in r and "--rational" in r]
+    assert len(advice) == 1
     cv = result.cross_validation
     assert cv["views_a"] == 13 and cv["views_b"] == 12
     # the halves (12-13 views each) differ by 1.5 % in focal length: they are compared where

@@ -15,6 +15,7 @@ import pytest
 
 from workbench.calibration.fit import opencv_std
 from workbench.calibration import CalibrationOptions, View, calibrate_views
+from workbench.calibration import diagnostics as dg
 from workbench.camera import CameraModel
 from workbench.pose.angles import rotation_from_euler
 from workbench.targets import parse_target
@@ -108,11 +109,14 @@ def test_charuco_renders_recover_the_camera_and_drop_the_corrupted_view(charuco_
     _check_truth(result, TRUE)
     assert abs(result.camera.dist[0] - TRUE.dist[0]) < 0.01
     # our white-noise covariance (full-problem Jacobian) agrees with OpenCV's own sigmas; the
-    # reported ones are those scaled by the views' design effect
+    # reported ones are those scaled by the views' design effect (moved towards 1 when below it)
     std_cv = dict(zip(result.camera.param_names(), opencv_std(result.views, (W, H), CalibrationOptions())))
     for name in result.std:
         assert std_cv[name] == pytest.approx(result.white_std[name], rel=0.05), name
-        assert result.std[name] == pytest.approx(result.white_std[name] * np.sqrt(result.design_effect), rel=1e-9)
+        assert result.std[name] == pytest.approx(result.white_std[name] * np.sqrt(result.covariance_scale), rel=1e-9)
+    assert result.covariance_scale == pytest.approx(dg.shrunk_design_effect(result.design_effect, len(result.views)))
+    assert result.camera.extra["covariance_design_effect"] == result.covariance_scale
+    assert result.camera.extra["design_effect"] == result.design_effect
     # the camera carries the full intrinsics covariance, its diagonal the sigmas
     cov = result.camera.intrinsics_covariance()
     names = result.camera.param_names()

@@ -27,9 +27,10 @@ Z95 = 1.959964
 class CalibrationResult:
     """A calibration and its diagnostics. ``std`` / ``ci95`` cover the free
     parameters (px for fx fy cx cy, unitless for distortion), from ``covariance``: the
-    white-noise covariance scaled by ``design_effect`` (the views' cluster-robust check,
-    :attr:`workbench.calibration.diagnostics.NormalBlocks.design_effect`); ``white_std``
-    the white-noise sigmas alone (what OpenCV's ``stdDeviationsIntrinsics`` reports)."""
+    white-noise covariance scaled by ``covariance_scale``, the measured ``design_effect`` (the
+    views' cluster-robust check, :attr:`workbench.calibration.diagnostics.NormalBlocks.design_effect`)
+    moved towards 1 when below it (:func:`workbench.calibration.diagnostics.shrunk_design_effect`);
+    ``white_std`` the white-noise sigmas alone (what OpenCV's ``stdDeviationsIntrinsics`` reports)."""
 
     camera: CameraModel
     fit: Fit
@@ -42,6 +43,7 @@ class CalibrationResult:
     covariance: np.ndarray  # full intrinsics, names in ``covariance_names``
     covariance_names: list[str]
     design_effect: float
+    covariance_scale: float
     white_std: dict[str, float]
     cross_validation: dict | None
     uncertainty: dict
@@ -57,6 +59,14 @@ class CalibrationResult:
     @property
     def views(self) -> list[View]:
         return self.fit.views
+
+    def covariance_scale_text(self) -> str:
+        """What the sigmas' scaling is, in words (the CLI's text output and the report)."""
+        c, k = self.design_effect, self.covariance_scale
+        moved = (f"; below 1 it is moved towards 1 as {len(self.views)} views' evidence allows"
+                 if k != c else "")
+        return (f"sigma^2 scaled by {k:.2f}: the views' design effect {c:.2f} (white residuals 1, correlated "
+                f"along the board > 1{moved})")
 
     def redo_error(self, out: str | Path) -> UserError | None:
         """The error that stops a REDO calibration from writing camera file ``out``
@@ -79,6 +89,7 @@ class CalibrationResult:
             "std": dict(self.std),
             "white_noise_std": dict(self.white_std),
             "design_effect": self.design_effect,
+            "covariance_scale": self.covariance_scale,
             "views_used": len(self.views),
             "views_dropped": [{"view": n, "rms_px": e} for n, e in self.dropped],
             "duplicates": [{"view": c, "copy_of": o} for c, o in self.duplicates],
@@ -90,6 +101,7 @@ class CalibrationResult:
                                           "working_distance_mm": self.uncertainty["working_distance_mm"]},
             "poorly_determined": [{"name": p.name, "value": p.value, "sigma": p.sigma, "fix": p.fix}
                                   for p in self.poorly_determined],
+            "recommendations": list(self.recommendations),
             "next_views": list(self.next_views),
         }
 
@@ -215,16 +227,17 @@ def calibrate_views(views: list[View], image_size: tuple[int, int], options: Cal
     cov, names, _ = dg.covariance(fit, options, blocks)
     std, ci95 = _sigmas(fit, options, cov, names)
     white_std, _ = _sigmas(fit, options, dg.covariance(fit, options, blocks, white=True)[0], names)
-    design = blocks.design_effect
+    design, scale = blocks.design_effect, blocks.covariance_scale
     tick(2)
     cross = dg.cross_validate(fit.views, image_size, options)
     tick(3)
     res = dg.residuals(fit)
     cover = dg.coverage(fit.views, image_size, options.grid_cells)
-    camera = _camera(fit, image_size, options, std, target, dropped, cross, cover, cov, names, design)
+    camera = _camera(fit, image_size, options, std, target, dropped, cross, cover, cov, names, design, scale)
     result = CalibrationResult(
         camera=camera, fit=fit, options=options, dropped=dropped, missing=missing, residuals_px=res, std=std,
-        ci95=ci95, covariance=cov, covariance_names=names, design_effect=design, white_std=white_std,
+        ci95=ci95, covariance=cov, covariance_names=names, design_effect=design, covariance_scale=scale,
+        white_std=white_std,
         cross_validation=cross,
         uncertainty=dg.projection_uncertainty(fit, blocks, image_size, options.working_distance_mm),
         coverage=cover, tilt_deg=dg.tilt_deg(fit), radial=dg.radial_profile(fit, res), duplicates=duplicates)
@@ -248,9 +261,10 @@ def _sigmas(fit: Fit, options: CalibrationOptions, cov: np.ndarray, names: list[
     return std, ci95
 
 
-def _camera(fit: Fit, size, options, std, target, dropped, cross, cover, cov, names, design) -> CameraModel:
+def _camera(fit: Fit, size, options, std, target, dropped, cross, cover, cov, names, design, scale) -> CameraModel:
     extra = {"views_used": len(fit.views),
-             "covariance_design_effect": float(design),
+             "covariance_design_effect": float(scale),
+             "design_effect": float(design),
              "view_names": " ".join(Path(v.name).name for v in fit.views),
              "views_dropped": " ".join(Path(n).name for n, _ in dropped),
              "working_distance_mm": float(options.working_distance_mm)}
@@ -272,11 +286,12 @@ REGION_POOR = 0.5
 TILT_POOR_DEG = 20.0
 FOCAL_SIGMA_POOR = 0.005  # relative
 FEW_VIEWS = 10
+DESIGN_EFFECT_POOR = 3.0  # sigmas over 1.7x the white-noise ones
 
 
 def recommendations(r: CalibrationResult) -> list[str]:
     """Plain-words advice for every figure that is poor (empty list: all fine)."""
-    return _view_advice(r) + _stability_advice(r) + _coverage_advice(r) + _model_advice(r)
+    return _view_advice(r) + _stability_advice(r) + _coverage_advice(r) + _model_advice(r) + _residual_advice(r)
 
 
 def _view_advice(r: CalibrationResult) -> list[str]:
@@ -336,6 +351,17 @@ def _coverage_advice(r: CalibrationResult) -> list[str]:
         out.append(f"The target points reached only {r.coverage['fraction']:.0%} of the image: "
                    "move it over the whole frame, borders and corners included.")
     return out
+
+
+def _residual_advice(r: CalibrationResult) -> list[str]:
+    c = r.design_effect
+    if not c > DESIGN_EFFECT_POOR:
+        return []
+    return [f"Design effect {c:.1f}: each view's residuals are correlated along the board (blur, a lens the "
+            "model does not fit, or a target that is not flat), so sigmas that assume independent points would be "
+            f"{np.sqrt(c):.1f}x too small; the sigmas shown are already scaled by it. Look for a pattern in the "
+            "residual plots (--report): refocus or use a faster shutter, check the target lies flat, try --rational "
+            "if they grow to the corners, then recalibrate."]
 
 
 def _model_advice(r: CalibrationResult) -> list[str]:

@@ -67,13 +67,21 @@ class NormalBlocks:
             return 1.0
         return float(np.einsum("vi,ij,vj->", self.scores, self.S_inv, self.scores) / (n_free * self.sigma2))
 
+    @property
+    def covariance_scale(self) -> float:
+        """What the white-noise covariance is scaled by: the :attr:`design_effect`, moved towards 1
+        when below it by :func:`shrunk_design_effect` (a few views' measured c is noisy)."""
+        return shrunk_design_effect(self.design_effect, len(self.B))
+
 
 def shrunk_design_effect(design_effect: float, n_views: int, prior_views: float | None = None) -> float:
     """The design effect the covariance is scaled by: a measured ``c`` below 1 (the white-noise
     sigma over-cautious) is moved towards 1 as if the white value had ``prior_views`` views of
     evidence, ``(V c + V0) / (V + V0)``; ``c >= 1`` is used as measured. From V clusters ``c`` is
     noisy (6 views: 0.24-1.99 on yard renders), and trusting a low one makes that calibration's
-    sigma over-confident; a high one only makes it cautious (docs/calibration.md, "Parameter sigma")."""
+    sigma over-confident; a high one only makes it cautious (docs/calibration.md, "Parameter sigma").
+    ``V0 = 3`` (:data:`DESIGN_EFFECT_PRIOR_VIEWS`): 6 views weigh a measured 0.6 at 2/3 (0.73),
+    20 views at 0.87 (0.65)."""
     v0 = DESIGN_EFFECT_PRIOR_VIEWS if prior_views is None else prior_views
     if not design_effect < 1.0:
         return float(design_effect)
@@ -86,7 +94,7 @@ MAX_LEVERAGE = 0.99
 
 #: Views' worth of evidence the white-noise design effect 1 carries against a lower measured one
 #: (:func:`shrunk_design_effect`; chosen by benchmarks/bench_calib_covariance.py, docs/benchmarks.md).
-DESIGN_EFFECT_PRIOR_VIEWS = 6.0
+DESIGN_EFFECT_PRIOR_VIEWS = 3.0
 
 
 def cluster_meat(Q: np.ndarray, res: np.ndarray, S_inv: np.ndarray) -> np.ndarray:
@@ -140,12 +148,12 @@ def covariance(fit: Fit, options: CalibrationOptions, blocks: NormalBlocks | Non
     pose parameters per view), ``sigma^2 = sum(r^2) / (2N - n_params)``; the intrinsic block of
     the inverse (pose uncertainty accounted for) is the inverse of the Schur complement
     ``S = A - sum_i B_i C_i^-1 B_i^T`` over the views' 6 x 6 pose blocks, mapped to the full
-    vector. Unless ``white``, it is scaled by the views' :attr:`NormalBlocks.design_effect` c
-    (sigma then ``sqrt(c) sigma``): the white-noise shape, the magnitude the views' own
-    residuals support (docs/calibration.md, "Parameter sigma")."""
+    vector. Unless ``white``, it is scaled by :attr:`NormalBlocks.covariance_scale` k (the views'
+    design effect c, moved towards 1 when below it; sigma then ``sqrt(k) sigma``): the white-noise
+    shape, the magnitude the views' own residuals support (docs/calibration.md, "Parameter sigma")."""
     b = blocks or normal_blocks(fit, options)
     _, names = _free_to_full(fit, options)
-    scale = 1.0 if white else b.design_effect
+    scale = 1.0 if white else b.covariance_scale
     cov_free = scale * white_covariance(b)
     return b.M @ cov_free @ b.M.T, names, float(np.sqrt(scale * b.sigma2))
 
@@ -187,7 +195,7 @@ def projection_uncertainty(fit: Fit, blocks: NormalBlocks, size, working_distanc
     board). Its pixel ``q`` then varies with the intrinsics (``J_a``) and every pose
     (``J_i / V``); with the normal matrix in Schur form,
     ``Var q = G S^-1 G^T + sum_i (J_i/V) C_i^-1 (J_i/V)^T``, ``G = J_a - sum_i (J_i/V) C_i^-1 B_i^T``,
-    scaled by the residual variance times the views' design effect (as :func:`covariance`).
+    scaled by the residual variance times :attr:`NormalBlocks.covariance_scale` (as :func:`covariance`).
     ``fixed_frame_map_px`` propagates the
     intrinsics alone (the camera frame held fixed). Pixels whose ray the model cannot
     invert are NaN."""
@@ -211,7 +219,7 @@ def projection_uncertainty(fit: Fit, blocks: NormalBlocks, size, working_distanc
         G -= JC @ B.T
         pose_var += JC @ np.transpose(Ji, (0, 2, 1))
     S_inv = blocks.S_inv
-    s2 = blocks.sigma2 * blocks.design_effect
+    s2 = blocks.sigma2 * blocks.covariance_scale
     var = s2 * (np.einsum("kij,jl,kil->k", G, S_inv, G) + np.trace(pose_var, axis1=1, axis2=2))
     var_fixed = s2 * np.einsum("kij,jl,kil->k", Ja, S_inv, Ja)
     out: dict = {"grid_x": gx, "grid_y": gy, "working_distance_mm": float(working_distance_mm)}

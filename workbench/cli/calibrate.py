@@ -96,8 +96,7 @@ def _print_summary(result, args, written: bool = True) -> None:
           f"RMS {s['rms_px']:.4f} px {dest}")
     for reason in result.verdict.reasons:
         print(f"  * {reason}")
-    print(f"  sigmas include the views' design effect {s['design_effect']:.2f} (residuals correlated along the "
-          "board > 1; white noise 1)")
+    print(f"  {result.covariance_scale_text()}")
     for name, sigma in result.std.items():
         lo, hi = result.ci95[name]
         print(f"  {name:>3} = {result.camera.params()[name]:.6g} ± {sigma:.3g}  (95 %: {lo:.6g} .. {hi:.6g})")
