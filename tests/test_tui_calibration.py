@@ -79,6 +79,7 @@ def test_calibration_tab_runs_and_shows_rms_then_saves_camera_and_report(tmp_pat
             assert result.camera.cx == pytest.approx((W - 1) / 2, abs=3)
             summary = str(app.query_one("#calib-summary").content)
             assert f"RMS {result.fit.rms_px:.4f} px from 7 views" in summary
+            assert result.covariance_scale_text() in summary  # the sigmas' scale, as the CLI says it
             assert result.fit.rms_px < 0.2
             views = app.query_one("#calib-views")
             assert views.row_count == 7

@@ -66,7 +66,8 @@ def calibration_view(result) -> dict:
              f"({cam.width}x{cam.height} px); "
              f"coverage {s['coverage']:.0%}; projection uncertainty max {result.uncertainty['max_px']:.3f} px",
              "cross-validation: " + (f"max {cv['max']:.3f} px, RMS {cv['rms']:.3f} px" if cv["max"] is not None
-                                     else "too few views to split")]
+                                     else "too few views to split"),
+             result.covariance_scale_text()]
     if result.dropped:
         lines.append("dropped: " + ", ".join(f"{Path(n).name} ({e:.3f} px)" for n, e in result.dropped))
     if result.missing:
