@@ -326,12 +326,15 @@ def test_tui_run_tracks_a_video_session_unless_unticked(clip, tmp_path):
             assert app.query_one("#session-track").value is True  # the CLI's default
             app.query_one("#session-track").value = track
             pane.action_run()
-            await pilot.pause()
+            # the worker Run started, taken before any await: a finished worker leaves app.workers, and
+            # wait_for_complete([]) waits for every worker of the app - the two DirectoryTree loaders too,
+            # which end only with the app: the full-run hang (an idle event loop, no session thread)
             ours = [w for w in app.workers if w.group == "session"]
-            assert ours, "Run started no session worker"
+            assert len(ours) == 1, f"Run started {len(ours)} session workers; log: {app.history}"
             # bounded: a run that never completes is a failure with a message, not a hung suite
             await asyncio.wait_for(app.workers.wait_for_complete(ours), timeout=180)
             await pilot.pause()
+            assert app.history[-1].startswith("run: ") and "24/24 frames (24 new)" in app.history[-1], app.history
 
     async def both() -> tuple:
         await run(track=True)
