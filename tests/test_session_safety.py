@@ -201,10 +201,12 @@ def test_a_second_command_on_a_locked_session_exits_2_naming_the_holder(fresh, t
     w = cv2.VideoWriter(str(clip), cv2.VideoWriter_fourcc(*"MJPG"), 5.0, (64, 48), isColor=False)
     w.write(np.zeros((48, 64), np.uint8))
     w.release()
+    # the holder keeps the lock until it is killed below (a 60 s sleep ran out in a loaded full run,
+    # and `report` then found the lock free: "no results" instead of the holder's PID)
     holder = subprocess.Popen([sys.executable, "-c", (
-        "import sys, time; from workbench.sessions.lock import session_lock\n"
-        f"with session_lock({str(fresh)!r}, 'run'):\n    print('locked', flush=True); time.sleep(60)")],
-        stdout=subprocess.PIPE, text=True, env=ENV)
+        "import sys; from workbench.sessions.lock import session_lock\n"
+        f"with session_lock({str(fresh)!r}, 'run'):\n    print('locked', flush=True); sys.stdin.read()")],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=ENV)
     try:
         assert holder.stdout.readline().strip() == "locked"
         for cmd in (["run", fresh], ["report", fresh], ["capture", "--source", clip, "--out", fresh, "--force"]):
