@@ -30,9 +30,11 @@ ROOT = Path(__file__).resolve().parents[1]
 # run in a child: the main process's own peak RSS, and the workers' (reaped children) peak RSS
 CHILD = """
 import resource, sys
+from workbench.parallel import stop_fork_server
 from workbench.sessions.run import run_session
 r = run_session(sys.argv[1], workers=int(sys.argv[2]), force=True)
 assert r.n_new == r.n_frames, (r.n_new, r.n_frames)
+stop_fork_server()  # the workers are the fork server's children: reaped with it, they count below
 me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
 print(me.ru_maxrss, kids.ru_maxrss, me.ru_utime + me.ru_stime, kids.ru_utime + kids.ru_stime)
 """

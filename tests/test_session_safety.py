@@ -248,31 +248,46 @@ def _alive(pid: int) -> bool:
 
 
 def _start_run(folder: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "workbench", "run", str(folder), "--workers", "2"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    # -X faulthandler: SIGABRT prints every thread's stack (see _no_workers)
+    return subprocess.Popen([sys.executable, "-X", "faulthandler", "-m", "workbench", "run", str(folder),
+                             "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
 
 
-def _wait_for_workers(proc: subprocess.Popen, timeout_s: float = 60) -> list[int]:
+def _wait_for_workers(proc: subprocess.Popen, timeout_s: float = 120) -> list[int]:
+    """The run's two worker processes: children of its fork server, a child of the run. Bounded
+    generously: at load 9 on the 2 cores a bare `workbench run` error exit took 7-12 s, and the
+    fork server's start 6 s more (a 60 s bound was once missed in a full run, stacks unknown)."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end and proc.poll() is None:
-        kids = _children(proc.pid)
-        if len(kids) >= 2:
-            return kids
+        workers = [w for kid in _children(proc.pid) for w in _children(kid)]
+        if len(workers) >= 2:
+            return workers
         time.sleep(0.05)
     return []
+
+
+def _no_workers(proc: subprocess.Popen) -> str:
+    """Why a run showed no workers: its children and, if it is still running, its stacks."""
+    tree = subprocess.run(["ps", "-o", "pid,ppid,stat,etime,args", "--ppid", str(proc.pid)],
+                          capture_output=True, text=True).stdout
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGABRT)  # faulthandler: every thread's stack on stderr
+    out, err = proc.communicate(timeout=60)
+    return f"exit {proc.returncode}; children:\n{tree}\nstdout: {out}\nstderr: {err}"
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_workers_die_with_their_parent(fresh, sig):
     proc = _start_run(fresh)
     kids = _wait_for_workers(proc)
-    assert kids, proc.communicate()
+    assert kids, _no_workers(proc)
+    family = kids + _children(proc.pid)  # the workers, the fork server, the resource tracker
     proc.send_signal(sig)
     proc.wait(timeout=60)
     end = time.monotonic() + 10
-    while time.monotonic() < end and any(_alive(k) for k in kids):
+    while time.monotonic() < end and any(_alive(k) for k in family):
         time.sleep(0.05)
-    assert not any(_alive(k) for k in kids), "orphaned workers"
+    assert not any(_alive(k) for k in family), "orphaned workers"
     rows, _ = read_checkpoint_rows(fresh / "results.csv")
     if sig == signal.SIGTERM and proc.returncode == 130 and rows:  # like Ctrl-C: checkpoint, partial record
         assert "interrupted" in proc.stderr.read()
@@ -285,7 +300,7 @@ def test_workers_die_with_their_parent(fresh, sig):
 def test_a_killed_worker_is_one_line_and_the_rerun_completes(fresh, reference):
     proc = _start_run(fresh)
     kids = _wait_for_workers(proc)
-    assert kids, proc.communicate()
+    assert kids, _no_workers(proc)
     os.kill(kids[0], signal.SIGKILL)
     out, err = proc.communicate(timeout=120)
     if proc.returncode == 2:  # the worker died with frames to do (else the run had finished)

@@ -3,20 +3,37 @@
 Front ends pass a ``progress(done, total)`` callback (a CLI bar, a Textual
 ProgressBar); the core never prints.
 
-Worker processes are set up by :func:`_init_worker` (and OpenCV's thread count by the pool before
-it forks them): one BLAS/OpenMP/OpenCV thread each (two
-workers with two BLAS threads each on two cores only fight for them), Ctrl-C left to the parent
-(which stops the pool and writes its checkpoint), and death with the parent: a parent killed with
-``kill -9`` takes its workers with it instead of leaving orphans holding memory and the session lock.
+Workers are started by a *fork server* (:data:`START_METHOD`), not forked from the process that
+asks for them. That process often runs threads - the TUI starts a run from a Textual worker thread
+while its event loop, the Live tab's reader or another pane's job run on - and a child forked from
+it would inherit every lock another thread held at that instant, held forever (a worker stuck in an
+import, in OpenCV or in FFmpeg, and a run that never ends). The fork server is one single-threaded
+process per parent, started at the first pool with :data:`PRELOAD` imported; each worker is a fork of
+it. Measured (docs/benchmarks.md, "Worker start-up"): the first pool of a process takes about 1.6 s
+instead of 0.1 s (the server imports numpy, SciPy and OpenCV once), later pools 0.1 s as before.
+Job functions are imported by name in the workers, so a script that uses more than one worker
+needs the ``if __name__ == "__main__":`` guard.
+
+Every worker is set up by :func:`_init_worker`: one BLAS/OpenMP/OpenCV thread each (two workers
+with two BLAS threads each on two cores only fight for them; OpenCV's count is set in the worker,
+which is safe because the fork server never ran OpenCV's thread pool, and the parent's own count
+is left alone), Ctrl-C left to the parent (which stops the pool and writes its checkpoint), and death
+with the parent: a parent killed with ``kill -9`` takes its workers with it instead of leaving
+orphans holding memory (a worker watches the parent's pidfd; the fork server and multiprocessing's
+resource tracker exit once the parent and the workers are gone).
 """
 
 from __future__ import annotations
 
+import atexit
 import collections
 import ctypes
+import multiprocessing
 import os
+import select
 import signal
 import threading
+import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Callable, Iterable, Iterator, Sequence, TypeVar
 
@@ -29,7 +46,11 @@ ProgressCallback = Callable[[int, int], None]
 
 #: environment variables that cap the thread pools of BLAS / OpenMP builds
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-_PR_SET_PDEATHSIG = 1
+#: how worker processes start (see the module docstring); spawn where there is no fork server
+START_METHOD = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+#: imported once by the fork server, so a worker starts without importing numpy and OpenCV again
+#: ("__main__": a script's own job functions, e.g. a benchmark's; `python -m` mains are not re-run)
+PRELOAD = ("__main__", "workbench.sessions.run")
 
 
 def default_workers() -> int:
@@ -62,24 +83,39 @@ def _limit_loaded_blas() -> None:
                 break
 
 
-def _die_with_parent(parent_pid: int) -> None:
-    """Ask Linux to SIGKILL this process when its parent dies; elsewhere poll the parent."""
+def _pid_alive(pid: int) -> bool:
     try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0:
-            if os.getppid() != parent_pid:  # the parent died before prctl took effect
-                os._exit(1)
-            return
-    except (OSError, AttributeError):
-        pass
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
-    def watch():
-        import time
-        while os.getppid() == parent_pid:
-            time.sleep(1.0)
+
+def _die_with_parent(parent_pid: int) -> None:
+    """End this worker as soon as the process that asked for it (``parent_pid``) ends.
+
+    The worker is a child of the fork server, which outlives the parent while any worker holds its
+    "alive" pipe, so the kernel's parent-death signal cannot do this; a daemon thread waits on a
+    pidfd of the parent (Linux), elsewhere polls it every second.
+    """
+    try:
+        pidfd = os.pidfd_open(parent_pid)
+    except ProcessLookupError:  # the parent died before this worker started
+        os._exit(1)
+    except (AttributeError, OSError):
+        pidfd = None
+
+    def watch() -> None:
+        if pidfd is not None:
+            select.select([pidfd], [], [])  # readable once the parent has exited
+        else:
+            while _pid_alive(parent_pid):
+                time.sleep(1.0)
         os._exit(1)
 
-    threading.Thread(target=watch, daemon=True).start()
+    threading.Thread(target=watch, name="workbench-parent-watch", daemon=True).start()
 
 
 def _init_worker(parent_pid: int) -> None:
@@ -90,6 +126,52 @@ def _init_worker(parent_pid: int) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _die_with_parent(parent_pid)
     _limit_loaded_blas()
+    cv2.setNumThreads(1)
+
+
+def _context():
+    """The multiprocessing context of every pool (:data:`START_METHOD`, :data:`PRELOAD`)."""
+    ctx = multiprocessing.get_context(START_METHOD)
+    if START_METHOD == "forkserver":
+        ctx.set_forkserver_preload(list(PRELOAD))  # read when the server starts, at the first pool
+    return ctx
+
+
+def _one_thread_env() -> None:
+    for var in THREAD_VARIABLES:  # inherited by the fork server (its numpy and OpenCV load with one
+        os.environ.setdefault(var, "1")  # BLAS thread) and by anything a worker runs
+
+
+def stop_fork_server(timeout_s: float = 5.0) -> None:
+    """Stop this process's fork server and reap it (at exit; benchmarks call it before reading
+    ``RUSAGE_CHILDREN``): the server and the workers it reaped then count in this process's CPU time
+    and peak RSS of children, and no server outlives the process. The next pool starts a new one.
+    A server still busy after ``timeout_s`` (importing :data:`PRELOAD` when a command stopped early)
+    is killed; call it only with no pool open.
+    """
+    from multiprocessing import forkserver
+
+    server = getattr(forkserver, "_forkserver", None)  # CPython's one server per process
+    if server is None or getattr(server, "_forkserver_pid", None) is None:
+        return
+    with server._lock:  # not while another thread starts a pool
+        pid, alive_fd = server._forkserver_pid, server._forkserver_alive_fd
+        # forgotten, so that the next pool starts a new server
+        server._forkserver_pid = server._forkserver_alive_fd = server._forkserver_address = None
+    os.close(alive_fd)  # the server exits when no process holds this pipe's write end
+    end = time.monotonic() + timeout_s
+    try:
+        while not os.waitpid(pid, os.WNOHANG)[0]:
+            if time.monotonic() > end:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                return
+            time.sleep(0.01)
+    except (ChildProcessError, ProcessLookupError):
+        pass
+
+
+atexit.register(stop_fork_server, 1.0)
 
 
 class WorkerPool:
@@ -103,18 +185,12 @@ class WorkerPool:
     def __init__(self, workers: int | None = None):
         self.workers = default_workers() if workers is None else max(1, int(workers))
         self._pool: ProcessPoolExecutor | None = None
-        self._cv_threads = 0
 
     def __enter__(self) -> "WorkerPool":
         if self.workers > 1:
-            for var in THREAD_VARIABLES:  # for any library a worker loads later
-                os.environ.setdefault(var, "1")
-            # OpenCV's thread count is set here, before the fork, not in the worker: changing it in
-            # a forked child whose parent had used OpenCV's thread pool deadlocks
-            self._cv_threads = cv2.getNumThreads()
-            cv2.setNumThreads(1)
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_init_worker,
-                                             initargs=(os.getpid(),))
+            _one_thread_env()
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=_context(),
+                                             initializer=_init_worker, initargs=(os.getpid(),))
         return self
 
     def __exit__(self, *exc) -> None:
@@ -123,7 +199,6 @@ class WorkerPool:
                 self._pool.shutdown(wait=True, cancel_futures=True)
             finally:
                 self._pool = None
-                cv2.setNumThreads(self._cv_threads)
 
     def imap(self, func: Callable[[T], R], items: Iterable[T], *, window: int | None = None) -> Iterator[R]:
         """Yield ``func(item)`` for each item in input order.
@@ -154,7 +229,7 @@ def imap_ordered(func: Callable[[T], R], items: Sequence[T], *, workers: int | N
                  progress: ProgressCallback | None = None) -> Iterator[R]:
     """Yield ``func(item)`` for each item, in input order, using ``workers`` processes.
 
-    ``func`` must be a picklable module-level function. With one worker (or one
+    ``func`` must be a module-level function (workers import it by name). With one worker (or one
     item) everything runs in this process. Stopping the iteration early (``break``,
     an exception, Ctrl-C) cancels the jobs not yet started.
     """

@@ -1,0 +1,59 @@
+"""Worker pools (workbench.parallel): workers start clean whatever the parent's threads hold, with
+one BLAS/OpenCV thread each, and leave the parent's own OpenCV thread count alone."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import cv2
+
+from workbench.parallel import WorkerPool
+
+#: held by the test's main thread while another thread starts a pool, as the TUI's event loop (or
+#: the Live tab's reader inside OpenCV) holds its locks while the Sessions tab's worker thread runs
+HELD = threading.Lock()
+
+
+def _take_the_lock(_: int) -> bool:
+    """In a worker: can this module's lock be taken? (bounded: a forked copy of a held lock never frees)"""
+    got = HELD.acquire(timeout=10)
+    if got:
+        HELD.release()
+    return got
+
+
+def _worker_setup(_: int) -> tuple[int, int, str]:
+    import time
+    time.sleep(0.3)  # both workers take a job
+    return os.getpid(), cv2.getNumThreads(), os.environ.get("OPENBLAS_NUM_THREADS", "")
+
+
+def _in_thread(job, timeout_s: float = 120) -> list:
+    out: list = []
+    thread = threading.Thread(target=lambda: out.extend(job()), daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    assert not thread.is_alive(), f"the pool had not finished after {timeout_s} s"
+    return out
+
+
+def test_a_pool_started_from_a_thread_does_not_inherit_a_lock_another_thread_holds():
+    """The case the fork start method failed: a worker forked from the pool's thread inherited HELD
+    locked by a thread that does not exist in the child, and waited for it forever."""
+    def run():
+        with WorkerPool(2) as pool:
+            return list(pool.imap(_take_the_lock, range(4)))
+
+    with HELD:
+        assert _in_thread(run) == [True] * 4
+
+
+def test_workers_run_one_opencv_thread_and_the_parent_keeps_its_own():
+    before = cv2.getNumThreads()
+    with WorkerPool(2) as pool:
+        during = cv2.getNumThreads()
+        setups = list(pool.imap(_worker_setup, range(2)))
+    assert during == before == cv2.getNumThreads()
+    assert len({pid for pid, _, _ in setups}) == 2 and os.getpid() not in {pid for pid, _, _ in setups}
+    assert all(threads == 1 and blas == "1" for _, threads, blas in setups), setups
