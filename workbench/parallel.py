@@ -9,8 +9,9 @@ while its event loop, the Live tab's reader or another pane's job run on - and a
 it would inherit every lock another thread held at that instant, held forever (a worker stuck in an
 import, in OpenCV or in FFmpeg, and a run that never ends). The fork server is one single-threaded
 process per parent, started at the first pool with :data:`PRELOAD` imported; each worker is a fork of
-it. Measured (docs/benchmarks.md, "Worker start-up"): the first pool of a process takes about 1.6 s
-instead of 0.1 s (the server imports numpy, SciPy and OpenCV once), later pools 0.1 s as before.
+it. Measured (docs/benchmarks.md, "Worker start-up"): the first pool of a process takes about 1 s
+more than a fork did (the server imports numpy, SciPy and OpenCV once; 1.05 s against 0.07 s at
+load 4), later pools 0.08 s as before.
 Job functions are imported by name in the workers, so a script that uses more than one worker
 needs the ``if __name__ == "__main__":`` guard.
 
