@@ -298,11 +298,17 @@ def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget
         s = grey8.shape[1] / small.shape[1]  # the exact factor of the rounded size
         mean = local_mean(small, opts.block_px)  # one box mean per scale, shared by both polarities
         # dark squares alone usually seed the lattices; light ones are searched only when they
-        # did not place a board (half the cost on most frames). The rotated layout's octagons
-        # are dark; the white between them forms no quads.
+        # did not place a board (half the cost on most frames), and at a coarse scale only when
+        # the dark ones formed a lattice at all. The rotated layout's octagons are dark; the
+        # white between them forms no quads.
         polarities = [(True, False)] if kind == "rotated" else [(True, False), (False, True)]
+        dark_lattices = 0
         for dark, light in polarities:
             if not dark and target.has_strong():
+                break
+            if not dark and not finest and not dark_lattices:
+                # a coarse scale whose dark squares formed no lattice holds no board of its size
+                # (far and marker-free frames): the finer scale searches both polarities anyway
                 break
             quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark,
                                light=light, mean=mean, separate=kind == "checker")
@@ -310,6 +316,8 @@ def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget
                 lattices = grow_lattices(octagon_cells(quads), alternate=False)
             else:
                 lattices = grow_lattices(quads)
+                if dark:
+                    dark_lattices = len(lattices)
                 if finest:
                     full_res.append(quads)
                     seed_scale = s
