@@ -427,7 +427,14 @@ def _single_seeds(grey, quads: Quads, opts: DetectOptions, search_scale: float =
 def _image_range(grey) -> float:
     """Grey range of the image (max - min of an 1/8 size copy, so noise does not count)."""
     src, unit = (grey.frame, 1 / 255.0) if isinstance(grey, LazyGrey) else (grey, 1.0)  # 8-bit: half a level of rounding
-    small = cv2.resize(src, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA) if min(grey.shape) > 64 else src
+    small = src
+    if min(grey.shape) <= 64:
+        pass
+    elif src.dtype == np.float32 and grey.shape[0] % 8 == 0 and grey.shape[1] % 8 == 0:
+        for _ in range(3):  # three 2 x 2 means: the 8 x 8 block means (to float rounding) at half the cost
+            small = cv2.resize(small, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+    else:
+        small = cv2.resize(src, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA)
     lo, hi, _, _ = cv2.minMaxLoc(small)
     return float(hi - lo) * unit
 
@@ -442,8 +449,8 @@ def _checker_around(grey, quads: Quads) -> np.ndarray:
     square of the quad's colour, the two edge neighbours of the other. A cheap pre-test that
     keeps clutter (lone rectangles, text) out of the saddle refinement."""
     c = quads.corners_px
-    e1 = np.roll(c, -1, axis=1) - c  # along the side to the next corner
-    e2 = np.roll(c, 1, axis=1) - c   # along the side to the previous corner
+    e1 = c[:, [1, 2, 3, 0]] - c  # along the side to the next corner
+    e2 = c[:, [3, 0, 1, 2]] - c  # along the side to the previous corner
     pos = c[:, :, None, :] + _AROUND[None, None, :, 0:1] * e1[:, :, None, :] + \
         _AROUND[None, None, :, 1:2] * e2[:, :, None, :]
     v = sample(grey, pos[..., 0], pos[..., 1])  # (n, 4 corners, 4 samples)

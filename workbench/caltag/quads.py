@@ -44,7 +44,7 @@ class Quads:
         """Side of a square of the same area, px."""
         c = self.corners_px
         x, y = c[..., 0], c[..., 1]
-        area = 0.5 * np.abs((x * np.roll(y, -1, 1) - np.roll(x, -1, 1) * y).sum(axis=1))
+        area = 0.5 * np.abs((x * y[:, _NEXT] - x[:, _NEXT] * y).sum(axis=1))
         return np.sqrt(area)
 
 
@@ -157,42 +157,34 @@ MIN_SIDE_RATIO = 0.3
 MAX_QUADS = 600
 
 
-def _outer_blobs(mask: np.ndarray, min_area: float, max_area: float) -> list[np.ndarray]:
-    """Outer outlines of the mask's blobs whose area lies in [min_area, max_area].
+def _outer_blobs(mask: np.ndarray, min_area: float, max_area: float) -> tuple[list[np.ndarray], list[float]]:
+    """Outer outlines of the mask's blobs whose area lies in [min_area, max_area], and their areas.
 
     ``RETR_LIST`` is half the cost of a hierarchy; outer outlines are told from holes
-    by their orientation (negative signed area), and areas are computed for all
-    outlines at once (shoelace) so only plausible blobs reach the Python loop.
+    by their orientation (negative signed area). Outlines of fewer than four points (specks
+    of one or two pixels, half of a clutter mask's) are dropped before any area is computed.
     """
     contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
-    if not contours:
-        return []
-    lengths = np.fromiter(map(len, contours), dtype=np.int64, count=len(contours))
-    pts = np.concatenate(contours).reshape(-1, 2).astype(np.float64)
-    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
-    nxt = np.arange(len(pts)) + 1
-    nxt[starts + lengths - 1] = starts  # each outline closes on its first point
-    cross = pts[:, 0] * pts[nxt, 1] - pts[nxt, 0] * pts[:, 1]
-    signed = 0.5 * np.add.reduceat(cross, starts)
-    keep = np.flatnonzero((lengths >= 4) & (-signed >= min_area) & (-signed <= max_area))
-    return [contours[int(i)] for i in keep]
+    area = cv2.contourArea
+    found = [(c, -a) for c in contours if len(c) >= 4 for a in (area(c, True),) if min_area <= -a <= max_area]
+    return [c for c, _ in found], [a for _, a in found]
 
 
 def _quads_of_mask(mask: np.ndarray, min_side_px: float) -> np.ndarray:
     out = []
-    for cnt in _outer_blobs(mask, min_side_px ** 2, mask.shape[0] * mask.shape[1] / 4):
-        area = cv2.contourArea(cnt)
-        approx = cv2.approxPolyDP(cnt, APPROX_FRAC * cv2.arcLength(cnt, True), True)
-        if len(approx) != 4 or not cv2.isContourConvex(approx) or cv2.contourArea(approx) < MIN_FILL * area:
-            continue
-        q = approx.reshape(4, 2)
-        sides = np.hypot(*(q - q[[1, 2, 3, 0]]).T)
-        if sides.min() < MIN_SIDE_RATIO * sides.max():
-            continue
-        out.append(q)
+    blobs, areas = _outer_blobs(mask, min_side_px ** 2, mask.shape[0] * mask.shape[1] / 4)
+    approx_poly, arc_length, convex, area_of = cv2.approxPolyDP, cv2.arcLength, cv2.isContourConvex, cv2.contourArea
+    for cnt, area in zip(blobs, areas):
+        approx = approx_poly(cnt, APPROX_FRAC * arc_length(cnt, True), True)
+        if len(approx) == 4 and convex(approx) and area_of(approx) >= MIN_FILL * area:
+            out.append(approx)
     if not out:
         return np.zeros((0, 4, 2))
-    q = np.stack(out).astype(np.float64)
+    q = np.stack(out).reshape(-1, 4, 2).astype(np.float64)
+    sides = np.hypot(*(q - q[:, _NEXT]).transpose(2, 0, 1))
+    q = q[sides.min(axis=1) >= MIN_SIDE_RATIO * sides.max(axis=1)]
+    if not len(q):
+        return np.zeros((0, 4, 2))
     if len(q) > MAX_QUADS:  # bound the work on noise and heavy clutter: keep the largest
         d1, d2 = q[:, 2] - q[:, 0], q[:, 3] - q[:, 1]
         q = q[np.argsort(-np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]))[:MAX_QUADS]]
@@ -201,6 +193,10 @@ def _quads_of_mask(mask: np.ndarray, min_side_px: float) -> np.ndarray:
     cross = e1[:, 0] * e3[:, 1] - e1[:, 1] * e3[:, 0]
     q[cross > 0] = q[cross > 0][:, ::-1]
     return q
+
+
+#: Corner index of each corner's successor (``np.roll(..., -1)`` along the corners, as an index).
+_NEXT = np.array([1, 2, 3, 0])
 
 
 #: The octagon outline's corners lie short of the diamond's tips (cut at 3.5 of 4 units):
@@ -256,6 +252,8 @@ def _project(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
 
 _NEIGHBOUR_CORNERS = np.concatenate([_UNIT + d for d in _NEIGHBOURS])  # (32, 2)
+#: The four cyclic corner orders of a quad.
+_SHIFTS = np.array([np.roll(np.arange(4), -k) for k in range(4)])
 
 
 def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.35,
@@ -278,7 +276,7 @@ def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.35,
     # a quad without another within 1.6 sides cannot have a neighbour cell
     near, _ = tree.query(centres, k=2)
     used = near[:, 1] > LONE_QUAD_SIDES * sizes
-    shifted = corners[:, [np.roll(np.arange(4), -k) for k in range(4)]]  # (n, 4 shifts, 4, 2)
+    shifted = corners[:, _SHIFTS]  # (n, 4 shifts, 4, 2)
     want_flip = np.array([alternate and not (da and db) for da, db in _NEIGHBOURS])
     lattices = []
     for seed in np.argsort(-sizes):
