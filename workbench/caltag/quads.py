@@ -312,13 +312,15 @@ def grow_lattices(quads: Quads, *, min_cells: int = 2, corner_tol: float = 0.35,
 
 
 def _lattice_from_cells(cells: dict, quads: Quads, sizes: np.ndarray) -> Lattice:
-    acc: dict[tuple[int, int], list] = {}
-    for (a, b), (_qi, cc) in cells.items():
-        for (ua, ub), p in zip(_UNIT.astype(int), cc):
-            acc.setdefault((a + ua, b + ub), []).append(p)
-    keys = sorted(acc)
-    pts = np.array(keys, dtype=int)
-    pts_px = np.array([np.mean(acc[k], axis=0) for k in keys])
+    """The lattice of grown ``cells``: each lattice point at the mean of the cell corners on it."""
     ckeys = sorted(cells)
+    cell_ab = np.array(list(cells), dtype=int)                                # (M, 2), grow order
+    corner_ab = (cell_ab[:, None, :] + _UNIT.astype(int)[None]).reshape(-1, 2)  # (4M, 2)
+    corner_px = np.stack([cc for _qi, cc in cells.values()]).reshape(-1, 2)
+    pts, inverse = np.unique(corner_ab, axis=0, return_inverse=True)          # sorted as (a, b) tuples
+    inverse = inverse.ravel()
+    total = np.zeros((len(pts), 2))
+    np.add.at(total, inverse, corner_px)  # in grow order, as a mean of the listed corners adds them
+    pts_px = total / np.bincount(inverse, minlength=len(pts))[:, None]
     return Lattice(np.array(ckeys, dtype=int), np.array([quads.dark[cells[k][0]] for k in ckeys]),
                    pts, pts_px, float(np.median([sizes[cells[k][0]] for k in ckeys])))
