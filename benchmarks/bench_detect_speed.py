@@ -23,12 +23,18 @@ target's case) and as JPEG (quality 95, to show the decode's share), with the de
 measured apart; and the detection alone in this process (decode excluded).
 
     nice .venv/bin/python benchmarks/bench_detect_speed.py [--frames 12] [--repeats 3] [--no-highres | --highres-only]
+        [--baseline SRC]
+
+``--baseline SRC`` times a second revision's detector (the ``workbench`` package under ``SRC``)
+on the same frames in the same run, its repeats alternating with ours and the peer's, and says
+whether its detections differ: a before/after that the machine's load hits alike.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import statistics
 import subprocess
@@ -109,10 +115,15 @@ def write_frames(out: Path, n: int) -> dict[str, tuple[list[str], list[str]]]:
     return groups
 
 
-def child_cpu_s(cmd: list[str]) -> tuple[float, str]:
-    """CPU seconds (user + system, all threads) of one child process, and its stdout."""
+def child_cpu_s(cmd: list[str], source: Path | None = None) -> tuple[float, str]:
+    """CPU seconds (user + system, all threads) of one child process, and its stdout; with
+    ``source``, ``python -m workbench`` imports the package under that folder (see --baseline)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    done = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    env = None
+    if source is not None:  # -m puts the working folder first on the path, PYTHONPATH next
+        env = dict(os.environ, PYTHONPATH=str(source.resolve()))
+    done = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env,
+                          cwd=None if source is None else source.resolve())
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), done.stdout
 
@@ -129,10 +140,16 @@ def per_frame_ms(make_cmd, files: list[str], repeats: int) -> tuple[float, str]:
     """Median CPU ms per frame with start-up cancelled, and the stdout of the full run."""
     values, out = [], ""
     for _ in range(repeats):
-        full, out = child_cpu_s(make_cmd(files))
-        one, _ = child_cpu_s(make_cmd(files[:1]))
-        values.append(1000 * (full - one) / (len(files) - 1))
+        value, out = one_repeat_ms(make_cmd, files)
+        values.append(value)
     return statistics.median(values), out
+
+
+def one_repeat_ms(make_cmd, files: list[str], source: Path | None = None) -> tuple[float, str]:
+    """CPU ms per frame of one repeat (all files, less the first file alone), and its stdout."""
+    full, out = child_cpu_s(make_cmd(files), source)
+    one, _ = child_cpu_s(make_cmd(files[:1]), source)
+    return 1000 * (full - one) / (len(files) - 1), out
 
 
 def charuco_main(files: list[str]) -> None:
@@ -148,18 +165,34 @@ def points_per_frame(stdout: str, key: str = "points") -> float:
     return float(np.mean([len(o[key]) if isinstance(o[key], list) else o[key] for o in lines]))
 
 
-def speed_table(tmp: Path, marker: Path, frames: int, repeats: int) -> None:
+def speed_table(tmp: Path, marker: Path, frames: int, repeats: int, baseline: Path | None = None) -> None:
+    """The table per group. The repeats of the sides (ours, the peer, and ``baseline``'s
+    detector if given) alternate, so a change of the machine's load hits them alike."""
     groups = write_frames(tmp, frames)
     print(f"CPU ms per 1280x960 frame (whole processes, start-up cancelled, PNG decode included; "
-          f"{frames} frames per group, median of {repeats})")
-    print(f"{'group':>6} {'caltag ms':>10} {'charuco ms':>11} {'ratio':>6} {'caltag pts':>10} {'charuco pts':>11}")
+          f"{frames} frames per group, median of {repeats}, sides alternating)")
+    extra = f" {'baseline ms':>11} {'base ratio':>10} {'ours/base':>9}" if baseline else ""
+    print(f"{'group':>6} {'caltag ms':>10} {'charuco ms':>11} {'ratio':>6} {'caltag pts':>10} {'charuco pts':>11}{extra}")
     ms = {}
     for name, (ours, theirs) in groups.items():
-        mo, out_o = per_frame_ms(lambda f: ours_cmd(marker, f), ours, repeats)
-        mt, out_t = per_frame_ms(charuco_cmd, theirs, repeats)
+        sides = {"ours": (lambda f: ours_cmd(marker, f), ours, None), "peer": (charuco_cmd, theirs, None)}
+        if baseline:
+            sides["base"] = (lambda f: ours_cmd(marker, f), ours, baseline)
+        values: dict[str, list[float]] = {k: [] for k in sides}
+        outs: dict[str, str] = {}
+        for _ in range(repeats):
+            for side, (make_cmd, files, source) in sides.items():
+                value, outs[side] = one_repeat_ms(make_cmd, files, source)
+                values[side].append(value)
+        mo, mt = statistics.median(values["ours"]), statistics.median(values["peer"])
         ms[name] = mo
-        print(f"{name:>6} {mo:10.1f} {mt:11.1f} {mo / mt:6.2f} {points_per_frame(out_o):10.1f} "
-              f"{points_per_frame(out_t):11.1f}")
+        line = (f"{name:>6} {mo:10.1f} {mt:11.1f} {mo / mt:6.2f} {points_per_frame(outs['ours']):10.1f} "
+                f"{points_per_frame(outs['peer']):11.1f}")
+        if baseline:
+            mb = statistics.median(values["base"])
+            same = "" if outs["base"] == outs["ours"] else "  (detections differ)"
+            line += f" {mb:11.1f} {mb / mt:10.2f} {mo / mb:9.2f}{same}"
+        print(line)
     print(f"marker-free / with marker: {ms['free'] / max(ms['near'], ms['far']):.2f} "
           f"(target <= 1.0); ratio target <= 0.5 in each group")
 
@@ -224,6 +257,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-highres", action="store_true", help="skip the 4000 x 3000 case")
     ap.add_argument("--highres-only", action="store_true", help="only the 4000 x 3000 case")
+    ap.add_argument("--baseline", type=Path, metavar="SRC",
+                    help="also time the detector of another revision in the same run: a folder holding its "
+                    "workbench/ package (e.g. from `git archive main workbench | tar -x -C SRC`)")
     ap.add_argument("--charuco", nargs="+", metavar="PNG", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.charuco:
@@ -233,7 +269,7 @@ def main() -> None:
         tmp = Path(name)
         marker = save_layout(LAYOUT, tmp / "marker.json")
         if not args.highres_only:
-            speed_table(tmp, marker, max(2, args.frames), args.repeats)
+            speed_table(tmp, marker, max(2, args.frames), args.repeats, args.baseline)
         if not args.no_highres:
             highres_table(tmp, marker, args.repeats)
 
