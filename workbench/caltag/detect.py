@@ -131,7 +131,7 @@ class DetectOptions:
     when the finest scale placed no board, search its squares once more separated by a round
     erosion - boards turned ~35-55 deg in the image plane with squares under ~16 px, which the
     square erosion leaves joined (docs/detector.md). Off by default: it costs every frame without
-    a board two more full-resolution passes (marker-free frames ~1.6x the CPU).
+    a board two more full-resolution passes (marker-free frames ~1.7x the CPU).
     """
 
     scales: tuple[float, ...] = (2, 1)
