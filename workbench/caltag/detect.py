@@ -428,12 +428,10 @@ def _image_range(grey) -> float:
     """Grey range of the image (max - min of an 1/8 size copy, so noise does not count)."""
     src, unit = (grey.frame, 1 / 255.0) if isinstance(grey, LazyGrey) else (grey, 1.0)  # 8-bit: half a level of rounding
     small = src
-    if min(grey.shape) <= 64:
-        pass
-    elif src.dtype == np.float32 and grey.shape[0] % 8 == 0 and grey.shape[1] % 8 == 0:
+    if min(grey.shape) > 64 and src.dtype == np.float32 and grey.shape[0] % 8 == 0 and grey.shape[1] % 8 == 0:
         for _ in range(3):  # three 2 x 2 means: the 8 x 8 block means (to float rounding) at half the cost
             small = cv2.resize(small, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
-    else:
+    elif min(grey.shape) > 64:
         small = cv2.resize(src, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA)
     lo, hi, _, _ = cv2.minMaxLoc(small)
     return float(hi - lo) * unit
