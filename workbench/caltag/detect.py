@@ -131,7 +131,7 @@ class DetectOptions:
     when the finest scale placed no board, search its squares once more separated by a round
     erosion - boards turned ~35-55 deg in the image plane with squares under ~16 px, which the
     square erosion leaves joined (docs/detector.md). Off by default: it costs every frame without
-    a board two more full-resolution passes (marker-free frames ~1.6x the CPU).
+    a board two more full-resolution passes (marker-free frames ~1.7x the CPU).
     """
 
     scales: tuple[float, ...] = (2, 1)
@@ -298,11 +298,17 @@ def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget
         s = grey8.shape[1] / small.shape[1]  # the exact factor of the rounded size
         mean = local_mean(small, opts.block_px)  # one box mean per scale, shared by both polarities
         # dark squares alone usually seed the lattices; light ones are searched only when they
-        # did not place a board (half the cost on most frames). The rotated layout's octagons
-        # are dark; the white between them forms no quads.
+        # did not place a board (half the cost on most frames), and at a coarse scale only when
+        # the dark ones formed a lattice at all. The rotated layout's octagons are dark; the
+        # white between them forms no quads.
         polarities = [(True, False)] if kind == "rotated" else [(True, False), (False, True)]
+        dark_lattices = 0
         for dark, light in polarities:
             if not dark and target.has_strong():
+                break
+            if not dark and not finest and not dark_lattices:
+                # a coarse scale whose dark squares formed no lattice holds no board of its size
+                # (far and marker-free frames): the finer scale searches both polarities anyway
                 break
             quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark,
                                light=light, mean=mean, separate=kind == "checker")
@@ -310,6 +316,8 @@ def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget
                 lattices = grow_lattices(octagon_cells(quads), alternate=False)
             else:
                 lattices = grow_lattices(quads)
+                if dark:
+                    dark_lattices = len(lattices)
                 if finest:
                     full_res.append(quads)
                     seed_scale = s
@@ -419,7 +427,12 @@ def _single_seeds(grey, quads: Quads, opts: DetectOptions, search_scale: float =
 def _image_range(grey) -> float:
     """Grey range of the image (max - min of an 1/8 size copy, so noise does not count)."""
     src, unit = (grey.frame, 1 / 255.0) if isinstance(grey, LazyGrey) else (grey, 1.0)  # 8-bit: half a level of rounding
-    small = cv2.resize(src, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA) if min(grey.shape) > 64 else src
+    small = src
+    if min(grey.shape) > 64 and src.dtype == np.float32 and grey.shape[0] % 8 == 0 and grey.shape[1] % 8 == 0:
+        for _ in range(3):  # three 2 x 2 means: the 8 x 8 block means (to float rounding) at half the cost
+            small = cv2.resize(small, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+    elif min(grey.shape) > 64:
+        small = cv2.resize(src, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA)
     lo, hi, _, _ = cv2.minMaxLoc(small)
     return float(hi - lo) * unit
 
@@ -434,8 +447,8 @@ def _checker_around(grey, quads: Quads) -> np.ndarray:
     square of the quad's colour, the two edge neighbours of the other. A cheap pre-test that
     keeps clutter (lone rectangles, text) out of the saddle refinement."""
     c = quads.corners_px
-    e1 = np.roll(c, -1, axis=1) - c  # along the side to the next corner
-    e2 = np.roll(c, 1, axis=1) - c   # along the side to the previous corner
+    e1 = c[:, [1, 2, 3, 0]] - c  # along the side to the next corner
+    e2 = c[:, [3, 0, 1, 2]] - c  # along the side to the previous corner
     pos = c[:, :, None, :] + _AROUND[None, None, :, 0:1] * e1[:, :, None, :] + \
         _AROUND[None, None, :, 1:2] * e2[:, :, None, :]
     v = sample(grey, pos[..., 0], pos[..., 1])  # (n, 4 corners, 4 samples)
