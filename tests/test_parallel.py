@@ -57,3 +57,37 @@ def test_workers_run_one_opencv_thread_and_the_parent_keeps_its_own():
     assert during == before == cv2.getNumThreads()
     assert len({pid for pid, _, _ in setups}) == 2 and os.getpid() not in {pid for pid, _, _ in setups}
     assert all(threads == 1 and blas == "1" for _, threads, blas in setups), setups
+
+
+_CTRL_C_AT_EXIT = """
+import os, signal, threading
+from multiprocessing import forkserver
+from workbench.parallel import WorkerPool, _stop_fork_server_at_exit
+
+if __name__ == "__main__":
+    with WorkerPool(2) as pool:
+        assert list(pool.imap(abs, [-1, -2, -3])) == [1, 2, 3]
+    server = forkserver._forkserver._forkserver_pid
+    os.kill(server, signal.SIGSTOP)  # a server slow to go, so the Ctrl-C lands during the wait
+    threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT)).start()
+    _stop_fork_server_at_exit()
+    try:
+        os.kill(server, 0)
+        print("server left behind")
+    except ProcessLookupError:
+        print("server reaped")
+"""
+
+
+def test_ctrl_c_while_the_fork_server_stops_at_exit_leaves_no_traceback_and_no_server(tmp_path):
+    """A SIGINT landing as a finished run exits (the fork server's short wait) printed
+    'Exception ignored in atexit callback ... KeyboardInterrupt' (seen in the fault-injection test)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "ctrl_c_at_exit.py"
+    script.write_text(_CTRL_C_AT_EXIT)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr, done.stderr
+    assert done.stdout.strip() == "server reaped"

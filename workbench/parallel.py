@@ -164,15 +164,34 @@ def stop_fork_server(timeout_s: float = 5.0) -> None:
     try:
         while not os.waitpid(pid, os.WNOHANG)[0]:
             if time.monotonic() > end:
-                os.kill(pid, signal.SIGKILL)
-                os.waitpid(pid, 0)
+                _kill_and_reap(pid)
                 return
             time.sleep(0.01)
     except (ChildProcessError, ProcessLookupError):
         pass
+    except KeyboardInterrupt:  # no server left behind by a Ctrl-C during the wait
+        _kill_and_reap(pid)
+        raise
 
 
-atexit.register(stop_fork_server, 1.0)
+def _kill_and_reap(pid: int) -> None:
+    try:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    except (ChildProcessError, ProcessLookupError):
+        pass
+
+
+def _stop_fork_server_at_exit() -> None:
+    """:func:`stop_fork_server` as the process exits: a Ctrl-C (or SIGINT) that lands during the
+    short wait is the user's wish to stop, which is what is happening - no traceback."""
+    try:
+        stop_fork_server(1.0)
+    except KeyboardInterrupt:
+        pass
+
+
+atexit.register(_stop_fork_server_at_exit)
 
 
 class WorkerPool:
