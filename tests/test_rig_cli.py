@@ -153,6 +153,11 @@ def test_a_joint_seen_in_too_few_frames_is_said_not_calibrated_everywhere(sessio
     assert not any(p["name"].startswith("bucket.") for p in res["parameters"])
     assert any(p["name"] == "stick.axis.a" for p in res["parameters"])
     assert 'joints_not_calibrated = ["bucket"]' in (work / "rig.toml").read_text()
+    code, out, _ = _run(capsys, "rig", "calibrate", work / "rig.toml", "--session", work, "--out", work / "again.toml")
+    first, *rest = out.splitlines()  # the command's own first line says it too, and the bucket's mount is not new
+    assert code == 0 and first.endswith("; joint(s) NOT calibrated (too few frames): bucket"), out
+    assert [line.endswith("(as measured: not calibrated)") for line in rest if ": mount ±" in line] == \
+        [False, False, True], out
     code, out, _ = _run(capsys, "rig", "info", work / "rig.toml")
     assert code == 0 and "joint(s) NOT calibrated (too few frames): bucket" in out
     code, out, _ = _run(capsys, "run", work, "--workers", "1")

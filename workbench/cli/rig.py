@@ -195,12 +195,15 @@ def cmd_calibrate(args) -> int:
     if args.json:
         print_json(summary)
         return 0
+    missing = result.rig.calibration.joints_not_calibrated if result.rig.calibration else ()
     print(f"wrote {out}: {result.n_frames} frames, {result.n_points} points, RMS {result.rms_px:.3f} px; zero "
-          f"angles from {result.angle_source}; fixed: {', '.join(result.fixed) or 'none'}")
+          f"angles from {result.angle_source}; fixed: {', '.join(result.fixed) or 'none'}"
+          + (f"; joint(s) NOT calibrated (too few frames): {', '.join(missing)}" if missing else ""))
+    mounts = {p.name.split(".mount.")[0] for p in result.parameters if ".mount." in p.name}
     for m in result.rig.markers:
         if m.name not in result.fixed and m.mount is not None:
-            print(f"  {m.name}: mount ± {m.mount.sigma_deg:.3f}°, ± {m.mount.sigma_mm:.2f} mm")
-    missing = result.rig.calibration.joints_not_calibrated if result.rig.calibration else ()
+            print(f"  {m.name}: mount ± {m.mount.sigma_deg:.3f}°, ± {m.mount.sigma_mm:.2f} mm"
+                  + ("" if m.name in mounts else " (as measured: not calibrated)"))
     for j in result.rig.joints:
         note = "" if j.name not in missing else " - NOT calibrated (needs more frames over a wider range; its " \
             "drawn hinge and measured mount stay, with their uncertainty)"
