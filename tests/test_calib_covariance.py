@@ -114,3 +114,28 @@ def test_focal_sigma_matches_the_monte_carlo_spread(noise, white_ok):
     spread = np.std(fx - K[0, 0])
     assert 0.7 < spread / np.sqrt(np.mean(honest ** 2)) < 1.35
     assert (0.7 < spread / np.sqrt(np.mean(white ** 2)) < 1.35) == white_ok
+
+
+def test_a_camera_file_written_before_the_shrink_is_read_with_the_shrunk_sigma(tmp_path):
+    """Files of 2026-12-24's first round stored the covariance scaled by the measured c (key
+    covariance_design_effect, no design_effect key); read as is, a 6-view file with c = 0.4 was
+    sqrt(0.4 / 0.6) = 0.82 of today's sigma. Such files are rescaled on read; new ones are not."""
+    from workbench.camera import load_camera, paper_camera, save_camera
+    from workbench.calibration.diagnostics import shrunk_design_effect
+
+    names = ("fx", "fy", "cx", "cy")
+    cov = np.diag([4.0, 4.0, 1.0, 1.0])
+    std = {n: float(np.sqrt(cov[i, i])) for i, n in enumerate(names)}
+    base = paper_camera().with_(covariance=cov, covariance_names=names, std=std)
+    old = save_camera(base.with_(extra={"views_used": 6, "covariance_design_effect": 0.4}), tmp_path / "old.yaml")
+    new = save_camera(base.with_(extra={"views_used": 6, "covariance_design_effect": 0.6, "design_effect": 0.4}),
+                      tmp_path / "new.yaml")
+    k = shrunk_design_effect(0.4, 6)
+    assert k == pytest.approx(0.6)
+    read_old, read_new = load_camera(old), load_camera(new)
+    np.testing.assert_allclose(read_old.covariance, cov * k / 0.4, rtol=1e-9)
+    assert read_old.std["fx"] == pytest.approx(2.0 * np.sqrt(k / 0.4))
+    assert read_old.extra["covariance_design_effect"] == pytest.approx(k)
+    assert read_old.extra["design_effect"] == pytest.approx(0.4)
+    np.testing.assert_allclose(read_new.covariance, cov, rtol=1e-12)
+    assert read_new.std["fx"] == pytest.approx(2.0)

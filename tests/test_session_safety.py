@@ -541,3 +541,35 @@ def test_one_frame_per_configuration_reuses_the_refined_frame_pose(tmp_path):
         assert jm["depth_mm"] == row["depth_mm"] and jm["pitch_deg"] == row["pitch_deg"]
         assert jm["sigma"]["depth_mm"] == row["sigma_depth_mm"]
     assert np.isfinite(df["depth_mm"]).all()
+
+
+def _fork_server_of(pid: int, timeout_s: float = 120) -> bool:
+    """Wait until the run ``pid`` has started its workers' fork server."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        for kid in _children(pid):
+            try:
+                if b"forkserver" in Path(f"/proc/{kid}/cmdline").read_bytes():
+                    return True
+            except OSError:
+                pass
+        time.sleep(0.005)
+    return False
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.3])
+def test_ctrl_c_while_the_workers_start_is_one_line(fresh, delay_s):
+    """Ctrl-C (SIGINT to the terminal's process group) while the fork server imports its preload or
+    starts the workers printed the server's KeyboardInterrupt or a worker's FileNotFoundError
+    traceback (the pool's semaphores gone) under 'workbench: interrupted'."""
+    proc = subprocess.Popen([sys.executable, "-m", "workbench", "run", str(fresh), "--workers", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                            start_new_session=True)
+    assert _fork_server_of(proc.pid), _no_workers(proc)
+    time.sleep(delay_s)
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err, err
+    assert [line for line in err.splitlines() if line.startswith("workbench:")] == [
+        "workbench: interrupted; nothing half-written was left behind"], err

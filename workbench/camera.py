@@ -550,6 +550,7 @@ def _camera_from_storage(rd: _FileReader) -> CameraModel:
             value = rd.value(key)
             if value is not None:
                 extra[key] = value
+    cov, std = _legacy_design_effect_shrunk(cov, std, extra)
     try:
         return CameraModel(
             width, height, K, dist.ravel(), rms_px=(rms if rms is not None and rms >= 0 else None),
@@ -559,6 +560,23 @@ def _camera_from_storage(rd: _FileReader) -> CameraModel:
             covariance=cov, covariance_names=tuple(cov_names), model=model)
     except UserError as exc:
         raise UserError(str(exc).replace("camera:", f"{rd.path}:", 1)) from None
+
+
+def _legacy_design_effect_shrunk(cov: np.ndarray | None, std: dict, extra: dict) -> tuple[np.ndarray | None, dict]:
+    """``(covariance, std)`` of a file written before the design effect was shrunk (2026-12-24:
+    ``covariance_design_effect`` held the measured ``c`` and no ``design_effect`` key was written),
+    rescaled to today's rule so that an old file with ``c < 1`` is not read as more certain than
+    a new calibration of the same views would be (:func:`workbench.calibration.diagnostics.
+    shrunk_design_effect`); ``extra`` is updated to the new keys. Other files are returned as read."""
+    c, views = extra.get("covariance_design_effect"), extra.get("views_used")
+    if "design_effect" in extra or not isinstance(c, float) or not isinstance(views, (int, float)) or not 0 < c < 1:
+        return cov, std
+    from workbench.calibration.diagnostics import shrunk_design_effect
+
+    k = shrunk_design_effect(c, int(views))
+    extra.update(design_effect=c, covariance_design_effect=k)
+    factor = k / c
+    return (None if cov is None else cov * factor), {n: v * factor ** 0.5 for n, v in std.items()}
 
 
 # ---- ROS --------------------------------------------------------------------------

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import atexit
 import collections
+import contextlib
 import ctypes
 import multiprocessing
 import os
@@ -49,9 +50,10 @@ ProgressCallback = Callable[[int, int], None]
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 #: how worker processes start (see the module docstring); spawn where there is no fork server
 START_METHOD = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-#: imported once by the fork server, so a worker starts without importing numpy and OpenCV again
-#: ("__main__": a script's own job functions, e.g. a benchmark's; `python -m` mains are not re-run)
-PRELOAD = ("__main__", "workbench.sessions.run")
+#: imported once by the fork server, in order, so a worker starts without importing numpy and
+#: OpenCV again; the first makes the server ignore Ctrl-C before the slow imports
+#: (:mod:`workbench.forkserver_preload`). A script's own job functions are imported by each worker.
+PRELOAD = ("workbench.forkserver_preload", "workbench.sessions.run")
 
 
 def default_workers() -> int:
@@ -155,11 +157,14 @@ def stop_fork_server(timeout_s: float = 5.0) -> None:
     server = getattr(forkserver, "_forkserver", None)  # CPython's one server per process
     if server is None or getattr(server, "_forkserver_pid", None) is None:
         return
-    with server._lock:  # not while another thread starts a pool
-        pid, alive_fd = server._forkserver_pid, server._forkserver_alive_fd
-        # forgotten, so that the next pool starts a new server
-        server._forkserver_pid = server._forkserver_alive_fd = server._forkserver_address = None
-    os.close(alive_fd)  # the server exits when no process holds this pipe's write end
+    try:  # private names of CPython 3.11-3.14: another Python leaves its server to exit by itself
+        with server._lock:  # not while another thread starts a pool
+            pid, alive_fd = server._forkserver_pid, server._forkserver_alive_fd
+            # forgotten, so that the next pool starts a new server
+            server._forkserver_pid = server._forkserver_alive_fd = server._forkserver_address = None
+        os.close(alive_fd)  # the server exits when no process holds this pipe's write end
+    except (AttributeError, TypeError, OSError):
+        return
     end = time.monotonic() + timeout_s
     try:
         while not os.waitpid(pid, os.WNOHANG)[0]:
@@ -194,6 +199,24 @@ def _stop_fork_server_at_exit() -> None:
 atexit.register(_stop_fork_server_at_exit)
 
 
+@contextlib.contextmanager
+def _stop_signals_deferred() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM that arrive inside the block and deliver them, to the handlers that
+    were in place, when it ends (main thread only: elsewhere signals cannot be handled anyway)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    before = {sig: signal.signal(sig, lambda s, _frame: held.append(s)) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+        for number in dict.fromkeys(held):
+            signal.raise_signal(number)
+
+
 class WorkerPool:
     """One pool of worker processes for a whole job (a run and its summary share one).
 
@@ -211,7 +234,21 @@ class WorkerPool:
             _one_thread_env()
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=_context(),
                                              initializer=_init_worker, initargs=(os.getpid(),))
+            try:
+                with _stop_signals_deferred():
+                    self._start_workers()
+            except BaseException:
+                self.__exit__()
+                raise
         return self
+
+    def _start_workers(self) -> None:
+        """Start every worker now (the executor would start one per early job): a worker the
+        fork server is still starting when the parent stops finds the pool's semaphores gone and
+        prints a traceback, so workers start only where a Ctrl-C waits for them."""
+        assert self._pool is not None
+        for fut in [self._pool.submit(os.getpid) for _ in range(self.workers)]:
+            fut.result()
 
     def __exit__(self, *exc) -> None:
         if self._pool is not None:
