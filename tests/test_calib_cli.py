@@ -50,7 +50,7 @@ def test_json_camera_file_and_report(photos, tmp_path, capsys):
     assert len(pdf) >= 3
     text = " ".join(pdf[i].get_textpage().get_text_range() for i in range(len(pdf)))
     assert "Recommendations" in text and "Cover the right border" in text and "blank.png" in text
-    assert f"σ² scaled by {summary['covariance_scale']:.2f}: the views' design effect" in " ".join(text.split())
+    assert f"σ are {summary['covariance_scale'] ** 0.5:.2f}x the white-noise ones: design effect" in " ".join(text.split())
     assert summary["design_effect"] > 3 and any(r.startswith("Design effect") for r in summary["recommendations"])
     assert "Design effect" in text  # the report's recommendations are the same core list
     assert sorted(p.name for p in tmp_path.iterdir()) == ["blank.png", "calib.pdf", "cam.yaml"]

@@ -194,7 +194,7 @@ def test_poorly_determined_k3_is_flagged_with_its_fix(shared, tmp_path, capsys):
     rc = main(["calibrate", *imgs, "--target", "chessboard:9x6:25", "--out", str(tmp_path / "a.yaml"), "--force"])
     out = capsys.readouterr().out
     assert rc == 0 and f"  - {advice[0]}\n" in out
-    assert f"sigma^2 scaled by {s['design_effect']:.2f}: the views' design effect {s['design_effect']:.2f}" in out
+    assert f"sigmas are {s['design_effect'] ** 0.5:.2f}x the white-noise ones: design effect {s['design_effect']:.2f}" in out
     rc = main(["calibrate", *imgs, "--target", "chessboard:9x6:25", "--out", str(tmp_path / "b.yaml"), "--json",
                "--fix-k3"])
     poor = {p["name"]: p for p in json.loads(capsys.readouterr().out)["poorly_determined"]}

@@ -65,8 +65,8 @@ class CalibrationResult:
         c, k = self.design_effect, self.covariance_scale
         moved = (f"; below 1 it is moved towards 1 as {len(self.views)} views' evidence allows"
                  if k != c else "")
-        return (f"sigma^2 scaled by {k:.2f}: the views' design effect {c:.2f} (white residuals 1, correlated "
-                f"along the board > 1{moved})")
+        return (f"sigmas are {np.sqrt(k):.2f}x the white-noise ones: design effect {c:.2f} (1 for independent "
+                f"corner errors, above 1 when each view's errors are correlated along the board{moved})")
 
     def redo_error(self, out: str | Path) -> UserError | None:
         """The error that stops a REDO calibration from writing camera file ``out``
@@ -358,10 +358,12 @@ def _residual_advice(r: CalibrationResult) -> list[str]:
     if not c > DESIGN_EFFECT_POOR:
         return []
     return [f"Design effect {c:.1f}: each view's residuals are correlated along the board (blur, a lens the "
-            "model does not fit, or a target that is not flat), so sigmas that assume independent points would be "
-            f"{np.sqrt(c):.1f}x too small; the sigmas shown are already scaled by it. Look for a pattern in the "
-            "residual plots (--report): refocus or use a faster shutter, check the target lies flat, try --rational "
-            "if they grow to the corners, then recalibrate."]
+            "model does not fit, a target that is not flat, or a corner detector biased on this target's print), "
+            f"so sigmas that assume independent points would be {np.sqrt(c):.1f}x too small; the sigmas shown are "
+            "already scaled by it. Look for a pattern in the residual plots of the calibration report (--report): refocus or "
+            "use a faster shutter, check the target lies flat, try --rational if they grow to the corners, then "
+            "recalibrate; sharp views of a flat target that keep it high point to the detector, and the scaled "
+            "sigmas stay the honest ones."]
 
 
 def _model_advice(r: CalibrationResult) -> list[str]:

@@ -183,7 +183,7 @@ def _summary_table(result):
             ["coverage", f"{s['coverage']:.0%} of {o.grid_cells[0]} x {o.grid_cells[1]} cells"],
             ["projection uncertainty (1σ)", f"centre {result.uncertainty['centre_px']:.3f} px, corners "
              f"{result.uncertainty['corners_px']:.3f} px at {result.uncertainty['working_distance_mm']:.0f} mm"]]
-    rows.append(["design effect (σ² scale)", result.covariance_scale_text().replace("sigma^2", "σ²")])
+    rows.append(["design effect (σ² scale)", result.covariance_scale_text().replace("sigmas", "σ")])
     rows.append(["parameter", "value ± σ   (95 % interval)"])
     for name, value in cam.params().items():
         if name in result.std:
