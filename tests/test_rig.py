@@ -240,6 +240,10 @@ def test_calibrated_rig_file_keeps_the_covariance(tmp_path, rigs, camera, calibr
     np.testing.assert_allclose(back.calibration.covariance, res.rig.calibration.covariance, rtol=1e-12)
     assert back.calibration.names == res.rig.calibration.names
     assert "[calibration]" in rig_text(back)
+    # a joint named as not calibrated must be a joint of the rig (a typo would hide that it is not)
+    path.write_text(path.read_text().replace("[calibration]\n", '[calibration]\njoints_not_calibrated = ["buckt"]\n', 1))
+    with pytest.raises(UserError, match="joints_not_calibrated names 'buckt', which is not a"):
+        load_rig(path)
 
 
 def cv2_rvec(R):

@@ -218,6 +218,11 @@ def _check_structure(path: Path, rig: Rig) -> None:
                             f"links are {', '.join(sorted(links))}")
     if rig.camera is not None:
         _check_camera(path, rig)
+    unknown = [n for n in (rig.calibration.joints_not_calibrated if rig.calibration else ())
+               if n not in {j.name for j in rig.joints}]
+    if unknown:
+        raise UserError(f"{path}: [calibration] joints_not_calibrated names {unknown[0]!r}, which is not a "
+                        f"[[joint]] of the rig; rerun `workbench rig calibrate`")
     if rig.tip is not None and rig.tip.link not in links:
         raise UserError(f"{path}: [tip] link {rig.tip.link!r} is not a link of the rig")
     try:
