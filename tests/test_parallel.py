@@ -91,3 +91,19 @@ def test_ctrl_c_while_the_fork_server_stops_at_exit_leaves_no_traceback_and_no_s
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr, done.stderr
     assert done.stdout.strip() == "server reaped"
+
+
+def test_a_script_without_a_main_guard_is_told_the_fix(tmp_path):
+    """Workers re-run a script's top level (fork server / spawn); a script without the guard then
+    starts pools inside them and the pool broke with only 'terminated abruptly'."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "noguard.py"
+    script.write_text("from workbench.parallel import WorkerPool\n"
+                      "with WorkerPool(2) as pool:\n    print(list(pool.imap(abs, [-1, -2])))\n")
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0
+    last = done.stderr.strip().splitlines()[-1]
+    assert f"{script}: the worker processes could not start" in last
+    assert 'if __name__ == "__main__":' in last

@@ -34,12 +34,16 @@ import multiprocessing
 import os
 import select
 import signal
+import sys
 import threading
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from typing import Callable, Iterable, Iterator, Sequence, TypeVar
 
 import cv2
+
+from workbench.errors import UserError
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -199,6 +203,17 @@ def _stop_fork_server_at_exit() -> None:
 atexit.register(_stop_fork_server_at_exit)
 
 
+def _unguarded_script_hint() -> str | None:
+    """The user's own script run as ``__main__`` (not workbench's entry points), whose top level
+    every worker re-runs as ``__mp_main__``: without a ``__main__`` guard it starts pools in them."""
+    path = getattr(sys.modules.get("__main__"), "__file__", None)
+    if not path:
+        return None
+    package = os.path.dirname(os.path.abspath(__file__))
+    here = os.path.abspath(path)
+    return None if here.startswith(package + os.sep) or os.path.basename(here) == "workbench" else path
+
+
 @contextlib.contextmanager
 def _stop_signals_deferred() -> Iterator[None]:
     """Hold SIGINT and SIGTERM that arrive inside the block and deliver them, to the handlers that
@@ -247,8 +262,16 @@ class WorkerPool:
         fork server is still starting when the parent stops finds the pool's semaphores gone and
         prints a traceback, so workers start only where a Ctrl-C waits for them."""
         assert self._pool is not None
-        for fut in [self._pool.submit(os.getpid) for _ in range(self.workers)]:
-            fut.result()
+        try:
+            for fut in [self._pool.submit(os.getpid) for _ in range(self.workers)]:
+                fut.result()
+        except BrokenProcessPool as exc:
+            script = _unguarded_script_hint()
+            if script is None:
+                raise
+            raise UserError(f"{script}: the worker processes could not start ({exc}); a script that runs workbench "
+                            "with more than one worker must keep its code under `if __name__ == \"__main__\":` "
+                            "(docs/sessions.md, \"Worker processes\")") from None
 
     def __exit__(self, *exc) -> None:
         if self._pool is not None:
