@@ -104,6 +104,7 @@ def test_a_script_without_a_main_guard_is_told_the_fix(tmp_path):
                       "with WorkerPool(2) as pool:\n    print(list(pool.imap(abs, [-1, -2])))\n")
     done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
     assert done.returncode != 0
-    last = done.stderr.strip().splitlines()[-1]
-    assert f"{script}: the worker processes could not start" in last
-    assert 'if __name__ == "__main__":' in last
+    # the workers' own failures and multiprocessing's resource tracker also write to stderr
+    told = [line for line in done.stderr.splitlines()
+            if line.startswith(f"workbench.errors.UserError: {script}: the worker processes could not start")]
+    assert told and all('if __name__ == "__main__":' in line for line in told), done.stderr
