@@ -268,7 +268,7 @@ class WorkerPool:
         except BrokenProcessPool as exc:
             script = _unguarded_script_hint()
             if script is None:
-                raise
+                return  # a worker killed as it started: the first job raises it where the caller handles it
             raise UserError(f"{script}: the worker processes could not start ({exc}); a script that runs workbench "
                             "with more than one worker must keep its code under `if __name__ == \"__main__\":` "
                             "(docs/sessions.md, \"Worker processes\")") from None
