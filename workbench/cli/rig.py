@@ -151,11 +151,10 @@ def cmd_info(args) -> int:
         rng = f", range {j['range_deg'][0]:g}..{j['range_deg'][1]:g}°" if j["range_deg"] else ""
         print(f"  joint {j['name']}: {j['parent']} -> {j['child']}, axis [{', '.join(f'{v:.4f}' for v in j['axis'])}] "
               f"through [{', '.join(f'{v:.1f}' for v in j['point_mm'])}] mm{rng}")
-    c = info["calibration"]
-    print("  calibrated: " + ("no" if c is None else f"{c['date']} from {c['n_frames']} frames of {c['session']} "
-                              f"(RMS {c['rms_px']:.3f} px, zero from {c['angle_source']})"
-                              + (f"; joint(s) NOT calibrated (too few frames): {', '.join(c['joints_not_calibrated'])}"
-                                 if c["joints_not_calibrated"] else "")))
+    c, cal = info["calibration"], rig.calibration
+    print("  calibrated: " + ("no" if c is None or cal is None else f"{c['date']} from {c['n_frames']} frames of "
+                              f"{c['session']} (RMS {c['rms_px']:.3f} px, zero from {c['angle_source']})"
+                              + cal.not_calibrated_note()))
     if not rig.mounted:
         print("  not ready for joint angles: markers without a mount; run `workbench rig calibrate`")
     return 0
@@ -188,17 +187,16 @@ def cmd_calibrate(args) -> int:
     summary = {"rig": str(out), "n_frames": result.n_frames, "n_points": result.n_points, "rms_px": result.rms_px,
                "angle_source": result.angle_source, "fixed": result.fixed, "joint_frames": result.joint_frames,
                "joint_span_deg": result.joint_span_deg,
-               "joints_not_calibrated": list(result.rig.calibration.joints_not_calibrated
-                                             if result.rig.calibration else ()),
+               "joints_not_calibrated": list(result.calibration.joints_not_calibrated),
                "parameters": [{"name": p.name, "correction": p.correction, "sigma": p.sigma}
                               for p in result.parameters]}
     if args.json:
         print_json(summary)
         return 0
-    missing = result.rig.calibration.joints_not_calibrated if result.rig.calibration else ()
+    missing = result.calibration.joints_not_calibrated
     print(f"wrote {out}: {result.n_frames} frames, {result.n_points} points, RMS {result.rms_px:.3f} px; zero "
           f"angles from {result.angle_source}; fixed: {', '.join(result.fixed) or 'none'}"
-          + (f"; joint(s) NOT calibrated (too few frames): {', '.join(missing)}" if missing else ""))
+          + result.calibration.not_calibrated_note())
     mounts = {p.name.split(".mount.")[0] for p in result.parameters if ".mount." in p.name}
     for m in result.rig.markers:
         if m.name not in result.fixed and m.mount is not None:

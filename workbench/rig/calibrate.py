@@ -71,6 +71,12 @@ class CalibrationResult:
     fixed: list[str]
     angle_source: str
 
+    @property
+    def calibration(self) -> RigCalibration:
+        """The calibration written into :attr:`rig` (always set by :func:`calibrate_rig`)."""
+        assert self.rig.calibration is not None
+        return self.rig.calibration
+
 
 def calibrate_rig(rig: Rig, frames: list[list[MarkerPoints]], camera: CameraModel,
                   truth_deg: dict[int, dict[str, float]] | None = None, *, angle_sigma_deg: float = 0.05,

@@ -116,6 +116,11 @@ class RigCalibration:
     angle_source: str = ""  # where the joint angles' zero came from
     joints_not_calibrated: tuple[str, ...] = ()
 
+    def not_calibrated_note(self) -> str:
+        """What a status line adds for :attr:`joints_not_calibrated` ("" when every joint was)."""
+        missing = self.joints_not_calibrated
+        return f"; joint(s) NOT calibrated (too few frames): {', '.join(missing)}" if missing else ""
+
 
 @dataclass(frozen=True)
 class Rig:

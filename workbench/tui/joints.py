@@ -224,8 +224,7 @@ class JointsPane(Pane):
             return
         message = (f"calibrated {rig_path}: {result.n_frames} frames, RMS {result.rms_px:.3f} px, zero from "
                    f"{result.angle_source}")
-        missing = result.rig.calibration.joints_not_calibrated if result.rig.calibration else ()
-        message += f"; joint(s) NOT calibrated (too few frames): {', '.join(missing)}" if missing else ""
+        message += result.calibration.not_calibrated_note()
         self.app.log_action(f"rig calibrate: {message}")
         self.app.ui(self._busy, False, message + "; run with force to use it")
 
