@@ -13,12 +13,21 @@ markers assigned to the wrong link (a detected point more than 1/4 square from i
 and detection CPU time per frame: ``detect_markers`` of 3 (and 4) layouts against ``detect``
 of one layout on the same frames (the target: <= 1.3x), and against 3 separate searches.
 
+With ``--video N``, a rig *video* too: N consecutive frames (30 frames/s) of a working cycle of
+``--cycle-frames`` (default 600: 20 s) of the test trajectory, every frame run two ways in this
+process, alternating: tracked (``MarkerTracker.update``, each marker followed from the frame before,
+the others searched) and detected from scratch (``detect_markers``, one search); prints the CPU per
+frame of each (medians; all frames, frames where every marker found was tracked, frames with a
+search), the share of markers tracked, and the accuracy of both with the calibrated rig (the same
+tables), plus markers whose points are not their own (wrong link, or tracked onto something else).
+
 With ``--camera cab`` the camera is fixed on the cab (``twin("cab")``: it slews with the cab,
 markers on brackets turned toward it, no cab marker; the camera's mount defines the cab frame)
 and detection is not timed.
 
     nice .venv/bin/python benchmarks/bench_rig.py [--frames 60] [--station d08] [--workers 2]
     nice .venv/bin/python benchmarks/bench_rig.py --camera cab [--frames 60] [--workers 2]
+    nice .venv/bin/python benchmarks/bench_rig.py --frames 60 --video 150 --workers 1
 """
 
 from __future__ import annotations
@@ -36,7 +45,8 @@ from workbench.caltag.detect import detect
 from workbench.caltag.multi import detect_markers
 from workbench.parallel import imap_ordered
 from workbench.rig.calibrate import calibrate_rig
-from workbench.rig.frame import frame_from_markers, observations, rig_detect_options, rig_markers
+from workbench.rig.frame import (frame_from_markers, marker_results, observations, rig_detect_options, rig_markers,
+                                 rig_tracker)
 from workbench.rig.transforms import rotation_vector
 from workbench.simulate.excavator import (JOINTS, LINKS, cab_camera_view, joint_trajectory, marker_depth_mm,
                                           render_twin, site_camera, tripod_view, twin)
@@ -73,13 +83,7 @@ def _frame(args) -> FrameOut:
     f = render_twin(true, camera, view, dict(zip(JOINTS, angles)), slew, SESSION_OPTIONS, seed)
     image = f.render.image
     results = rig_markers(image, measured, camera)
-    wrong = 0
-    for i, res in enumerate(results):
-        if len(res.rows):
-            truth = f.render.points_px[len(LINKS) + i][res.rows * (measured.markers[i].layout.cols + 1) + res.cols]
-            depth = marker_depth_mm(f, true, res.name) if camera_mount == "cab" else distance + 1000.0
-            sq = measured.markers[i].layout.square_mm * camera.fx / depth  # a square, px (at most on a tripod)
-            wrong += int(np.nanmax(np.hypot(*(res.image_px - truth).T)) > 0.25 * sq)
+    wrong = _wrong(results, f, true, measured, camera, distance, camera_mount)
     times = [math.nan] * 5
     if time_it:
         lays = [m.layout for m in measured.markers]
@@ -95,6 +99,124 @@ def _frame(args) -> FrameOut:
         times = [best[0], best[1], best[2], sum(best[2:]), max(best[2:])]
     all_found = all(len(r.rows) >= 6 for r in results if r.link in JOINTS)
     return FrameOut(dict(f.angles_deg), f.tip_mm, results, f.n_visible, wrong, *times, all_found)
+
+
+def _wrong(results, f, true, measured, camera, distance: float, camera_mount: str) -> int:
+    """Markers whose points are not their own: a point more than 1/4 square from its own truth."""
+    wrong = 0
+    for i, res in enumerate(results):
+        if len(res.rows):
+            truth = f.render.points_px[len(LINKS) + i][res.rows * (measured.markers[i].layout.cols + 1) + res.cols]
+            depth = marker_depth_mm(f, true, res.name) if camera_mount == "cab" else distance + 1000.0
+            sq = measured.markers[i].layout.square_mm * camera.fx / depth  # a square, px (at most on a tripod)
+            wrong += int(np.nanmax(np.hypot(*(res.image_px - truth).T)) > 0.25 * sq)
+    return wrong
+
+
+def _render_video_frame(args):
+    """One frame of the video: the twin's render (in a worker)."""
+    k, angles, slew, seed, distance = args
+    true, _ = twin("tripod")
+    return render_twin(true, site_camera(), tripod_view(distance), dict(zip(JOINTS, angles)), slew, SESSION_OPTIONS,
+                       seed)
+
+
+def video_session(n: int, cycle: int, seed: int, distance: float, workers: int):
+    """The first ``n`` frames of a working cycle of ``cycle`` frames, each tracked and detected
+    (alternating which runs first, this process, one OpenCV thread): ``(tracked, detected, cpu)``
+    FrameOut lists and per frame ``(tracked ms, detected ms, markers tracked)``."""
+    cv2.setNumThreads(1)
+    true, measured = twin("tripod")
+    camera = site_camera()
+    angles, slew = joint_trajectory(cycle, seed)
+    jobs = [(k, tuple(angles[k]), float(slew[k]), 1000 * seed + k, distance) for k in range(n)]
+    tracker, opts = None, None
+    outs: tuple[list, list] = ([], [])
+    cpu = []
+    for k, f in enumerate(imap_ordered(_render_video_frame, jobs, workers=workers)):
+        image = f.render.image
+        tracker = tracker or rig_tracker(measured, image.shape)
+        opts = opts or rig_detect_options(image.shape)
+        ms = [0.0, 0.0]
+        found = None
+        for which in ((0, 1) if k % 2 else (1, 0)):
+            t0 = time.process_time()
+            if which == 0:
+                found = tracker.update(image)
+            else:
+                dets = detect_markers(image, measured.layouts, opts)
+            ms[which] = 1000 * (time.process_time() - t0)
+        assert found is not None
+        both = [marker_results(image, measured, camera, [t.detection for t in found], [t.tracked for t in found]),
+                marker_results(image, measured, camera, dets, [False] * len(dets))]
+        for out, results in zip(outs, both):
+            out.append(FrameOut(dict(f.angles_deg), f.tip_mm, results, f.n_visible,
+                                _wrong(results, f, true, measured, camera, distance, "tripod"), *[math.nan] * 5,
+                                all(len(r.rows) >= 6 for r in results if r.link in JOINTS)))
+        cpu.append((ms[0], ms[1], sum(t.tracked for t in found), sum(t.detection.ok for t in found)))
+    return outs[0], outs[1], cpu
+
+
+def _print_video(rig, n: int, cycle: int, distance: float, workers: int, camera) -> None:
+    t0 = time.time()
+    tracked, detected, cpu = video_session(n, cycle, 2, distance, workers)
+    med = statistics.median
+    print(f"\nrig video: {n} consecutive frames (30 frames/s) of a {cycle}-frame working cycle, test trajectory "
+          f"(seed 2), at {distance / 1000:g} m; {time.time() - t0:.0f} s wall")
+    all_tracked = [c for c in cpu if c[2] == c[3] and c[3]]
+    searched = [c for c in cpu if c[2] < c[3] or not c[3]]
+    print("CPU per frame, one OpenCV thread, medians (tracked = MarkerTracker.update, detected = detect_markers "
+          "of all 4 layouts; ratio frame by frame):")
+    print("| frames | n | tracked ms | detected ms | tracked / detected |")
+    print("| --- | --- | --- | --- | --- |")
+    for label, group in (("every marker found was tracked", all_tracked), ("some marker searched (lost, hidden, "
+                                                                           "first frames)", searched),
+                         ("all frames", cpu)):
+        if group:
+            print(f"| {label} | {len(group)} | {med([c[0] for c in group]):.1f} | {med([c[1] for c in group]):.1f} | "
+                  f"{med([c[0] / c[1] for c in group]):.2f} |")
+    total_t, total_d = sum(c[0] for c in cpu), sum(c[1] for c in cpu)
+    print(f"total CPU: tracked {total_t / 1000:.2f} s, detected {total_d / 1000:.2f} s "
+          f"({total_t / total_d:.2f}); markers tracked {sum(c[2] for c in cpu)} of {sum(c[3] for c in cpu)} found")
+    names = [m.name for m in rig.markers]
+    for label, frames in (("tracked", tracked), ("detected", detected)):
+        found = {m: sum(len(r.rows) > 0 for fr in frames for r in fr.markers if r.name == m) for m in names}
+        visible = {m: sum(fr.n_visible[m] >= HIDDEN_BELOW for fr in frames) for m in names}
+        print(f"{label}: markers found / in view " + ", ".join(f"{m} {found[m]}/{visible[m]}" for m in names) +
+              f"; markers whose points are not their own: {sum(fr.wrong for fr in frames)}")
+    evaluate(rig, tracked, camera, "rig video, calibrated rig, TRACKED")
+    evaluate(rig, detected, camera, "rig video, calibrated rig, DETECTED in every frame")
+    _print_common(rig, tracked, detected, camera)
+
+
+def _print_common(rig, tracked: list[FrameOut], detected: list[FrameOut], camera) -> None:
+    """Tracked against detected on the frames where both give the joint's angle (the same frames)."""
+    print("\nsame frames (both give the angle): tracked vs detected")
+    print("| joint | frames | mean error deg tracked / detected | max error deg tracked / detected | "
+          "max abs(tracked - detected) deg | frames only tracked / only detected give |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    fits = [(frame_from_markers(rig, a.markers, camera), frame_from_markers(rig, b.markers, camera), a.angles_deg)
+            for a, b in zip(tracked, detected)]
+    for j in JOINTS:
+        e_t, e_d, diff, only_t, only_d = [], [], [], 0, 0
+        for ft, fd, true in fits:
+            at, ad = ft.angles_deg[j], fd.angles_deg[j]
+            only_t += math.isfinite(at) and not math.isfinite(ad)
+            only_d += math.isfinite(ad) and not math.isfinite(at)
+            if math.isfinite(at) and math.isfinite(ad):
+                e_t.append(abs((at - true[j] + 180) % 360 - 180))
+                e_d.append(abs((ad - true[j] + 180) % 360 - 180))
+                diff.append(abs(at - ad))
+        if diff:
+            print(f"| {j} | {len(diff)} | {np.mean(e_t):.4f} / {np.mean(e_d):.4f} | {max(e_t):.4f} / {max(e_d):.4f} | "
+                  f"{max(diff):.5f} | {only_t} / {only_d} |")
+    tips = [(np.linalg.norm(ft.tip_mm - fr.tip_mm), np.linalg.norm(fd.tip_mm - fr.tip_mm))
+            for (ft, fd, _), fr in zip(fits, tracked)
+            if np.all(np.isfinite(ft.tip_mm)) and np.all(np.isfinite(fd.tip_mm))]
+    if tips:
+        t, d = np.array(tips).T
+        print(f"tip, {len(tips)} frames: mean error tracked {t.mean():.2f} mm / detected {d.mean():.2f} mm, max "
+              f"{t.max():.2f} / {d.max():.2f} mm")
 
 
 def render_session(n: int, seed: int, distance: float, workers: int, time_every: int,
@@ -193,6 +315,10 @@ def main() -> None:
     ap.add_argument("--time-every", type=int, default=2, help="time detection on every N-th test frame")
     ap.add_argument("--camera", choices=("tripod", "cab"), default="tripod",
                     help="the camera on a tripod at --station (default) or fixed on the cab")
+    ap.add_argument("--video", type=int, default=0, metavar="N",
+                    help="also a rig video of N consecutive frames, tracked against detected (tripod only)")
+    ap.add_argument("--cycle-frames", type=int, default=600, help="frames of the video's working cycle (30/s)")
+    ap.add_argument("--video-only", action="store_true", help="with --video: skip the test session's tables")
     args = ap.parse_args()
     on_cab = args.camera == "cab"
     distance = 0.0 if on_cab else STATIONS_MM[args.station]
@@ -200,7 +326,8 @@ def main() -> None:
     true, measured = twin(args.camera)
     t0 = time.time()
     cal = render_session(args.frames, 1, distance, args.workers, 0, args.camera)
-    test = render_session(args.frames, 2, distance, args.workers, 0 if on_cab else args.time_every, args.camera)
+    test = [] if args.video_only else render_session(args.frames, 2, distance, args.workers,
+                                                     0 if on_cab else args.time_every, args.camera)
     where = "from the cab camera" if on_cab else f"at {distance / 1000:g} m"
     print(f"rendered and detected {2 * args.frames} frames {where} in {time.time() - t0:.0f} s wall; "
           f"camera {camera.width} x {camera.height}, fx {camera.fx:g} px; markers 228 mm (45.6 mm squares)")
@@ -224,6 +351,10 @@ def main() -> None:
         pos = [float(np.hypot(*(x.mount.t_mm - t.mount.t_mm)[[0, 2]])) for x in (m, c)]
         print(f"| {t.name} | {rot[0]:.3f} / {rot[1]:.3f} | {pos[0]:.2f} / {pos[1]:.2f} | "
               f"{c.mount.sigma_deg:.3f}, {c.mount.sigma_mm:.2f} |")
+    if args.video and not on_cab:
+        _print_video(res.rig, args.video, args.cycle_frames, distance, args.workers, camera)
+        if args.video_only:
+            return
     evaluate(measured, test, camera, "test session, as-measured rig (no calibration)")
     figures = evaluate(res.rig, test, camera, "test session, calibrated rig")
     if on_cab:

@@ -134,3 +134,34 @@ def test_render_video_blurs_with_the_motion_and_writes_an_avi(tmp_path):
     assert n == 11 and cap.get(cv2.CAP_PROP_FPS) == pytest.approx(10)
     with pytest.raises(UserError):
         write_video([frames[0][1].image], out, fps=10)  # exists: needs force
+
+
+def test_marker_tracker_follows_each_layout_and_searches_the_missing_one():
+    """MarkerTracker (the rig's): the marker in view tracked, the other searched in every frame;
+    a cut to the other marker at the same place ends the first track and finds the other one."""
+    from workbench.caltag.track import MarkerTracker
+
+    other = create_layout(4, 4, 45.6, offset=16)
+    tracker = MarkerTracker([LAYOUT, other])
+    events = [[f.event for f in tracker.update(_static(LAYOUT, seed).image)] for seed in range(3)]
+    assert events == [["detected", "none"], ["tracked", "none"], ["tracked", "none"]]
+    first, second = tracker.update(_static(other, 3).image)  # same place, same checker, other codes
+    assert first.event == "none" and not first.tracked and len(first.detection) == 0 and first.reason
+    assert second.event == "detected" and len(second.detection) == 25
+
+
+def test_two_marker_tracks_on_the_same_points_are_both_ended():
+    """A track slid onto another marker's points (codes too small to read: identity by continuity)
+    is ended with the other's, and the frame detected: it never takes the other marker's points."""
+    import copy
+
+    from workbench.caltag.track import MarkerTracker
+
+    other = create_layout(4, 4, 45.6, offset=16)
+    tracker = MarkerTracker([LAYOUT, other], TrackOptions(readable_dot_px=1e9, verify_every=1000))
+    for seed in range(2):
+        tracker.update(_static(LAYOUT, seed).image)
+    tracker.trackers[1]._track = copy.deepcopy(tracker.trackers[0]._track)  # the other's grid on these points
+    first, second = tracker.update(_static(LAYOUT, 2).image)
+    assert first.event == "detected" and len(first.detection) == 25
+    assert second.event == "none" and len(second.detection) == 0 and "another marker" in second.reason

@@ -56,15 +56,18 @@ def check_layouts(layouts: Sequence[Layout], names: Sequence[str] | None = None)
 
 
 def detect_markers(image: np.ndarray, layouts: Sequence[Layout],
-                   options: DetectOptions | None = None) -> list[Detection]:
+                   options: DetectOptions | None = None, known_px: np.ndarray | None = None) -> list[Detection]:
     """Detect every layout of ``layouts`` in ``image`` in one search; one :class:`Detection` per
     layout, in order (empty when that marker is not found). Conventions and errors as
-    :func:`workbench.caltag.detect.detect` (OpenCV pixels, board-frame mm)."""
+    :func:`workbench.caltag.detect.detect` (OpenCV pixels, board-frame mm). ``known_px``
+    (N, 2) px: saddle points of other markers already known in this image (a tracker's, which
+    searches only its lost layouts): lattices lying on them are skipped like boards placed by
+    this search, so they are neither completed again nor given to one of ``layouts``."""
     opts = options or DetectOptions()
     layouts = list(layouts)
     check_layouts(layouts)
     grey, grey8 = _det.search_images(image)
-    boards = _Boards(grey, layouts, opts)
+    boards = _Boards(grey, layouts, opts, known_px)
     _det.search_lattices(grey8, opts, layouts[0].kind, boards)
     return [_det._grid_points(grey, lay, pl, opts) if pl else Detection()
             for lay, pl in zip(layouts, boards.result())]
@@ -73,8 +76,9 @@ def detect_markers(image: np.ndarray, layouts: Sequence[Layout],
 class _Boards:
     """The :class:`workbench.caltag.detect.LatticeTarget` of several layouts at once."""
 
-    def __init__(self, grey, layouts: list[Layout], opts: DetectOptions):
+    def __init__(self, grey, layouts: list[Layout], opts: DetectOptions, known_px: np.ndarray | None = None):
         self.grey, self.layouts, self.opts = grey, layouts, opts
+        self.known_px = np.zeros((0, 2)) if known_px is None else np.asarray(known_px, float).reshape(-1, 2)
         self.found: list[list[Placement]] = [[] for _ in layouts]
         # growth stops at a board's size: the largest layout's bounds every lattice
         self.growth = max(layouts, key=lambda lay: (max(lay.rows, lay.cols), min(lay.rows, lay.cols)))
@@ -101,9 +105,9 @@ class _Boards:
         return out
 
     def _placed_px(self) -> np.ndarray:
-        """Image points of every accepted placement so far (any layout)."""
-        pts = [p.points_px for f in self.found for p in f if not p.weak]
-        return np.concatenate(pts) if pts else np.zeros((0, 2))
+        """Image points of every accepted placement so far (any layout) and of the known boards."""
+        pts = [self.known_px] + [p.points_px for f in self.found for p in f if not p.weak]
+        return np.concatenate(pts)
 
     def _place(self, lattices: list[Lattice], candidates) -> None:
         """Complete each lattice once, sample its dots once, match it against the ``candidates``

@@ -31,6 +31,10 @@ next frame needs no code reading and no quad search:
    scratch: a wrong identity (a cut to another board, the board turned half-way round) never
    persists. Where the dots are too small to read, the code match is inconclusive and the
    identity is kept by continuity: that is what carries the track beyond the code-reading range.
+
+:class:`MarkerTracker` tracks the several markers of a rig in one image: a :class:`Tracker` per
+layout follows its marker (the same five steps), and the layouts not followed in a frame are found
+by one search for all of them (:func:`workbench.caltag.multi.detect_markers`).
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ from workbench.caltag import grid
 from workbench.caltag.boardmatch import match_board, sample_cells
 from workbench.caltag.detect import Detection, DetectOptions, detect, refine_points
 from workbench.caltag.layout import UNITS_PER_SQUARE, Layout
+from workbench.caltag.multi import check_layouts, detect_markers
 from workbench.caltag.quads import Lattice
 from workbench.imageio import to_grey
 
@@ -137,14 +142,28 @@ class Tracker:
     def update(self, image: np.ndarray) -> TrackFrame:
         """Points of the board in ``image`` (grey or colour, any depth; see
         :func:`workbench.caltag.detect.detect`), tracked from the previous frame when possible."""
-        reason = ""
-        if self._track is not None and self.layout.kind == "checker":
-            out, reason = self._follow(image)
-            if out is not None:
-                self._last_H = self._track.H
-                return out
-            self._track = None
-        det = detect(image, self.layout, self.detect_options)
+        out, reason = self.follow(image)
+        if out is not None:
+            return out
+        return self.restart(image, detect(image, self.layout, self.detect_options), reason)
+
+    def follow(self, image: np.ndarray) -> tuple[TrackFrame | None, str]:
+        """The board followed from the previous frame (steps 1-5 of the module doc), or
+        ``(None, why)`` when there is no track or it ends here (it is then dropped): the caller
+        detects the frame from scratch and hands the detection to :meth:`restart`.
+        :meth:`update` is ``follow`` then, if needed, ``restart`` with :func:`detect`."""
+        if self._track is None or self.layout.kind != "checker":
+            return None, ""
+        out, reason = self._follow(image)
+        if out is not None:
+            self._last_H = self._track.H
+            return out, ""
+        self._track = None
+        return None, reason
+
+    def restart(self, image: np.ndarray, det: Detection, reason: str = "") -> TrackFrame:
+        """The frame's result from a detection from scratch ``det`` of this layout in ``image``
+        (a new track starts from it when it found the board); ``reason``: why the track ended."""
         if not det.ok or det.homography is None:
             self._last_H = None
             return TrackFrame(det, False, "none", reason)
@@ -314,6 +333,72 @@ class Tracker:
                          np.clip(quality[order], 0, 1), list(ids), _rotation(H), H_mm, int(inl.sum()), residual)
 
 
+class MarkerTracker:
+    """Frame-to-frame tracker of several layouts seen in one image (the markers of a rig, one per
+    link): one :class:`Tracker` per layout follows its own marker, with every guarantee of the
+    one-marker track (codes re-read every :attr:`TrackOptions.verify_every` frames and whenever
+    readable dots disagree, the saddle test on every point, a lost track searched from scratch).
+    The layouts not followed in a frame - never found, lost, hidden, or failing a test - are
+    searched together from scratch in one search (:func:`workbench.caltag.multi.detect_markers`),
+    the followed markers' points left out of it (their lattices are not completed again, nor
+    given to another layout); a hidden marker is searched again in every frame until it is found.
+    Two tracks landing on the same image points (one marker's grid slid onto its neighbour) are
+    both ended and their layouts detected in that frame: a track never takes another marker's
+    points. ``update(image)`` per frame in order; ``reset()`` at a cut.
+    """
+
+    #: two tracks whose points come closer than this (squares of either) are on the same points
+    SAME_POINTS_SQUARES = 0.5
+
+    def __init__(self, layouts, options: TrackOptions | None = None,
+                 detect_options: DetectOptions | None = None):
+        self.layouts = list(layouts)
+        check_layouts(self.layouts)
+        self.detect_options = detect_options or DetectOptions()
+        self.trackers = [Tracker(lay, options, self.detect_options) for lay in self.layouts]
+
+    def reset(self) -> None:
+        """Forget every track: the next frame is detected from scratch."""
+        for tr in self.trackers:
+            tr.reset()
+
+    def update(self, image: np.ndarray) -> list[TrackFrame]:
+        """One :class:`TrackFrame` per layout, in order: followed from the previous frame where
+        its track holds, else from one detection from scratch of all the others."""
+        found = [tr.follow(image) for tr in self.trackers]
+        out: list[TrackFrame | None] = [f for f, _ in found]
+        reasons = [r for _, r in found]
+        for k in self._on_same_points(out):
+            self.trackers[k].reset()
+            out[k], reasons[k] = None, "its track met another marker's"
+        missing = [k for k, f in enumerate(out) if f is None]
+        if missing:
+            followed = [f.detection.image_px for f in out if f is not None]
+            known = np.concatenate(followed) if followed else None
+            dets = detect_markers(image, [self.layouts[k] for k in missing], self.detect_options, known_px=known)
+            for k, det in zip(missing, dets):
+                out[k] = self.trackers[k].restart(image, det, reasons[k])
+        return [f for f in out if f is not None]
+
+    def _on_same_points(self, frames: list[TrackFrame | None]) -> set[int]:
+        """Indices of followed layouts whose points lie on another followed layout's points."""
+        bad: set[int] = set()
+        followed = [(k, f.detection) for k, f in enumerate(frames) if f is not None]
+        for a, (ka, da) in enumerate(followed):
+            for kb, db in followed[a + 1:]:
+                sq = min(_square_px(da, self.layouts[ka]), _square_px(db, self.layouts[kb]))
+                d = np.hypot(*(da.image_px[:, None, :] - db.image_px[None, :, :]).transpose(2, 0, 1))
+                if d.size and float(d.min()) < self.SAME_POINTS_SQUARES * sq:
+                    bad |= {ka, kb}
+        return bad
+
+
+def _square_px(det: Detection, layout: Layout) -> float:
+    """Median side (px) of a square of ``layout`` in a detection (its homography is board mm -> px)."""
+    H = np.asarray(det.homography, float) @ np.diag([layout.square_mm, layout.square_mm, 1.0])
+    return float(np.median(grid.square_px(H, np.column_stack([det.cols, det.rows]))))
+
+
 def detect_frame(image: np.ndarray, layout: Layout, detect_options: DetectOptions | None = None) -> TrackFrame:
     """One frame detected from scratch, as a :class:`TrackFrame` (for tracking turned off)."""
     det = detect(image, layout, detect_options)
@@ -368,4 +453,4 @@ class _Roi:
         return np.array([[1.0, 0, -self.x0], [0, 1.0, -self.y0], [0, 0, 1.0]]) @ H
 
 
-__all__ = ["EVENTS", "TrackFrame", "TrackOptions", "Tracker", "detect_frame"]
+__all__ = ["EVENTS", "MarkerTracker", "TrackFrame", "TrackOptions", "Tracker", "detect_frame"]

@@ -261,15 +261,15 @@ def _pose_text(line: dict) -> str:
 
 
 def cmd_run_rig(args) -> int:
-    """``workbench run SESSION`` for a rig session (``--no-track`` changes nothing: rig frames are
-    always detected)."""
+    """``workbench run SESSION [--no-track]`` for a rig session."""
     import sys
 
     from workbench.sessions.rig_run import calibration_note, run_rig_session
 
     bar = Progress(0, "run")
     try:
-        result = run_rig_session(args.session, workers=args.workers, force=args.force, progress=bar.callback)
+        result = run_rig_session(args.session, workers=args.workers, force=args.force, progress=bar.callback,
+                                 track=not args.no_track)
     finally:
         bar.close()
     for line in result.resume.lines():

@@ -38,14 +38,16 @@ def register(sub) -> None:
         "already done unless --force, and re-runs frames whose image, camera file, marker or pose "
         "options changed since (fingerprints in results.csv) and damaged checkpoint rows; Ctrl-C or "
         "SIGTERM keeps everything done so far. The session folder is locked while the run goes. A video "
-        "session is tracked from frame to frame (codes re-read every 30 frames; --no-track detects each frame).",
+        "session is tracked from frame to frame, a rig session's markers each on its own (codes re-read every 30 "
+        "frames; --no-track detects each frame).",
         example="workbench run sessions/yard-1 --workers 2\nworkbench run sessions/yard-1 --force --json",
         func=cmd_run)
     p.add_argument("session", metavar="SESSION", help="session folder (with session.toml)")
     p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
     p.add_argument("--force", action="store_true", help="redo every frame")
     p.add_argument("--no-track", action="store_true", help="detect every frame of a video session from scratch "
-                   "(default: the board is tracked from frame to frame; results.csv says which per frame)")
+                   "(default: the board, or each marker of a rig, is tracked from frame to frame; results.csv "
+                   "says which per frame)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
     p = add_command(

@@ -14,6 +14,7 @@ import numpy as np
 from workbench.camera import CameraModel
 from workbench.caltag.detect import Detection, DetectOptions
 from workbench.caltag.multi import detect_markers
+from workbench.caltag.track import MarkerTracker
 from workbench.pose.estimate import PoseEstimate, failed_pose
 from workbench.pose.image import _check_size, pose_from_detection, whole_marker_refiner
 from workbench.pose.printed import print_model
@@ -36,6 +37,7 @@ class MarkerResult:
     cols: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     image_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     small_square_sigma: float = 0.0  # relative depth allowance of an unrefined pose (pose.small_squares)
+    tracked: bool = False  # its points followed from the frame before (caltag.track), not detected
 
 
 @dataclass
@@ -78,26 +80,48 @@ def rig_detect_options(shape: tuple[int, ...]) -> DetectOptions:
     return DetectOptions(reference_px=max(shape[:2]))
 
 
+def rig_tracker(rig: Rig, shape: tuple[int, ...]) -> MarkerTracker:
+    """A frame-to-frame tracker of the rig's markers (:class:`workbench.caltag.track.MarkerTracker`)
+    for frames of ``shape``, detecting with :func:`rig_detect_options`."""
+    return MarkerTracker(rig.layouts, detect_options=rig_detect_options(shape))
+
+
 def rig_markers(image: np.ndarray, rig: Rig, camera: CameraModel, *, robust: bool = False, refine: str = "off",
-                detect_options: DetectOptions | None = None) -> list[MarkerResult]:
-    """Every rig marker in one image (one search) with its own pose, in rig order; the detector
-    settings default to :func:`rig_detect_options`."""
+                detect_options: DetectOptions | None = None,
+                tracker: MarkerTracker | None = None) -> list[MarkerResult]:
+    """Every rig marker in one image with its own pose, in rig order: from one search (the
+    detector settings default to :func:`rig_detect_options`), or, with ``tracker`` (a video's
+    frames in order, :func:`rig_tracker`), followed from the frame before where the track holds
+    (``MarkerResult.tracked``) and the others found by one search."""
     image = np.asarray(image)
-    dets = detect_markers(image, rig.layouts, detect_options or rig_detect_options(image.shape))
+    if tracker is not None:
+        found = tracker.update(image)
+        dets, tracked = [f.detection for f in found], [f.tracked for f in found]
+    else:
+        dets = detect_markers(image, rig.layouts, detect_options or rig_detect_options(image.shape))
+        tracked = [False] * len(dets)
+    return marker_results(image, rig, camera, dets, tracked, robust=robust, refine=refine)
+
+
+def marker_results(image: np.ndarray, rig: Rig, camera: CameraModel, dets: list[Detection], tracked: list[bool],
+                   *, robust: bool = False, refine: str = "off") -> list[MarkerResult]:
+    """Each rig marker's result from its detection in ``image`` (rig order; ``tracked``: whether
+    its points were followed from the frame before) with its own pose (:func:`marker_pose`)."""
     results = []
-    for m, det in zip(rig.markers, dets):
+    for m, det, followed in zip(rig.markers, dets, tracked):
         pose, refined, small = marker_pose(image, det, m.layout, camera, robust=robust, refine=refine)
         results.append(MarkerResult(m.name, m.link, pose, len(det.ids), refined, np.asarray(det.rows, int),
                                     np.asarray(det.cols, int), np.asarray(det.image_px, float).reshape(-1, 2),
-                                    small))
+                                    small, bool(followed and det.ok)))
     return results
 
 
 def rig_frame(image: np.ndarray, rig: Rig, camera: CameraModel, *, robust: bool = False, refine: str = "off",
-              detect_options: DetectOptions | None = None) -> RigFrame:
+              detect_options: DetectOptions | None = None, tracker: MarkerTracker | None = None) -> RigFrame:
     """Everything about one image of ``rig`` (grey, of the camera's size); a frame without
-    markers gives gaps with reasons, not an exception."""
-    results = rig_markers(image, rig, camera, robust=robust, refine=refine, detect_options=detect_options)
+    markers gives gaps with reasons, not an exception. ``tracker``: as :func:`rig_markers`."""
+    results = rig_markers(image, rig, camera, robust=robust, refine=refine, detect_options=detect_options,
+                          tracker=tracker)
     return frame_from_markers(rig, results, camera)
 
 

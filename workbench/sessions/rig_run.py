@@ -11,12 +11,16 @@ docs/rig.md); ``workbench run`` then calls :func:`run_rig_session`, which writes
   per-distance statistics and the verdict against ``[acceptance] joint_deg`` / ``tip_mm``
   (:mod:`workbench.analysis.joints`), and the fingerprints of the inputs and of results.csv.
 
+A video's markers are tracked from frame to frame (:class:`workbench.caltag.track.MarkerTracker`,
+in the one-marker run's segments, :func:`workbench.sessions.run.frame_results`) unless
+``track=False`` (``--no-track``); image folders are detected frame by frame.
+
 The run loop is :mod:`workbench.sessions.run`'s: one worker pool for the whole run, each finished
 frame appended to both CSVs (points first, :class:`~workbench.sessions.run.Checkpoint`) and flushed
 every couple of seconds, SIGTERM handled like Ctrl-C (the frames done are written, sorted, with a
 summary saying the run is incomplete; the workers die with their parent); a line cut short by a
 ``kill -9`` is left out on resume and its frame run again. Every row records the fingerprints of
-its frame and of the set-up (camera, rig file and its layouts, pose options;
+its frame and of the set-up (camera, rig file and its layouts, pose options, tracking;
 :mod:`workbench.sessions.fingerprint`); a rerun keeps the rows whose fingerprints still match (and
 re-applies an edited ground truth) and runs the rest, unless ``force``. The folder is locked for
 the run (:mod:`workbench.sessions.lock`).
@@ -24,6 +28,7 @@ the run (:mod:`workbench.sessions.lock`).
 
 from __future__ import annotations
 
+import csv
 import io
 import json
 import math
@@ -44,7 +49,7 @@ from workbench.parallel import WorkerPool, imap_ordered
 from workbench.pose.image import whole_marker_refiner
 from workbench.pose.printed import print_model
 from workbench.rig.chain import MarkerPoints
-from workbench.rig.frame import RigFrame, observations, rig_frame, rig_markers
+from workbench.rig.frame import RigFrame, observations, rig_frame, rig_markers, rig_tracker
 from workbench.rig.model import Rig
 from workbench.rig.rigfile import load_rig
 from workbench.rig.transforms import transform
@@ -55,15 +60,16 @@ from workbench.sessions.fingerprint import MODEL_CHANGED, RecordedSetup, frame_f
     sha_file, truth_fingerprint
 from workbench.sessions.frames import FrameSource, image_source, read_frame_file, video_source
 from workbench.sessions.lock import session_lock
-from workbench.sessions.run import (CHECKPOINT_S, Checkpoint, ResumeReport, drive_rows, keeping_done_frames,
-                                    recorded_summary, sigterm_as_interrupt)
+from workbench.sessions.run import (CHECKPOINT_S, Checkpoint, ResumeReport, drive_rows, frame_results,
+                                    keeping_done_frames, recorded_summary, sigterm_as_interrupt)
 from workbench.sessions.session import check_frame_size
 
 RESULTS_FILE, POINTS_FILE, SUMMARY_FILE = "results.csv", "points.csv", "summary.json"
+OTHER_COLUMNS = "the results.csv columns (the rig's markers or joints, or the workbench version)"
 POINT_COLUMNS = ("frame", "marker", "row", "col", "board_x_mm", "board_y_mm", "u_px", "v_px")
 HEADER = ("# workbench rig results: joint angles deg (rig convention, docs/rig.md), errors |true - est|; "
           "tip mm in the root link frame; marker poses X_cam = R X_board + t (mm), angles as workbench.pose.angles")
-MARKER_FIELDS = ("ok", "n_points", "n_ids", "rms_px", "ambiguous", "rvec_x", "rvec_y", "rvec_z", "t_x_mm", "t_y_mm",
+MARKER_FIELDS = ("ok", "n_points", "n_ids", "tracked", "rms_px", "ambiguous", "rvec_x", "rvec_y", "rvec_z", "t_x_mm", "t_y_mm",
                  "t_z_mm", "roll_deg", "pitch_deg", "yaw_deg", "depth_mm", "sigma_roll_deg", "sigma_pitch_deg",
                  "sigma_yaw_deg", "sigma_depth_mm")
 
@@ -133,6 +139,21 @@ def process_rig_frame(job: RigFrameJob) -> tuple[int, RigFrame]:
     return job.index, rig_frame(image, job.rig, job.camera, robust=job.robust, refine=job.refine)
 
 
+def process_rig_segment(jobs: list[RigFrameJob]) -> list[tuple[int, RigFrame]]:
+    """Consecutive video frames with the rig's markers tracked from frame to frame
+    (:func:`workbench.rig.frame.rig_tracker`; the first frame, and every marker not followed,
+    detected from scratch), the chain fitted in each."""
+    out = []
+    tracker = None
+    for job in jobs:
+        assert job.image is not None  # segments are made of decoded video frames
+        check_frame_size(job.image, job.camera, job.name, job.camera_path)
+        tracker = tracker or rig_tracker(job.rig, job.image.shape)
+        out.append((job.index, rig_frame(job.image, job.rig, job.camera, robust=job.robust, refine=job.refine,
+                                         tracker=tracker)))
+    return out
+
+
 # ---- rows ------------------------------------------------------------------------------------
 def result_columns(rig: Rig) -> list[str]:
     """The columns of a rig session's results.csv, in order."""
@@ -166,10 +187,11 @@ def frame_row(index: int, name: str, timestamp_s: float, frame: RigFrame, rig: R
     for m in frame.markers:
         p = m.pose
         row[f"{m.name}_ok"], row[f"{m.name}_n_points"], row[f"{m.name}_n_ids"] = int(p.ok), len(m.rows), m.n_ids
+        row[f"{m.name}_tracked"] = int(m.tracked)
         if p.ok:
             vals = [p.rms_px, int(p.ambiguous), *p.rvec, *p.t_mm, p.roll_deg, p.pitch_deg, p.yaw_deg, p.depth_mm,
                     p.sigma["roll_deg"], p.sigma["pitch_deg"], p.sigma["yaw_deg"], p.sigma["depth_mm"]]
-            row.update({f"{m.name}_{f}": v for f, v in zip(MARKER_FIELDS[3:], vals)})
+            row.update({f"{m.name}_{f}": v for f, v in zip(MARKER_FIELDS[4:], vals)})
     return row
 
 
@@ -319,27 +341,29 @@ class RigSetup(RecordedSetup):
 
     LABELS: ClassVar[dict[str, str]] = {
         "camera_sha256": "the camera file", "rig_sha256": "the rig file", "layouts_sha256": "the rig's layout files",
-        "robust": "[pose] robust", "refine": "[pose] refine", "results_model": MODEL_CHANGED}
+        "robust": "[pose] robust", "refine": "[pose] refine", "track": "tracking (run --no-track)",
+        "results_model": MODEL_CHANGED}
 
     camera_sha256: str
     rig_sha256: str
     layouts_sha256: tuple[str, ...]
     robust: bool
     refine: str
+    track: bool = False  # markers tracked from frame to frame (video sessions) instead of detected in each
     results_model: str = ""  # fingerprint.RESULTS_MODEL, given by rig_setup
 
 
-def rig_setup(session: RigSession) -> RigSetup:
-    """The :class:`RigSetup` of a loaded rig session."""
+def rig_setup(session: RigSession, track: bool = False) -> RigSetup:
+    """The :class:`RigSetup` of a loaded rig session (``track``: whether its frames are tracked)."""
     cfg = session.config
     return RigSetup(sha_file(cfg.camera_path), sha_file(cfg.path(cfg.rig)),
                     tuple(sha_file(session.rig.folder / m.layout_file) for m in session.rig.markers),
-                    bool(cfg.robust), cfg.refine, fingerprint.RESULTS_MODEL)
+                    bool(cfg.robust), cfg.refine, bool(track), fingerprint.RESULTS_MODEL)
 
 
-def setup_fingerprint(session: RigSession) -> str:
+def setup_fingerprint(session: RigSession, track: bool = False) -> str:
     """The fingerprint of :func:`rig_setup` (what each results.csv row records)."""
-    return rig_setup(session).sha256
+    return rig_setup(session, track).sha256
 
 
 def _recorded_setup(folder: Path) -> dict:
@@ -354,6 +378,10 @@ def _kept_rows(session: RigSession, path: Path, points: dict[int, PointRows], fr
     """Rows of an earlier (maybe killed) run whose frame (by name and content) and set-up are
     unchanged and whose markers' points are all in ``points``, and why the others are run again."""
     rows: dict[int, dict] = {}
+    lines = _whole_lines(path).getvalue().splitlines()
+    if len(lines) >= 2 and next(csv.reader([lines[1]])) != result_columns(session.rig):
+        # another rig's markers or joints, or an older workbench's columns: nothing can be kept
+        return rows, ResumeReport(n_changed_setup=len(lines) - 2, changed_setup=[OTHER_COLUMNS])
     report = ResumeReport(n_damaged=int(_cut_short(path)))
     for rec in read_results(path, session.rig, partial=True).to_dict("records"):
         f = int(rec["frame"])
@@ -400,24 +428,29 @@ def _jobs(session: RigSession, pending: list[int]) -> Iterator[RigFrameJob]:
 def run_rig_session(session_dir, workers: int | None = None, force: bool = False,
                     progress: Callable[[int, int], None] | None = None, cancel: threading.Event | None = None,
                     on_row: Callable[[dict], None] | None = None, checkpoint_every: int | None = None,
-                    checkpoint_s: float = CHECKPOINT_S) -> RigRunResult:
+                    checkpoint_s: float = CHECKPOINT_S, track: bool = True) -> RigRunResult:
     """Run every frame of the rig session at ``session_dir`` (module doc); arguments as
     :func:`workbench.sessions.run.run_session` (finished frames reach the files every
     ``checkpoint_s`` seconds, or every ``checkpoint_every`` frames when that is given; the
     result's ``resume`` says why rows of an earlier run were run again). SIGTERM and Ctrl-C stop
-    the run keeping every finished frame (the exception propagates). Rig frames are detected in
-    every frame (one search for all markers), video frames too: no frame-to-frame tracking."""
+    the run keeping every finished frame (the exception propagates). ``track``: a video session's
+    markers are tracked from frame to frame, in segments of
+    :data:`~workbench.sessions.run.SEGMENT_FRAMES` as the one-marker run
+    (:func:`workbench.sessions.run.frame_results`; each marker's ``<marker>_tracked`` says whether
+    its points were tracked or detected); False detects every frame from scratch (one search for
+    all markers). Image folders are always detected."""
     session = load_rig_session(session_dir)
     whole_marker_refiner(session.config.refine)
     with session_lock(session.folder, "run"), sigterm_as_interrupt():
-        return _run_locked(session, workers, force, progress, cancel, on_row, checkpoint_every or 0, checkpoint_s)
+        return _run_locked(session, workers, force, progress, cancel, on_row, checkpoint_every or 0, checkpoint_s,
+                           track and session.frames.kind == "video")
 
 
 def _run_locked(session: RigSession, workers, force, progress, cancel, on_row, checkpoint_every: int,
-                checkpoint_s) -> RigRunResult:
+                checkpoint_s, track: bool) -> RigRunResult:
     folder, rig = session.folder, session.rig
     results_path, points_path = folder / RESULTS_FILE, folder / POINTS_FILE
-    setup = rig_setup(session)
+    setup = rig_setup(session, track)
     frame_sha, setup_sha = frame_fingerprints(session.frames), setup.sha256
     rows: dict[int, dict] = {}
     points: dict[int, PointRows] = {}
@@ -446,8 +479,8 @@ def _run_locked(session: RigSession, workers, force, progress, cancel, on_row, c
     with WorkerPool(min(WorkerPool(workers).workers, max(1, len(pending)))) as pool:
         ckpt = Checkpoint(results_path, points_path, _results_text(rows, rig), _points_text(points), interval)
         with keeping_done_frames(folder, ckpt, rows, lambda: _finish(session, rows, points, frame_sha, setup)):
-            n_new, cancelled = drive_rows(pool.imap(process_rig_frame, _jobs(session, pending)), record, ckpt,
-                                          done, n, on_row, progress, cancel, checkpoint_every)
+            results = frame_results(pool, _jobs(session, pending), process_rig_frame, process_rig_segment, track)
+            n_new, cancelled = drive_rows(results, record, ckpt, done, n, on_row, progress, cancel, checkpoint_every)
     if not rows:
         raise UserError(f"{folder}: no frames were processed")
     summary_path, summary = _finish(session, rows, points, frame_sha, setup)
@@ -477,6 +510,7 @@ def rig_summary(session: RigSession, df: pd.DataFrame, complete: bool) -> dict:
     rig = session.rig
     acc = rig_accuracy(df, [j.name for j in rig.joints], session.config.acceptance)
     markers = {m.name: {"n_seen": int(pd.to_numeric(df[f"{m.name}_ok"], errors="coerce").fillna(0).sum()),
+                        "n_tracked": int(pd.to_numeric(df[f"{m.name}_tracked"], errors="coerce").fillna(0).sum()),
                         "rms_px_mean": float(pd.to_numeric(df[f"{m.name}_rms_px"], errors="coerce").mean())}
                for m in rig.markers}
     return {"format": 1, "type": "workbench-rig-session-summary", "session": session.config.name,

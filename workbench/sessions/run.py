@@ -361,9 +361,9 @@ def _jobs(session: Session, pending: list[int], R_ref) -> Iterator[FrameJob]:
             yield _job(session, i, R_ref)
 
 
-def _segments(jobs: Iterator[FrameJob], length: int = SEGMENT_FRAMES) -> Iterator[list[FrameJob]]:
-    """Runs of at most ``length`` consecutive frames (a gap in the indices starts a new run)."""
-    run: list[FrameJob] = []
+def segments(jobs: Iterator, length: int = SEGMENT_FRAMES) -> Iterator[list]:
+    """Runs of at most ``length`` consecutive frames (a gap in the jobs' ``index`` starts a new run)."""
+    run: list = []
     for job in jobs:
         if run and (len(run) >= length or job.index != run[-1].index + 1):
             yield run
@@ -373,14 +373,22 @@ def _segments(jobs: Iterator[FrameJob], length: int = SEGMENT_FRAMES) -> Iterato
         yield run
 
 
-def _results(pool: WorkerPool, session: Session, pending: list[int], R_ref, track: bool) -> Iterator[FrameResult]:
-    """Frame results in frame order: a video tracked in segments (one per job), else frame by frame."""
+def frame_results(pool: WorkerPool, jobs: Iterator, per_frame: Callable, per_segment: Callable,
+                  track: bool) -> Iterator:
+    """Worker results in frame order, for one-marker and rig runs alike: with ``track``, the jobs
+    (video frames, each with an ``index``) cut into :func:`segments` of :data:`SEGMENT_FRAMES`, each
+    tracked from frame to frame by ``per_segment(list of jobs) -> list of results`` in one worker
+    job (one segment in flight per worker, one queued); else ``per_frame(job)`` on every frame."""
     if track:
-        segments = _segments(_jobs(session, pending, R_ref))  # one segment in flight per worker, one queued
-        for segment in pool.imap(process_segment, segments, window=pool.workers + 1):
+        for segment in pool.imap(per_segment, segments(jobs), window=pool.workers + 1):
             yield from segment
     else:
-        yield from pool.imap(process_frame, _jobs(session, pending, R_ref))
+        yield from pool.imap(per_frame, jobs)
+
+
+def _results(pool: WorkerPool, session: Session, pending: list[int], R_ref, track: bool) -> Iterator[FrameResult]:
+    """Frame results in frame order: a video tracked in segments (one per job), else frame by frame."""
+    return frame_results(pool, _jobs(session, pending, R_ref), process_frame, process_segment, track)
 
 
 def run_session(session_dir, workers: int | None = None, force: bool = False,

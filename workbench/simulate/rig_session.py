@@ -15,6 +15,7 @@ rig file has a ``[camera]`` table and no cab marker. Rendering runs on every cor
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -40,18 +41,25 @@ RIG_FILE = "rig.toml"
 STATIONS_MM = {"d08": 8000.0, "d11": 11000.0, "d15": 15000.0}
 CAB_STATION = "cab"  # the one "station" of a camera on the cab
 RIG_PRESET = "excavator-rig"
+VIDEO_FILE, VIDEO_FPS = "frames.avi", 30.0
 
 
 @dataclass(frozen=True)
 class RigSessionSpec:
     """A synthetic rig session: stations (name -> tripod distance, mm), frames per station, the
-    camera, the scene options and where the camera is (``"tripod"`` or ``"cab"``)."""
+    camera, the scene options and where the camera is (``"tripod"`` or ``"cab"``). ``video``:
+    the frames of one station as a video ``frames.avi`` (:data:`VIDEO_FPS`) instead of PNGs;
+    ``cycle_frames``: the frames of a whole working cycle (:func:`~workbench.simulate.excavator.joint_trajectory`),
+    of which the session holds the first ``frames_per_station`` (default: one whole cycle; a
+    video of a cycle of 20 s at 30 frames/s takes 600)."""
 
     stations: dict[str, float]
     frames_per_station: int = 60
     camera: CameraModel | None = None
     options: SceneOptions = SESSION_OPTIONS
     camera_mount: str = "tripod"
+    video: bool = False  # write the frames as one video (frames.avi, MJPG, VIDEO_FPS) instead of PNGs
+    cycle_frames: int | None = None  # the working cycle spans this many frames (default: the session's)
 
 
 def rig_preset(parts=None, frames: int | None = None, camera_mount: str = "tripod") -> RigSessionSpec:
@@ -109,7 +117,9 @@ def simulate_rig_session(spec: RigSessionSpec, out: str | Path, *, seed: int = 0
         for old in frames_dir.glob("*.png"):
             old.unlink()
     frames_dir.mkdir(parents=True, exist_ok=True)
-    angles, slew = joint_trajectory(spec.frames_per_station, seed)
+    if spec.video and len(spec.stations) != 1:
+        raise UserError("a rig video session has one station (one camera position); give one --parts")
+    angles, slew = joint_trajectory(max(spec.cycle_frames or 0, spec.frames_per_station), seed)
     jobs: list[_FrameJob] = []
     labels: list[str] = []
     for s, (station, distance) in enumerate(spec.stations.items()):
@@ -120,6 +130,8 @@ def simulate_rig_session(spec: RigSessionSpec, out: str | Path, *, seed: int = 0
                                   seed + 1000 * s + k))
             labels.append(f"{station}_f{k:03d}")
     truths = list(imap_ordered(_render, jobs, workers=workers, progress=progress))
+    if spec.video:
+        _frames_to_video([Path(j.path) for j in jobs], out / VIDEO_FILE)
     measured = _with_folder(measured, out)
     for m in measured.markers:
         save_layout(m.layout, out / m.layout_file, force=True)
@@ -128,6 +140,20 @@ def simulate_rig_session(spec: RigSessionSpec, out: str | Path, *, seed: int = 0
     write_joint_truth(out / "ground_truth.csv", [(lab, str(i), t) for i, (lab, t) in enumerate(zip(labels, truths))],
                       measured, force=True)
     _write_session_toml(out, spec, seed)  # last: a session exists only once complete
+    return out
+
+
+def _frames_to_video(paths: list[Path], out: Path) -> Path:
+    """The rendered PNG frames written as one MJPG video (:data:`VIDEO_FPS`), the PNGs removed."""
+    from workbench.sessions.frames import read_frame_file
+    from workbench.simulate.video import write_video
+
+    write_video((read_frame_file(p) for p in paths), out, VIDEO_FPS, force=True)
+    for p in paths:
+        p.unlink()
+    if paths:
+        with contextlib.suppress(OSError):
+            paths[0].parent.rmdir()
     return out
 
 
@@ -140,10 +166,12 @@ def _write_session_toml(out: Path, spec: RigSessionSpec, seed: int) -> Path:
     o = spec.options
     where = ("camera on the cab" if spec.camera_mount == "cab" else
              "stations " + ", ".join(f"{k} {v / 1000:g} m" for k, v in spec.stations.items()))
+    cycle = f" of a working cycle of {spec.cycle_frames}" if spec.cycle_frames else ""
     notes = (f"synthetic: {RIG_PRESET} (excavator twin, docs/rig.md); {where}; {spec.frames_per_station} frames "
-             f"each; seed {seed}; noise blur_px {o.blur_px}, noise {o.noise}, jpeg {o.jpeg_quality}, supersample "
+             f"each{cycle}{f', as a video at {VIDEO_FPS:g} frames/s' if spec.video else ''}; seed {seed}; noise blur_px {o.blur_px}, noise {o.noise}, jpeg {o.jpeg_quality}, supersample "
              f"{o.supersample}; rig.toml is the as-measured rig (calibrate it with `workbench rig calibrate`)")
-    cfg = new_session_config(out, name=out.name, marker="", images="frames/*.png", site="simulated",
+    frames = {"video": VIDEO_FILE} if spec.video else {"images": "frames/*.png"}
+    cfg = new_session_config(out, name=out.name, marker="", **frames, site="simulated",
                              machine="excavator twin (13 t class)", operator="workbench simulate", notes=notes,
                              rig=RIG_FILE)
     tables = cfg.to_tables()

@@ -59,6 +59,8 @@ class JointsPane(Pane):
     def compose(self) -> ComposeResult:
         yield Field("Rig session", Input("", id="joints-session", placeholder="sessions/rig-test"))
         yield Checkbox("force: redo frames already in results.csv", id="joints-force", compact=True)
+        yield Checkbox("track video frames (off: detect every frame, --no-track)", id="joints-track",
+                       value=True, compact=True)
         with Horizontal(classes="buttons"):
             yield Button("Run ^R", compact=True, id="joints-run", variant="primary")
             yield Button("Cancel ^T", compact=True, id="joints-cancel", disabled=True)
@@ -135,14 +137,15 @@ class JointsPane(Pane):
         except UserError as exc:
             self.app.show_error(exc, "run")
             return
+        track = self.query_one("#joints-track", Checkbox).value
         self.app.start_run(self.query_one("#joints-force", Checkbox).value, [folder / "results.csv"],
-                           lambda force: self._start(folder, force))
+                           lambda force: self._start(folder, force, track))
 
-    def _start(self, folder: Path, force: bool) -> None:
+    def _start(self, folder: Path, force: bool, track: bool = True) -> None:
         self.cancel_event = threading.Event()
         self.live_rows = []
         self.query_one("#joints-live", SortableTable).fill(["frame"] + self.joints + ["markers"], [])
-        self._run(folder, force, self.cancel_event)
+        self._run(folder, force, self.cancel_event, track)
 
     @on(Button.Pressed, "#joints-cancel")
     def action_cancel(self) -> None:
@@ -169,12 +172,12 @@ class JointsPane(Pane):
         self.query_one("#joints-gauges", Static).update("\n".join(lines))
 
     @work(thread=True, exclusive=True, group="joints")
-    def _run(self, folder: Path, force: bool, cancel: threading.Event) -> None:
+    def _run(self, folder: Path, force: bool, cancel: threading.Event, track: bool = True) -> None:
         from workbench.sessions.rig_run import run_rig_session
 
         self.app.ui(self._busy, True, f"running {folder} ...")
         try:
-            result = run_rig_session(folder, force=force, cancel=cancel,
+            result = run_rig_session(folder, force=force, cancel=cancel, track=track,
                                      on_row=lambda r: self.app.ui(self._add_row, r),
                                      progress=self.app.progress_callback("joints-progress"))
         except Exception as exc:  # noqa: BLE001 - shown; the app stays up

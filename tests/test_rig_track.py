@@ -1,0 +1,139 @@
+"""Rig video sessions tracked frame to frame, per marker (caltag.track.MarkerTracker): a real rendered
+video of the excavator twin (consecutive frames of a 20-s working cycle at 30 frames/s) with the boom
+marker covered by clutter in two frames mid-video, run tracked and with --no-track. Tracking gives the
+same joint angles as detection, the rows say which markers were tracked, the covered marker is
+reported missing (its joint a gap), not tracked onto the clutter, and found again after; the tracking
+choice is part of the set-up fingerprint."""
+
+from __future__ import annotations
+
+import shutil
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from workbench.sessions.rig_run import read_results, run_rig_session
+
+N_FRAMES = 7
+COVERED = (3, 4)  # frames where the boom marker is covered by clutter
+
+
+def _cover_boom(folder):
+    """Paint random grey blocks (clutter) over the boom marker, 1 square around it, in COVERED."""
+    from workbench.caltag.multi import detect_markers
+    from workbench.rig.frame import rig_detect_options
+    from workbench.sessions.rig_run import load_rig_session
+    from workbench.simulate.video import write_video
+
+    session = load_rig_session(folder)
+    boom = session.rig.marker("boom").layout
+    rng = np.random.default_rng(7)
+    frames = []
+    for i, image in session.frames.iter_frames(range(len(session.frames))):
+        image = image.copy()
+        if i in COVERED:
+            det = detect_markers(image, [boom], rig_detect_options(image.shape))[0]
+            assert det.ok, "the boom marker must be in view to be covered"
+            hull = cv2.convexHull(det.image_px.astype(np.float32))
+            centre = hull.reshape(-1, 2).mean(axis=0)
+            hull = (centre + 1.6 * (hull.reshape(-1, 2) - centre)).astype(np.int32)  # ~1 square beyond the grid
+            mask = np.zeros(image.shape, np.uint8)
+            cv2.fillConvexPoly(mask, hull, 255)
+            clutter = np.empty_like(image)
+            for _ in range(400):
+                x, y = rng.integers(0, image.shape[1] - 40), rng.integers(0, image.shape[0] - 40)
+                w, h = rng.integers(3, 30, 2)
+                clutter[y:y + h, x:x + w] = rng.integers(20, 235)
+            x0, y0, w, h = cv2.boundingRect(hull)
+            blocks = rng.integers(20, 235, (h // 5 + 2, w // 5 + 2)).astype(np.uint8)
+            clutter[y0:y0 + h, x0:x0 + w] = cv2.resize(blocks, None, fx=5, fy=5,
+                                                      interpolation=cv2.INTER_NEAREST)[:h, :w]
+            image[mask > 0] = clutter[mask > 0]
+        frames.append(image)
+    write_video(frames, folder / "frames.avi", 30.0, force=True)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """The video session run tracked (2 workers) and untracked: (tracked folder, its rows, untracked rows)."""
+    from dataclasses import replace
+
+    from workbench.simulate.presets import BENCHMARK_OPTIONS
+    from workbench.simulate.rig_session import rig_preset, simulate_rig_session
+
+    root = tmp_path_factory.mktemp("rig-track")
+    spec = replace(rig_preset(frames=N_FRAMES), options=BENCHMARK_OPTIONS.with_(supersample=2), video=True,
+                   cycle_frames=600)
+    tracked = simulate_rig_session(spec, root / "tracked", seed=3, workers=2)
+    _cover_boom(tracked)
+    untracked = root / "untracked"
+    shutil.copytree(tracked, untracked)
+    assert run_rig_session(tracked, workers=2).n_new == N_FRAMES
+    assert run_rig_session(untracked, workers=1, track=False).n_new == N_FRAMES
+    rig = __import__("workbench.sessions.rig_run", fromlist=["load_rig_session"]).load_rig_session(tracked).rig
+    return tracked, read_results(tracked / "results.csv", rig), read_results(untracked / "results.csv", rig)
+
+
+def test_a_video_session_is_a_video_of_consecutive_frames(runs):
+    folder, t, _ = runs
+    assert (folder / "frames.avi").is_file() and not (folder / "frames").exists()
+    # 1/30 s apart on a 20-s cycle: the boom turns well under a degree per frame
+    assert np.nanmax(np.abs(np.diff(t["true_boom_deg"]))) < 1.0
+
+
+def test_tracked_joint_angles_equal_the_detected_ones(runs):
+    _, t, u = runs
+    for j in ("boom", "stick", "bucket"):
+        a, b = t[f"{j}_deg"].to_numpy(float), u[f"{j}_deg"].to_numpy(float)
+        assert np.array_equal(np.isnan(a), np.isnan(b)), j  # the same gaps
+        both = ~np.isnan(a)
+        assert both.sum() >= 2, j  # the stick: hidden in frames 0-2, its parent the boom covered in 3-4
+        sigma = t[f"sigma_{j}_deg"].to_numpy(float)[both]
+        # the same points to ~1e-4 px: angles equal to a thousandth of their sigma
+        assert np.max(np.abs(a[both] - b[both]) / sigma) < 1e-3, j
+        assert t[f"err_{j}_deg"].mean() <= u[f"err_{j}_deg"].mean() + 1e-4, j
+    assert np.nanmax(np.abs(t["err_tip_mm"] - u["err_tip_mm"])) < 0.05
+
+
+def test_rows_say_which_markers_were_tracked(runs):
+    folder, t, u = runs
+    boom = t["boom_tracked"].tolist()
+    # detected in the first frames (the first prediction has no motion yet: the boom moves more than
+    # the 1/4 square the saddle test allows), then followed
+    assert boom[0] == 0 and boom[2] == 1
+    for m in ("cab", "boom", "stick", "bucket"):
+        assert u[f"{m}_tracked"].sum() == 0  # --no-track: every marker detected
+        assert set(t.loc[t[f"{m}_tracked"] == 1, f"{m}_ok"]) <= {1}  # only a marker seen is tracked
+    assert t["cab_tracked"].iloc[1:].all()  # the cab marker never hidden: tracked from frame 1 on
+    import json
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["markers"]["boom"]["n_tracked"] == sum(boom)
+    assert summary["fingerprints"]["setup"]["track"] is True
+
+
+def test_a_covered_marker_is_missing_not_tracked_onto_clutter(runs):
+    _, t, u = runs
+    for f in COVERED:
+        assert t["boom_ok"].iloc[f] == 0 and t["boom_tracked"].iloc[f] == 0 and t["boom_n_points"].iloc[f] == 0
+        assert np.isnan(t["boom_deg"].iloc[f]) and "boom" in t["gap_boom"].iloc[f]  # a gap with its reason
+        assert u["boom_ok"].iloc[f] == 0
+    after = COVERED[-1] + 1
+    assert t["boom_ok"].iloc[after] == 1 and t["boom_tracked"].iloc[after] == 0  # searched again and found
+
+
+def test_the_tracking_choice_is_in_the_set_up_fingerprint(runs, tmp_path):
+    import threading
+
+    folder, t, _ = runs
+    copy = tmp_path / "copy"
+    shutil.copytree(folder, copy)
+    stop = threading.Event()
+    stop.set()  # the first frame is enough: whether the tracked rows were kept is decided before it
+    res = run_rig_session(copy, workers=1, track=False, cancel=stop)
+    assert res.resume.n_changed_setup == N_FRAMES  # tracked rows are not kept as if computed untracked
+    assert res.resume.changed_setup == ["tracking (run --no-track)"]
+    again = pd.read_csv(copy / "results.csv", skiprows=1)
+    assert len(again) == res.n_done < N_FRAMES and again["boom_tracked"].sum() == 0
+    assert (again["setup_sha256"] != t["setup_sha256"].iloc[0]).all()
