@@ -137,3 +137,24 @@ def test_the_tracking_choice_is_in_the_set_up_fingerprint(runs, tmp_path):
     again = pd.read_csv(copy / "results.csv", skiprows=1)
     assert len(again) == res.n_done < N_FRAMES and again["boom_tracked"].sum() == 0
     assert (again["setup_sha256"] != t["setup_sha256"].iloc[0]).all()
+
+
+def test_a_results_file_of_other_columns_is_run_again_not_refused(runs, tmp_path):
+    """A results.csv written before the <marker>_tracked columns: every frame is run again, and the
+    resume line says why (it was refused with 'rerun with --force')."""
+    import threading
+
+    from workbench.sessions.rig_run import OTHER_COLUMNS
+
+    folder, _, _ = runs
+    copy = tmp_path / "old"
+    shutil.copytree(folder, copy)
+    lines = (copy / "results.csv").read_text().splitlines(keepends=True)
+    old = pd.read_csv(copy / "results.csv", skiprows=1)
+    old = old[[c for c in old.columns if not c.endswith("_tracked")]]
+    (copy / "results.csv").write_text(lines[0] + old.to_csv(index=False))
+    stop = threading.Event()
+    stop.set()
+    res = run_rig_session(copy, workers=1, cancel=stop)
+    assert res.resume.n_changed_setup == N_FRAMES and res.resume.changed_setup == [OTHER_COLUMNS]
+    assert "boom_tracked" in pd.read_csv(copy / "results.csv", skiprows=1).columns
