@@ -329,7 +329,7 @@ def main() -> None:
     test = [] if args.video_only else render_session(args.frames, 2, distance, args.workers,
                                                      0 if on_cab else args.time_every, args.camera)
     where = "from the cab camera" if on_cab else f"at {distance / 1000:g} m"
-    print(f"rendered and detected {2 * args.frames} frames {where} in {time.time() - t0:.0f} s wall; "
+    print(f"rendered and detected {len(cal) + len(test)} frames {where} in {time.time() - t0:.0f} s wall; "
           f"camera {camera.width} x {camera.height}, fx {camera.fx:g} px; markers 228 mm (45.6 mm squares)")
     names = [m.name for m in measured.markers]
     seen = {m: sum(len(r.rows) > 0 for fr in cal + test for r in fr.markers if r.name == m) for m in names}
