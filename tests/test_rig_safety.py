@@ -59,8 +59,11 @@ def _sigterm_after(folder: Path, delay_s: float) -> tuple[int, str, list[int]]:
 
 
 def test_sigterm_keeps_the_frames_done_and_the_rerun_resumes_to_the_same_rows(pristine, reference, tmp_path):
-    interrupted = 0
-    for k, delay_s in enumerate((0.3, 0.6, 0.9, 1.2)):
+    # The delay after the workers start adapts to the machine's speed: doubled when the signal came
+    # before any frame was kept, halved when the run had finished (fixed delays of 0.3-1.2 s all
+    # missed the run at load 11). Every attempt, mid-run or not, must end cleanly and resume.
+    interrupted, delay_s = 0, 0.3
+    for k in range(8):
         folder = tmp_path / f"run{k}"
         shutil.copytree(pristine, folder)
         code, err, kids = _sigterm_after(folder, delay_s)
@@ -84,6 +87,9 @@ def test_sigterm_keeps_the_frames_done_and_the_rerun_resumes_to_the_same_rows(pr
         assert (folder / "results.csv").read_text() == reference[1], f"after SIGTERM at {delay_s} s"
         assert (folder / "points.csv").read_text() == reference[2]
         assert json.loads((folder / "summary.json").read_text())["complete"] is True
+        if interrupted >= 2:
+            break
+        delay_s = delay_s * 2 if n_kept == 0 else delay_s / 2 if n_kept == N_FRAMES else delay_s
     assert interrupted, "no SIGTERM landed mid-run"
 
 
