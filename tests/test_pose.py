@@ -40,6 +40,18 @@ def test_exact_points_recover_the_pose(depth, pitch, yaw, roll):
     assert p.sigma["depth_mm"] == p.sigma["z_mm"] > 0
 
 
+@pytest.mark.parametrize("depth,pitch", [(2450, 30), (4150, 45)])
+def test_a_symmetric_view_where_ippe_fails_is_not_posed_in_the_mirror_solution(depth, pitch):
+    """Exact points, roll and yaw 0, board centred: OpenCV's IPPE returns NaN here and EPnP starts
+    in the other solution's basin; before SQPnP was added as the fallback the pose came out at
+    pitch -29.5 (-44.9) with 2.7 px RMS."""
+    R, t, px = views(depth, pitch)
+    p = estimate_pose(LAY.points_mm(), px, CAM, centre_mm=CENTRE)
+    assert p.rms_px < 1e-6
+    assert p.pitch_deg == pytest.approx(pitch, abs=1e-5)
+    assert p.depth_mm == pytest.approx(depth, abs=1e-4)
+
+
 def test_reference_orientation_and_default_centre():
     R, t, px = views(3000, pitch_deg=25, yaw_deg=5)
     p = estimate_pose(LAY.points_mm(), px, CAM, R_ref=R)

@@ -161,22 +161,35 @@ def _refine(x0, obj, img, camera, robust: bool):
 
 def _starts(obj, img, camera) -> list[np.ndarray]:
     """Initial (rvec, t) vectors: EPnP and both IPPE solutions (planar points only), on the
-    camera model's PnP inputs (any lens model)."""
+    camera model's PnP inputs (any lens model). IPPE returns NaN on some exactly symmetric views
+    (roll and yaw 0, the board centred: OpenCV 5.1, e.g. exact points at 2.45 m, pitch 30 deg,
+    of the paper's camera), and EPnP of a planar board can start in the other solution's basin
+    (there: depth 56 % off); then SQPnP's solution is added, so the true pose is never lost."""
     starts: list[np.ndarray] = []
     o = obj.reshape(-1, 1, 3)
     i, K, dist = camera.pnp_inputs(img)
     planar = np.ptp(obj[:, 2]) < 1e-9
     methods = [cv2.SOLVEPNP_EPNP] + ([cv2.SOLVEPNP_IPPE] if planar else [cv2.SOLVEPNP_ITERATIVE])
     for method in methods:
-        try:
-            n, rvecs, tvecs, _ = cv2.solvePnPGeneric(o, i, K, dist, flags=method)
-        except cv2.error:
-            continue
-        for rv, tv in zip(rvecs[:n], tvecs[:n]):
-            x = np.concatenate([np.ravel(rv), np.ravel(tv)]).astype(float)
-            if np.all(np.isfinite(x)) and x[5] > 0:
-                starts.append(x)
+        found = _pnp_solutions(o, i, K, dist, method)
+        if not found and method == cv2.SOLVEPNP_IPPE:
+            found = _pnp_solutions(o, i, K, dist, cv2.SOLVEPNP_SQPNP)
+        starts += found
     return starts
+
+
+def _pnp_solutions(o, i, K, dist, method) -> list[np.ndarray]:
+    """The finite (rvec, t) solutions in front of the camera of one ``cv2.solvePnPGeneric`` method."""
+    try:
+        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(o, i, K, dist, flags=method)
+    except cv2.error:
+        return []
+    out = []
+    for rv, tv in zip(rvecs[:n], tvecs[:n]):
+        x = np.concatenate([np.ravel(rv), np.ravel(tv)]).astype(float)
+        if np.all(np.isfinite(x)) and x[5] > 0:
+            out.append(x)
+    return out
 
 
 def _rms(x, obj, img, camera) -> float:

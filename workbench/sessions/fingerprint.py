@@ -26,8 +26,9 @@ _CHUNK = 1 << 20
 #: part of every set-up fingerprint, so rows computed by an older workbench are re-run, not kept
 #: and reported beside new ones. Bump it with any change that alters a pose or its sigma
 #: (2026-12-24: the calibration covariance's design effect, the small-square depth allowance;
-#: 2026-12-24.2: that allowance on the rig markers' own unrefined poses too).
-RESULTS_MODEL = "2026-12-24.2"
+#: 2026-12-24.2: that allowance on the rig markers' own unrefined poses too; 2026-12-25: SQPnP's
+#: start where IPPE returns NaN, which could leave a pose in its mirror solution).
+RESULTS_MODEL = "2026-12-25"
 MODEL_CHANGED = "the workbench version that computed them (results model)"
 
 
