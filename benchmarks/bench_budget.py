@@ -177,15 +177,20 @@ def _dominant(rows) -> dict:
     return out
 
 
-def _exact_points_bias(camera: CameraModel) -> list[dict]:
-    """Pose error of exact projections (true camera) posed with ``camera``, at 3 depths and 2 pitches."""
-    cam_true = paper_camera()
+MC_DEPTHS_MM = (2000.0, 4500.0, 7500.0)
+
+
+def _exact_points_bias(camera: CameraModel, cam_true: CameraModel | None = None, layout: Layout = LAYOUT,
+                       depths_mm=MC_DEPTHS_MM) -> list[dict]:
+    """Pose error of exact projections (``cam_true``, default the paper camera, and ``layout``)
+    posed with ``camera``, at 3 depths and 2 pitches (:data:`CASES` order)."""
+    cam_true = cam_true or paper_camera()
     out = []
-    for depth in (2000.0, 4500.0, 7500.0):
+    for depth in depths_mm:
         for pitch in (0.0, 30.0):
-            R, t = pose_looking_at_centre(LAYOUT.centre_mm(), depth, 0.0, pitch, 0.0)
-            px = cam_true.project(LAYOUT.points_3d_mm(), R, t)
-            p = estimate_pose(LAYOUT.points_mm(), px, camera, centre_mm=LAYOUT.centre_mm())
+            R, t = pose_looking_at_centre(layout.centre_mm(), depth, 0.0, pitch, 0.0)
+            px = cam_true.project(layout.points_3d_mm(), R, t)
+            p = estimate_pose(layout.points_mm(), px, camera, centre_mm=layout.centre_mm())
             out.append({"err": {"depth_mm": p.depth_mm - depth, "pitch_deg": p.pitch_deg - pitch,
                                 "yaw_deg": p.yaw_deg},
                         "sigma": {q: p.sigma_terms["camera"][q] for q in ("depth_mm", "pitch_deg", "yaw_deg")}})
@@ -204,7 +209,12 @@ def _points_calibration(seed: int, noise_px: float) -> CameraModel:
     return calibrate_views(views, cam.size, CalibrationOptions()).camera
 
 
-CASES = [f"{d / 1000:g} m pitch {p:g}" for d in (2000.0, 4500.0, 7500.0) for p in (0.0, 30.0)]
+def case_names(depths_mm=MC_DEPTHS_MM) -> list[str]:
+    """Names of :func:`_exact_points_bias`'s cases, e.g. ``2 m pitch 30``."""
+    return [f"{d / 1000:g} m pitch {p:g}" for d in depths_mm for p in (0.0, 30.0)]
+
+
+CASES = case_names()
 #: The frontal board at 7.5 m is nearly planar-ambiguous: a perturbed camera flips some poses to the
 #: other solution, a bimodal bias no linear term describes (the corners term's mixture widening does).
 AMBIGUOUS_CASE = "7.5 m pitch 0"
