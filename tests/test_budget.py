@@ -67,6 +67,28 @@ def test_camera_term_is_the_pose_change_of_a_perturbed_camera():
     assert cov.shape == (6, 6) and np.all(np.linalg.eigvalsh(cov) > -1e-12)
 
 
+@pytest.mark.parametrize("pitch", [0.0, 30.0])
+def test_yaw_camera_term_is_the_spread_of_re_solved_poses_under_the_covariance(pitch):
+    """The yaw sigma's camera term (frontal: mostly the distortion, a cx shift being taken up by
+    the translation; pitched: mostly cx) against the yaw of poses re-solved with intrinsics drawn
+    from the calibration covariance itself: the propagation, correlations included, to 10 %
+    (1 sigma of a 300-draw std is 4 %; measured 1.03 and 1.04). Draws from the covariance's
+    diagonal alone spread 11x the frontal term: the distortion coefficients' correlations matter."""
+    cam = _calibrated(1)
+    R, t = pose_looking_at_centre(CENTRE, 4000, 0.0, pitch, 0.0)
+    px = CAM.project(LAY.points_3d_mm(), R, t)
+    est = estimate_pose(LAY.points_mm(), px, cam, centre_mm=CENTRE)
+    names = cam.param_names()
+    theta = np.array([cam.params()[n] for n in names])
+    draws = np.random.default_rng(3).multivariate_normal(np.zeros(len(names)), cam.intrinsics_covariance(), 300)
+    yaw = []
+    for d in draws:
+        fx, fy, cx, cy, *dist = theta + d
+        moved = cam.with_(K=np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]]), dist=np.array(dist))
+        yaw.append(estimate_pose(LAY.points_mm(), px, moved, centre_mm=CENTRE).yaw_deg - est.yaw_deg)
+    assert np.std(yaw) / est.sigma_terms["camera"]["yaw_deg"] == pytest.approx(1.0, abs=0.1)
+
+
 def test_camera_term_matches_the_spread_over_calibrations():
     """Monte Carlo: 40 calibrations from fresh noise; the pose bias on exact points of the marker
     spreads as the camera term predicts (1 sigma of a 40-sample std is 11 %)."""
