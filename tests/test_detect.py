@@ -404,3 +404,42 @@ def test_round_retry_finds_boards_turned_45_deg_with_small_squares():
     a, b = detect(upright, LAYOUT_228), detect(upright, LAYOUT_228, retry)
     assert len(a) == 25
     np.testing.assert_array_equal(a.image_px, b.image_px)
+
+
+def _light_searches(monkeypatch) -> list[float]:
+    """Record the scale of every light-square search of the detector (find_quads light=True)."""
+    import workbench.caltag.detect as det
+
+    calls: list[float] = []
+    real = det.find_quads
+
+    def counting(*args, **kwargs):
+        if kwargs.get("light"):
+            calls.append(kwargs.get("scale", 1.0))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(det, "find_quads", counting)
+    return calls
+
+
+def test_a_frame_whose_dark_squares_show_no_checker_skips_the_light_squares(monkeypatch):
+    # the speed benchmark's first marker-free frame: its clutter's dark quads show the checker at
+    # one corner at most, so the full-resolution light pass (and the single-quad rescue) cannot
+    # find a board there; before, both ran on every marker-free frame
+    image = render_at(LAYOUT_228, 5000, offset_mm=(1e5, 0), options=BENCHMARK_OPTIONS, seed=2000).image
+    calls = _light_searches(monkeypatch)
+    assert not detect(image, LAYOUT_228).ok
+    assert calls == []
+
+
+def test_a_long_range_board_whose_dark_squares_show_the_checker_at_two_corners_is_found(monkeypatch):
+    # 14.5 m, pitch 45 deg (bench_detect_range.py): no dark lattice, dark quads that show the
+    # checker at two corners at most; the board needs the light squares. A gate at three corners
+    # lost it
+    render = render_at(LAYOUT_228, 14500, pitch_deg=45.0, options=BENCHMARK_OPTIONS, seed=2)
+    calls = _light_searches(monkeypatch)
+    found = detect(render.image, LAYOUT_228)
+    assert calls == [1.0]
+    truth = {(int(r), int(c)): p for r, c, p in zip(render.rows, render.cols, render.points_px)}
+    assert len(found) == 25
+    assert max(np.hypot(*(p - truth[(int(r), int(c))])) for r, c, p in zip(found.rows, found.cols, found.image_px)) < 0.5

@@ -87,6 +87,14 @@ SEED_CONTRAST = 0.4
 #: checker around them before refinement (benchmarks/bench_detect_range.py: 4 lost frames at
 #: 14 m, 45 deg).
 SEED_CORNERS_SHOWN = 3
+#: The finest scale's light squares are searched (when its dark ones formed no lattice) only if
+#: a dark quad shows the checker around at least this many corners: at 14.5 m, 45 deg the board's
+#: dark quads show two (benchmarks/bench_detect_range.py lost that frame with three); most
+#: marker-free frames show at most one ...
+LIGHT_GATE_CORNERS = 2
+#: ... by a margin of this fraction of the binarisation offset (2.5 grey levels): a marker-free
+#: frame's two-corner quads show it by 0.2-1.2 levels (noise), the 14.5 m board's by 6.
+LIGHT_GATE_OFFSETS = 0.25
 #: ... and only if its side is at least this many px at the scale it was found at: below, its corners are a pixel or more
 #: off before refinement (a 6 x 8 board with 8 px squares was lost in bench_detect_fp's control).
 SEED_PRETEST_MIN_PX = 14.0
@@ -261,7 +269,7 @@ _EDGE_REACH = np.array([h + EDGE_BLUR_SIGMAS * smooth_sigma_px(h) for h in range
 
 def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placement]:
     board = _OneBoard(grey, layout, opts)
-    search_lattices(grey8, opts, layout.kind, board)
+    search_lattices(grey, grey8, opts, layout.kind, board)
     return board.result()
 
 
@@ -278,14 +286,17 @@ class LatticeTarget(Protocol):
     def rescue(self, quads: Quads, seed_scale: float) -> None: ...  # single-quad seeds, boards still missing
 
 
-def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget) -> None:
-    """The quad search: scales coarse to fine, dark then light squares, lattices fed to
-    ``target`` until it is covered (with ``opts.round_retry``, a finest scale that placed no
-    board is searched once more with a round erosion); then, if a board is still missing,
-    single full-resolution quads as seeds."""
+def search_lattices(grey, grey8, opts: DetectOptions, kind: str, target: LatticeTarget) -> None:
+    """The quad search in ``grey8`` (``grey``: the float image the pre-tests sample): scales
+    coarse to fine, dark then light squares, lattices fed to ``target`` until it is covered
+    (with ``opts.round_retry``, a finest scale that placed no board is searched once more with
+    a round erosion); then, if a board is still missing, single full-resolution quads as seeds.
+    The finest scale's light squares are searched only when its dark ones formed a lattice or
+    one of them shows the checker around its corners (:func:`_checker_around`): a frame
+    whose dark squares show no checker anywhere holds no board (docs/detector.md, fifth round)."""
     full_res: list[Quads] = []
     scales = search_scales(grey8.shape, opts)
-    seed_scale = 1.0
+    seed_scale, no_checker = 1.0, False
     finest_img = grey8 if scales[-1] == 1 else \
         cv2.resize(grey8, None, fx=1 / scales[-1], fy=1 / scales[-1], interpolation=cv2.INTER_AREA)
     for s in scales:
@@ -302,13 +313,18 @@ def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget
         # the dark ones formed a lattice at all. The rotated layout's octagons are dark; the
         # white between them forms no quads.
         polarities = [(True, False)] if kind == "rotated" else [(True, False), (False, True)]
-        dark_lattices = 0
+        dark_lattices, dark_checker = 0, False
         for dark, light in polarities:
             if not dark and target.has_strong():
                 break
             if not dark and not finest and not dark_lattices:
                 # a coarse scale whose dark squares formed no lattice holds no board of its size
                 # (far and marker-free frames): the finer scale searches both polarities anyway
+                break
+            if not dark and finest and not dark_lattices and not dark_checker:
+                # nor does the finest scale when no dark square shows the checker around it
+                # (most marker-free frames: their clutter's quads are lone rectangles)
+                no_checker = True
                 break
             quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark,
                                light=light, mean=mean, separate=kind == "checker")
@@ -318,6 +334,9 @@ def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget
                 lattices = grow_lattices(quads)
                 if dark:
                     dark_lattices = len(lattices)
+                    dark_checker = finest and not dark_lattices and \
+                        bool(_checker_around(grey, quads, LIGHT_GATE_CORNERS,
+                                             LIGHT_GATE_OFFSETS * opts.offset / 255.0).any())
                 if finest:
                     full_res.append(quads)
                     seed_scale = s
@@ -326,8 +345,9 @@ def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget
             full_res += _round_retry(small, s, mean, opts, target)
         if target.covered():  # the grid growth recovers the rest
             break
-    if not target.has_strong() and full_res:
-        # long range: squares that never paired up as quads may still seed a board alone
+    if not target.has_strong() and full_res and not (no_checker and not opts.round_retry):
+        # long range: squares that never paired up as quads may still seed a board alone (not
+        # tried when no dark square showed the checker: the seeds must show it at all 4 corners)
         target.rescue(merge_quads(full_res), seed_scale)
 
 
@@ -442,9 +462,10 @@ def _image_range(grey) -> float:
 _AROUND = np.array([(0.15, 0.15), (-0.15, -0.15), (0.15, -0.15), (-0.15, 0.15)])
 
 
-def _checker_around(grey, quads: Quads) -> np.ndarray:
-    """Quads whose four (unrefined) corners each see the checker around them: own and diagonal
-    square of the quad's colour, the two edge neighbours of the other. A cheap pre-test that
+def _checker_around(grey, quads: Quads, corners_shown: int = SEED_CORNERS_SHOWN, min_margin: float = 0.0) -> np.ndarray:
+    """Quads of which at least ``corners_shown`` (unrefined) corners see the checker around
+    them: own and diagonal square of the quad's colour darker (by more than ``min_margin``,
+    grey in [0, 1]) than the two edge neighbours of the other colour. A cheap pre-test that
     keeps clutter (lone rectangles, text) out of the saddle refinement."""
     c = quads.corners_px
     e1 = c[:, [1, 2, 3, 0]] - c  # along the side to the next corner
@@ -457,7 +478,7 @@ def _checker_around(grey, quads: Quads) -> np.ndarray:
     same_hi, other_lo = np.maximum(v[..., 0], v[..., 1]), np.minimum(v[..., 2], v[..., 3])
     margin = np.where(quads.dark[:, None], other_lo - same_hi, same - other)
     # one corner may miss: at long range and steep tilt an unrefined corner is a pixel off
-    return (margin > 0).sum(axis=1) >= SEED_CORNERS_SHOWN
+    return (margin > min_margin).sum(axis=1) >= corners_shown
 
 
 def _agreeing_weak(weak: list[Placement], layout: Layout) -> list[Placement]:

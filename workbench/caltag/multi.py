@@ -65,7 +65,7 @@ def detect_markers(image: np.ndarray, layouts: Sequence[Layout],
     check_layouts(layouts)
     grey, grey8 = _det.search_images(image)
     boards = _Boards(grey, layouts, opts)
-    _det.search_lattices(grey8, opts, layouts[0].kind, boards)
+    _det.search_lattices(grey, grey8, opts, layouts[0].kind, boards)
     return [_det._grid_points(grey, lay, pl, opts) if pl else Detection()
             for lay, pl in zip(layouts, boards.result())]
 
