@@ -406,40 +406,53 @@ def test_round_retry_finds_boards_turned_45_deg_with_small_squares():
     np.testing.assert_array_equal(a.image_px, b.image_px)
 
 
-def _light_searches(monkeypatch) -> list[float]:
-    """Record the scale of every light-square search of the detector (find_quads light=True)."""
+
+def _rescues(monkeypatch) -> list[int]:
+    """Record the number of candidate quads of every single-quad rescue of the detector."""
     import workbench.caltag.detect as det
 
-    calls: list[float] = []
-    real = det.find_quads
+    calls: list[int] = []
+    real = det._single_seeds
 
-    def counting(*args, **kwargs):
-        if kwargs.get("light"):
-            calls.append(kwargs.get("scale", 1.0))
-        return real(*args, **kwargs)
+    def counting(grey, quads, *args, **kwargs):
+        calls.append(len(quads))
+        return real(grey, quads, *args, **kwargs)
 
-    monkeypatch.setattr(det, "find_quads", counting)
+    monkeypatch.setattr(det, "_single_seeds", counting)
     return calls
 
 
-def test_a_frame_whose_dark_squares_show_no_checker_skips_the_light_squares(monkeypatch):
-    # the speed benchmark's first marker-free frame: its clutter's dark quads show the checker at
-    # one corner at most, so the full-resolution light pass (and the single-quad rescue) cannot
-    # find a board there; before, both ran on every marker-free frame
+def test_a_frame_whose_quads_show_no_checker_skips_the_single_quad_rescue(monkeypatch):
+    # the speed benchmark's first marker-free frame: none of its clutter's quads shows the checker
+    # at two corners, so no single quad can seed a board (a seed shows it at all four); before,
+    # the rescue refined the corners of every small quad of every marker-free frame
     image = render_at(LAYOUT_228, 5000, offset_mm=(1e5, 0), options=BENCHMARK_OPTIONS, seed=2000).image
-    calls = _light_searches(monkeypatch)
+    calls = _rescues(monkeypatch)
     assert not detect(image, LAYOUT_228).ok
     assert calls == []
 
 
-def test_a_long_range_board_whose_dark_squares_show_the_checker_at_two_corners_is_found(monkeypatch):
-    # 14.5 m, pitch 45 deg (bench_detect_range.py): no dark lattice, dark quads that show the
-    # checker at two corners at most; the board needs the light squares. A gate at three corners
-    # lost it
+def test_a_long_range_board_that_needs_the_rescue_still_gets_it(monkeypatch):
+    # 14.5 m, pitch 45 deg (bench_detect_range.py): no lattice at all; the board is seeded by a
+    # single quad, whose unrefined corners show the checker at two corners
     render = render_at(LAYOUT_228, 14500, pitch_deg=45.0, options=BENCHMARK_OPTIONS, seed=2)
-    calls = _light_searches(monkeypatch)
+    calls = _rescues(monkeypatch)
     found = detect(render.image, LAYOUT_228)
-    assert calls == [1.0]
+    assert len(calls) == 1
     truth = {(int(r), int(c)): p for r, c, p in zip(render.rows, render.cols, render.points_px)}
     assert len(found) == 25
     assert max(np.hypot(*(p - truth[(int(r), int(c))])) for r, c, p in zip(found.rows, found.cols, found.image_px)) < 0.5
+
+
+def test_a_board_whose_dark_squares_merge_is_found_by_its_light_squares():
+    # bench_detect_subpixel.py's 8 m frame 4 (roll -30, pitch -22, yaw -22 deg, 20 px squares):
+    # the dark squares stay joined (two dark quads, neither showing the checker) and only the
+    # light squares form the lattice - so the full-resolution light pass cannot be skipped on
+    # the dark squares' evidence (a gate that did lost this frame)
+    roll, pitch, yaw = np.random.default_rng(1004).uniform(-30, 30, 3)
+    opts = SceneOptions(blur_px=0.6, noise=0.01, lighting=0.0, clutter=False, jpeg_quality=None, supersample=16)
+    render = render_at(LAYOUT_228, 8000, roll_deg=roll, pitch_deg=pitch, yaw_deg=yaw, options=opts, seed=4)
+    found = detect(render.image, LAYOUT_228)
+    truth = {(int(r), int(c)): p for r, c, p in zip(render.rows, render.cols, render.points_px)}
+    assert len(found) == 25
+    assert max(np.hypot(*(p - truth[(int(r), int(c))])) for r, c, p in zip(found.rows, found.cols, found.image_px)) < 0.1

@@ -87,14 +87,13 @@ SEED_CONTRAST = 0.4
 #: checker around them before refinement (benchmarks/bench_detect_range.py: 4 lost frames at
 #: 14 m, 45 deg).
 SEED_CORNERS_SHOWN = 3
-#: The finest scale's light squares are searched (when its dark ones formed no lattice) only if
-#: a dark quad shows the checker around at least this many corners: at 14.5 m, 45 deg the board's
-#: dark quads show two (benchmarks/bench_detect_range.py lost that frame with three); most
-#: marker-free frames show at most one ...
-LIGHT_GATE_CORNERS = 2
+#: The single-quad rescue runs only if one of its candidate quads shows the checker around at
+#: least this many of its unrefined corners (long-range boards' quads: 2 at 14.5 m, 45 deg, where
+#: unrefined corners are a pixel off; most marker-free frames: at most one) ...
+RESCUE_GATE_CORNERS = 2
 #: ... by a margin of this fraction of the binarisation offset (2.5 grey levels): a marker-free
 #: frame's two-corner quads show it by 0.2-1.2 levels (noise), the 14.5 m board's by 6.
-LIGHT_GATE_OFFSETS = 0.25
+RESCUE_GATE_OFFSETS = 0.25
 #: ... and only if its side is at least this many px at the scale it was found at: below, its corners are a pixel or more
 #: off before refinement (a 6 x 8 board with 8 px squares was lost in bench_detect_fp's control).
 SEED_PRETEST_MIN_PX = 14.0
@@ -139,7 +138,7 @@ class DetectOptions:
     when the finest scale placed no board, search its squares once more separated by a round
     erosion - boards turned ~35-55 deg in the image plane with squares under ~16 px, which the
     square erosion leaves joined (docs/detector.md). Off by default: it costs every frame without
-    a board two more full-resolution passes (marker-free frames ~1.7x the CPU).
+    a board two more full-resolution passes and the single-quad rescue (marker-free frames ~1.9x the CPU).
     """
 
     scales: tuple[float, ...] = (2, 1)
@@ -291,12 +290,11 @@ def search_lattices(grey, grey8, opts: DetectOptions, kind: str, target: Lattice
     coarse to fine, dark then light squares, lattices fed to ``target`` until it is covered
     (with ``opts.round_retry``, a finest scale that placed no board is searched once more with
     a round erosion); then, if a board is still missing, single full-resolution quads as seeds.
-    The finest scale's light squares are searched only when its dark ones formed a lattice or
-    one of them shows the checker around its corners (:func:`_checker_around`): a frame
-    whose dark squares show no checker anywhere holds no board (docs/detector.md, fifth round)."""
+    The rescue runs only when one of those quads shows the checker around two of its corners
+    (:func:`_checker_around`): a seed must show it at all four (docs/detector.md, fifth round)."""
     full_res: list[Quads] = []
     scales = search_scales(grey8.shape, opts)
-    seed_scale, no_checker = 1.0, False
+    seed_scale = 1.0
     finest_img = grey8 if scales[-1] == 1 else \
         cv2.resize(grey8, None, fx=1 / scales[-1], fy=1 / scales[-1], interpolation=cv2.INTER_AREA)
     for s in scales:
@@ -313,18 +311,13 @@ def search_lattices(grey, grey8, opts: DetectOptions, kind: str, target: Lattice
         # the dark ones formed a lattice at all. The rotated layout's octagons are dark; the
         # white between them forms no quads.
         polarities = [(True, False)] if kind == "rotated" else [(True, False), (False, True)]
-        dark_lattices, dark_checker = 0, False
+        dark_lattices = 0
         for dark, light in polarities:
             if not dark and target.has_strong():
                 break
             if not dark and not finest and not dark_lattices:
                 # a coarse scale whose dark squares formed no lattice holds no board of its size
                 # (far and marker-free frames): the finer scale searches both polarities anyway
-                break
-            if not dark and finest and not dark_lattices and not dark_checker:
-                # nor does the finest scale when no dark square shows the checker around it
-                # (most marker-free frames: their clutter's quads are lone rectangles)
-                no_checker = True
                 break
             quads = find_quads(small, block_px=opts.block_px, offset=opts.offset, scale=s, dark=dark,
                                light=light, mean=mean, separate=kind == "checker")
@@ -334,9 +327,6 @@ def search_lattices(grey, grey8, opts: DetectOptions, kind: str, target: Lattice
                 lattices = grow_lattices(quads)
                 if dark:
                     dark_lattices = len(lattices)
-                    dark_checker = finest and not dark_lattices and \
-                        bool(_checker_around(grey, quads, LIGHT_GATE_CORNERS,
-                                             LIGHT_GATE_OFFSETS * opts.offset / 255.0).any())
                 if finest:
                     full_res.append(quads)
                     seed_scale = s
@@ -345,10 +335,13 @@ def search_lattices(grey, grey8, opts: DetectOptions, kind: str, target: Lattice
             full_res += _round_retry(small, s, mean, opts, target)
         if target.covered():  # the grid growth recovers the rest
             break
-    if not target.has_strong() and full_res and not (no_checker and not opts.round_retry):
-        # long range: squares that never paired up as quads may still seed a board alone (not
-        # tried when no dark square showed the checker: the seeds must show it at all 4 corners)
-        target.rescue(merge_quads(full_res), seed_scale)
+    if not target.has_strong() and full_res:
+        # long range: squares that never paired up as quads may still seed a board alone - if
+        # one of them shows the checker at all (most marker-free frames: none does)
+        quads = merge_quads(full_res)
+        if opts.round_retry or _checker_around(grey, quads, RESCUE_GATE_CORNERS,
+                                               RESCUE_GATE_OFFSETS * opts.offset / 255.0).any():
+            target.rescue(quads, seed_scale)
 
 
 def _round_retry(small, s: float, mean, opts: DetectOptions, target: LatticeTarget) -> list[Quads]:
