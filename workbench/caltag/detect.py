@@ -87,16 +87,17 @@ SEED_CONTRAST = 0.4
 #: checker around them before refinement (benchmarks/bench_detect_range.py: 4 lost frames at
 #: 14 m, 45 deg).
 SEED_CORNERS_SHOWN = 3
-#: The single-quad rescue runs only if one of its candidate quads shows the checker around at
-#: least this many of its unrefined corners (long-range boards' quads: 2 at 14.5 m, 45 deg, where
-#: unrefined corners are a pixel off; most marker-free frames: at most one) ...
-RESCUE_GATE_CORNERS = 2
-#: ... by a margin of this fraction of the binarisation offset (2.5 grey levels): a marker-free
-#: frame's two-corner quads show it by 0.2-1.2 levels (noise), the 14.5 m board's by 6.
-RESCUE_GATE_OFFSETS = 0.25
 #: ... and only if its side is at least this many px at the scale it was found at: below, its corners are a pixel or more
 #: off before refinement (a 6 x 8 board with 8 px squares was lost in bench_detect_fp's control).
 SEED_PRETEST_MIN_PX = 14.0
+#: The single-quad rescue runs only if one of its candidate quads (either colour) shows the
+#: checker around at least this many of its unrefined corners (the 14.5 m, 45 deg range frame's
+#: quads: 2, their unrefined corners a pixel off; 13 of the speed benchmark's 24 marker-free
+#: frames: none) ...
+RESCUE_GATE_CORNERS = 2
+#: ... by a margin of this fraction of the binarisation offset (2.5 grey levels): most of a
+#: marker-free frame's two-corner quads show it by 0.2-1.2 levels (noise), that board's by 6.
+RESCUE_GATE_OFFSETS = 0.25
 #: At most this many single-quad seeds (the best by their weakest corner) are grown.
 MAX_SEEDS = 12
 #: A lattice whose corners all lie within this many squares of an already completed one is
@@ -337,7 +338,8 @@ def search_lattices(grey, grey8, opts: DetectOptions, kind: str, target: Lattice
             break
     if not target.has_strong() and full_res:
         # long range: squares that never paired up as quads may still seed a board alone - if
-        # one of them shows the checker at all (most marker-free frames: none does)
+        # one of them shows the checker at all (most marker-free frames: none does); the round
+        # retry's boards (turned ~45 deg) keep the rescue as benchmarked (bench_detect_turned.py)
         quads = merge_quads(full_res)
         if opts.round_retry or _checker_around(grey, quads, RESCUE_GATE_CORNERS,
                                                RESCUE_GATE_OFFSETS * opts.offset / 255.0).any():
@@ -457,9 +459,10 @@ _AROUND = np.array([(0.15, 0.15), (-0.15, -0.15), (0.15, -0.15), (-0.15, 0.15)])
 
 def _checker_around(grey, quads: Quads, corners_shown: int = SEED_CORNERS_SHOWN, min_margin: float = 0.0) -> np.ndarray:
     """Quads of which at least ``corners_shown`` (unrefined) corners see the checker around
-    them: own and diagonal square of the quad's colour darker (by more than ``min_margin``,
-    grey in [0, 1]) than the two edge neighbours of the other colour. A cheap pre-test that
-    keeps clutter (lone rectangles, text) out of the saddle refinement."""
+    them: own and diagonal square of the quad's colour, both darker (dark quads) or brighter
+    (light ones) by more than ``min_margin`` (grey in [0, 1]) than the two edge neighbours of
+    the other colour. A cheap pre-test that keeps clutter (lone rectangles, text) out of the
+    saddle refinement."""
     c = quads.corners_px
     e1 = c[:, [1, 2, 3, 0]] - c  # along the side to the next corner
     e2 = c[:, [3, 0, 1, 2]] - c  # along the side to the previous corner
