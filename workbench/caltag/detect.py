@@ -90,6 +90,14 @@ SEED_CORNERS_SHOWN = 3
 #: ... and only if its side is at least this many px at the scale it was found at: below, its corners are a pixel or more
 #: off before refinement (a 6 x 8 board with 8 px squares was lost in bench_detect_fp's control).
 SEED_PRETEST_MIN_PX = 14.0
+#: The single-quad rescue runs only if one of its candidate quads (either colour) shows the
+#: checker around at least this many of its unrefined corners (the 14.5 m, 45 deg range frame's
+#: quads: 2, their unrefined corners a pixel off; 13 of the speed benchmark's 24 marker-free
+#: frames: none) ...
+RESCUE_GATE_CORNERS = 2
+#: ... by a margin of this fraction of the binarisation offset (2.5 grey levels): most of a
+#: marker-free frame's two-corner quads show it by 0.2-1.2 levels (noise), that board's by 6.
+RESCUE_GATE_OFFSETS = 0.25
 #: At most this many single-quad seeds (the best by their weakest corner) are grown.
 MAX_SEEDS = 12
 #: A lattice whose corners all lie within this many squares of an already completed one is
@@ -131,7 +139,7 @@ class DetectOptions:
     when the finest scale placed no board, search its squares once more separated by a round
     erosion - boards turned ~35-55 deg in the image plane with squares under ~16 px, which the
     square erosion leaves joined (docs/detector.md). Off by default: it costs every frame without
-    a board two more full-resolution passes (marker-free frames ~1.7x the CPU).
+    a board two more full-resolution passes and the single-quad rescue (marker-free frames ~1.9x the CPU).
     """
 
     scales: tuple[float, ...] = (2, 1)
@@ -261,7 +269,7 @@ _EDGE_REACH = np.array([h + EDGE_BLUR_SIGMAS * smooth_sigma_px(h) for h in range
 
 def _placements(grey, grey8, layout: Layout, opts: DetectOptions) -> list[Placement]:
     board = _OneBoard(grey, layout, opts)
-    search_lattices(grey8, opts, layout.kind, board)
+    search_lattices(grey, grey8, opts, layout.kind, board)
     return board.result()
 
 
@@ -278,11 +286,13 @@ class LatticeTarget(Protocol):
     def rescue(self, quads: Quads, seed_scale: float) -> None: ...  # single-quad seeds, boards still missing
 
 
-def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget) -> None:
-    """The quad search: scales coarse to fine, dark then light squares, lattices fed to
-    ``target`` until it is covered (with ``opts.round_retry``, a finest scale that placed no
-    board is searched once more with a round erosion); then, if a board is still missing,
-    single full-resolution quads as seeds."""
+def search_lattices(grey, grey8, opts: DetectOptions, kind: str, target: LatticeTarget) -> None:
+    """The quad search in ``grey8`` (``grey``: the float image the pre-tests sample): scales
+    coarse to fine, dark then light squares, lattices fed to ``target`` until it is covered
+    (with ``opts.round_retry``, a finest scale that placed no board is searched once more with
+    a round erosion); then, if a board is still missing, single full-resolution quads as seeds.
+    The rescue runs only when one of those quads shows the checker around two of its corners
+    (:func:`_checker_around`): a seed must show it at all four (docs/detector.md, fifth round)."""
     full_res: list[Quads] = []
     scales = search_scales(grey8.shape, opts)
     seed_scale = 1.0
@@ -327,8 +337,13 @@ def search_lattices(grey8, opts: DetectOptions, kind: str, target: LatticeTarget
         if target.covered():  # the grid growth recovers the rest
             break
     if not target.has_strong() and full_res:
-        # long range: squares that never paired up as quads may still seed a board alone
-        target.rescue(merge_quads(full_res), seed_scale)
+        # long range: squares that never paired up as quads may still seed a board alone - if
+        # one of them shows the checker at all (most marker-free frames: none does); the round
+        # retry's boards (turned ~45 deg) keep the rescue as benchmarked (bench_detect_turned.py)
+        quads = merge_quads(full_res)
+        if opts.round_retry or _checker_around(grey, quads, RESCUE_GATE_CORNERS,
+                                               RESCUE_GATE_OFFSETS * opts.offset / 255.0).any():
+            target.rescue(quads, seed_scale)
 
 
 def _round_retry(small, s: float, mean, opts: DetectOptions, target: LatticeTarget) -> list[Quads]:
@@ -442,10 +457,12 @@ def _image_range(grey) -> float:
 _AROUND = np.array([(0.15, 0.15), (-0.15, -0.15), (0.15, -0.15), (-0.15, 0.15)])
 
 
-def _checker_around(grey, quads: Quads) -> np.ndarray:
-    """Quads whose four (unrefined) corners each see the checker around them: own and diagonal
-    square of the quad's colour, the two edge neighbours of the other. A cheap pre-test that
-    keeps clutter (lone rectangles, text) out of the saddle refinement."""
+def _checker_around(grey, quads: Quads, corners_shown: int = SEED_CORNERS_SHOWN, min_margin: float = 0.0) -> np.ndarray:
+    """Quads of which at least ``corners_shown`` (unrefined) corners see the checker around
+    them: own and diagonal square of the quad's colour, both darker (dark quads) or brighter
+    (light ones) by more than ``min_margin`` (grey in [0, 1]) than the two edge neighbours of
+    the other colour. A cheap pre-test that keeps clutter (lone rectangles, text) out of the
+    saddle refinement."""
     c = quads.corners_px
     e1 = c[:, [1, 2, 3, 0]] - c  # along the side to the next corner
     e2 = c[:, [3, 0, 1, 2]] - c  # along the side to the previous corner
@@ -457,7 +474,7 @@ def _checker_around(grey, quads: Quads) -> np.ndarray:
     same_hi, other_lo = np.maximum(v[..., 0], v[..., 1]), np.minimum(v[..., 2], v[..., 3])
     margin = np.where(quads.dark[:, None], other_lo - same_hi, same - other)
     # one corner may miss: at long range and steep tilt an unrefined corner is a pixel off
-    return (margin > 0).sum(axis=1) >= SEED_CORNERS_SHOWN
+    return (margin > min_margin).sum(axis=1) >= corners_shown
 
 
 def _agreeing_weak(weak: list[Placement], layout: Layout) -> list[Placement]:
