@@ -153,3 +153,60 @@ def test_project_jacobians_match_finite_differences():
         moved = cam.with_(K=K, dist=np.array([p[n] for n in cam.param_names()[4:]]))
         num = (moved.project_jacobians(X, rvec, tvec)[0] - px).ravel() / step
         np.testing.assert_allclose(J_intr[:, j], num, rtol=2e-3, atol=2e-3 * np.abs(num).max())
+
+
+# what ROS's camera_calibration (cameracalibrator) writes, as a site engineer copies it off a robot
+ROS_CAMERA_INFO = """image_width: 640
+image_height: 480
+camera_name: narrow_stereo
+camera_matrix:
+  rows: 3
+  cols: 3
+  data: [532.1, 0.0, 342.2, 0.0, 532.3, 233.4, 0.0, 0.0, 1.0]
+distortion_model: plumb_bob
+distortion_coefficients:
+  rows: 1
+  cols: 5
+  data: [-0.309, 0.16, 0.0009, 0.0004, -0.033]
+rectification_matrix:
+  rows: 3
+  cols: 3
+  data: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+projection_matrix:
+  rows: 3
+  cols: 4
+  data: [532.1, 0.0, 342.2, 0.0, 0.0, 532.3, 233.4, 0.0, 0.0, 0.0, 1.0, 0.0]
+"""
+
+
+def test_ros_camera_info_files_are_read(tmp_path, capsys):
+    """A ROS camera_info YAML (matrices as rows/cols/data, no `dt`) was refused as "not an
+    !!opencv-matrix", though `camera export-ros` writes exactly that format; it now reads, and so
+    does our own export, back to the same K and distortion."""
+    path = tmp_path / "ost.yaml"
+    path.write_text(ROS_CAMERA_INFO, encoding="utf-8")
+    cam = load_camera(path)
+    assert cam.size == (640, 480) and cam.model == "pinhole"
+    np.testing.assert_allclose(cam.K, [[532.1, 0, 342.2], [0, 532.3, 233.4], [0, 0, 1]])
+    np.testing.assert_allclose(cam.dist, [-0.309, 0.16, 0.0009, 0.0004, -0.033])
+    assert main(["camera", "info", str(path)]) == 0
+    assert "fy = 532.3" in capsys.readouterr().out
+    for original in (_cam(), _cam(dist=np.arange(8) * 0.01)):
+        ros = export_ros(original, tmp_path / f"ros{original.dist.size}.yaml")
+        back = load_camera(ros)
+        np.testing.assert_allclose(back.K, original.K)
+        np.testing.assert_allclose(back.dist, original.dist)
+
+
+def test_a_folder_or_an_image_given_as_the_camera_file_is_named_plainly(tmp_path, capsys):
+    """A folder was called "no such camera file" (it exists), and a JPEG given as the camera file
+    printed its binary header into the one-line error."""
+    with pytest.raises(UserError, match=r"is a folder, not a camera file; give the camera \.yaml"):
+        load_camera(tmp_path)
+    jpg = tmp_path / "photo.jpg"
+    ok, buf = cv2.imencode(".jpg", np.zeros((8, 8), np.uint8))
+    jpg.write_bytes(buf.tobytes())
+    assert main(["camera", "info", str(jpg)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.isprintable() and len(err.splitlines()) == 1
+    assert "photo.jpg: not a camera file (binary data, e.g. an image)" in err

@@ -90,3 +90,9 @@ def test_lazy_grey_samples_at_tile_edges_read_converted_pixels():
     lazy = LazyGrey(frame)
     lazy._buf[:] = np.nan  # a pixel read before its tile is converted shows (even at weight 0)
     assert np.array_equal(sample(lazy, x, y), sample(to_grey(frame), x, y))
+
+
+def test_a_folder_given_as_an_image_is_named_as_a_folder(tmp_path):
+    """`workbench detect photos/` said "photos/: no such image file" although the folder exists."""
+    with pytest.raises(UserError, match=r"is a folder, not an image; give the images in it"):
+        read_image(tmp_path)

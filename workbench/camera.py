@@ -459,6 +459,8 @@ MAX_MATRIX_ITEMS = 10_000  # far above any camera file's matrix (a covariance is
 def _opencv_matrix(node) -> np.ndarray | None:
     """An ``!!opencv-matrix`` node as a 2-D float array, read element by element; None unless it is
     a map of whole ``rows`` and ``cols``, a one-channel ``dt`` and ``rows x cols`` numbers of ``data``.
+    A map without ``dt`` is a ROS ``camera_info`` matrix (rows, cols, data; what
+    :func:`ros_camera_info_text` writes) and reads the same way.
 
     Not ``FileNode.mat()``: on a matrix whose data count does not match rows x cols (a damaged
     file) it writes past its buffer and corrupts the heap (OpenCV 5.1; the process aborts later,
@@ -466,10 +468,10 @@ def _opencv_matrix(node) -> np.ndarray | None:
     if not node.isMap():
         return None
     rows, cols, dt, data = (node.getNode(k) for k in ("rows", "cols", "dt", "data"))
-    if not (rows.isInt() and cols.isInt() and dt.isString() and data.isSeq()):
+    if not (rows.isInt() and cols.isInt() and (dt.isString() or dt.empty()) and data.isSeq()):
         return None
     n_rows, n_cols, n_items = int(rows.real()), int(cols.real()), data.size()
-    if dt.string().strip() not in ("d", "f", "i", "1d", "1f", "1i"):
+    if not dt.empty() and dt.string().strip() not in ("d", "f", "i", "1d", "1f", "1i"):
         return None
     if not (0 <= n_rows <= MAX_MATRIX_ITEMS and 0 <= n_cols <= MAX_MATRIX_ITEMS and n_rows * n_cols == n_items
             and n_items <= MAX_MATRIX_ITEMS):
@@ -481,7 +483,11 @@ def _opencv_matrix(node) -> np.ndarray | None:
 
 
 def _check_utf8(path: Path, data: bytes) -> None:
-    """One line naming the key whose text is not UTF-8 (e.g. latin-1)."""
+    """One line naming the key whose text is not UTF-8 (e.g. latin-1); binary data (a NUL byte, as
+    in every image file) is named as such, never quoted into the message."""
+    if b"\0" in data[:4096]:
+        raise UserError(f"{path}: not a camera file (binary data, e.g. an image); give the OpenCV YAML camera "
+                        "file from `workbench calibrate` or `workbench camera from-values`")
     try:
         data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -499,6 +505,8 @@ def load_camera(path: str | Path) -> CameraModel:
     pinhole camera; a model this code does not implement is refused, never read
     as another. Any damage gives :class:`UserError` naming the file and the key."""
     path = Path(path)
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder, not a camera file; give the camera .yaml (e.g. {path}/camera.yaml)")
     if not path.is_file():
         raise UserError(f"{path}: no such camera file; make one with `workbench calibrate` or "
                         "`workbench camera from-values`")

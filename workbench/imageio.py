@@ -40,6 +40,8 @@ def read_image(path: str | os.PathLike, mode: ImageMode = "grey", *,
     """
     shown = _shown(path)
     p = Path(os.fsdecode(path))
+    if p.is_dir():
+        raise UserError(f"{shown}: is a folder, not an image; give the images in it (e.g. {shown.rstrip('/')}/*.png)")
     if not p.is_file():
         raise UserError(f"{shown}: no such image file; {fix}")
     try:
