@@ -2,7 +2,10 @@
 
 import json
 import math
+import os
 import shutil
+import subprocess
+import sys
 import threading
 import tomllib
 
@@ -450,3 +453,16 @@ def test_truncated_results_csv_is_refused(tmp_path):
     path.write_text(text[: len(text) - 40])  # cut mid-line, as a crash of a foreign writer would
     with pytest.raises(UserError, match="truncated"):
         read_results_csv(path)
+
+
+@pytest.mark.skipif(os.path.exists("/dev/video7"), reason="this machine has a camera at index 7")
+def test_capture_from_a_missing_camera_index_is_one_line(tmp_path):
+    """`workbench capture --source 7` with no such camera printed OpenCV's own two `[ WARN:0...]`
+    lines (V4L2, FFmpeg) on stderr before the one-line error; capture now opens its source with
+    the live view's one opener (workbench.live.source.open_capture), which keeps OpenCV quiet."""
+    proc = subprocess.run([sys.executable, "-m", "workbench", "capture", "--source", "7", "--out",
+                           str(tmp_path / "s"), "--count", "1"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("workbench: error: 7: OpenCV cannot open this camera"), lines
+    assert not (tmp_path / "s" / "frames").exists()

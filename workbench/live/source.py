@@ -70,13 +70,18 @@ def open_capture(spec: str, timeout_s: float = STALL_S) -> cv2.VideoCapture:
     it cannot be opened."""
     kind = source_kind(spec)
     ms = int(1000 * timeout_s)
-    if kind == "camera":
-        cap = cv2.VideoCapture(int(spec))
-    elif kind == "stream":
-        cap = cv2.VideoCapture(str(spec), cv2.CAP_FFMPEG,
-                               [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms])
-    else:
-        cap = cv2.VideoCapture(str(spec))
+    # OpenCV's backends print their own [ WARN ] lines for a missing camera; the message below says it
+    level = cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+    try:
+        if kind == "camera":
+            cap = cv2.VideoCapture(int(spec))
+        elif kind == "stream":
+            cap = cv2.VideoCapture(str(spec), cv2.CAP_FFMPEG,
+                                   [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms])
+        else:
+            cap = cv2.VideoCapture(str(spec))
+    finally:
+        cv2.utils.logging.setLogLevel(level)
     if not cap.isOpened():
         cap.release()
         what = {"camera": "check the camera index and that no other program holds the camera",

@@ -26,14 +26,10 @@ from workbench.sessions.results import clear_run_outputs
 
 
 def open_source(source: str):
-    """``cv2.VideoCapture`` of a camera index ("0"), a URL or a video file; UserError if it fails."""
-    src = int(source) if str(source).isdigit() else str(source)
-    if isinstance(src, str) and "://" not in src and not Path(src).is_file():
-        raise UserError(f"{src}: no such video file; pass a camera index (0), a stream URL or a video path")
-    cap = cv2.VideoCapture(src)
-    if not cap.isOpened():
-        raise UserError(f"{source}: OpenCV cannot open this source; check the camera index, URL or video codec")
-    return cap, isinstance(src, str) and "://" not in src
+    """``cv2.VideoCapture`` of a camera index ("0"), a URL or a video file, and whether it is a
+    file; UserError if it fails (the live view's opener, :func:`workbench.live.source.open_capture`)."""
+    from workbench.live.source import open_capture, source_kind
+    return open_capture(source), source_kind(source) == "file"
 
 
 def capture(source: str, out: str | Path, *, every: int = 1, count: int | None = None,
