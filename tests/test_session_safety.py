@@ -573,3 +573,15 @@ def test_ctrl_c_while_the_workers_start_is_one_line(fresh, delay_s):
     assert "Traceback" not in err, err
     assert [line for line in err.splitlines() if line.startswith("workbench:")] == [
         "workbench: interrupted; nothing half-written was left behind"], err
+
+
+def test_the_per_configuration_joint_fit_after_the_frames_reports_progress(tmp_path):
+    """After the frames' bar reached 100 %, `workbench run` went silent while it fitted each
+    configuration's frames jointly (15 s of a 47 s run of the paper-2021 demo session at load 8):
+    the joint fit now reports its own progress, one step per configuration with several frames."""
+    out = tmp_path / "two"
+    assert main(["simulate", "session", "--preset", "smoke", "--out", str(out), "--quiet"]) == 0
+    seen: list[tuple[int, int]] = []
+    res = run_session(out, workers=1, summary_progress=lambda done, total: seen.append((done, total)))
+    joint = [c for c in res.summary.configs if c.joint_marker and c.joint_marker["n_frames"] > 1]
+    assert len(joint) == 3 and seen == [(1, 3), (2, 3), (3, 3)]

@@ -176,11 +176,20 @@ def cmd_run(args) -> int:
         return cmd_run_rig(args)
 
     bar = Progress(0, "run")
+    fits: list[Progress] = []  # the per-configuration joint fit after the frames, a bar of its own
+
+    def fit_progress(done: int, total: int) -> None:
+        if not fits:
+            fits.append(Progress(total, "run: joint fit per configuration"))
+        fits[0].callback(done, total)
+
     try:
         result = run_session(args.session, workers=args.workers, force=args.force, progress=bar.callback,
-                             track=not args.no_track)
+                             track=not args.no_track, summary_progress=fit_progress)
     finally:
         bar.close()
+        for fit in fits:
+            fit.close()
     for line in result.resume.lines():
         print(f"workbench: {line}", file=sys.stderr)
     s = result.summary

@@ -387,7 +387,8 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
                 progress: Callable[[int, int], None] | None = None,
                 cancel: threading.Event | None = None,
                 on_row: Callable[[dict], None] | None = None, checkpoint_every: int | None = None,
-                checkpoint_s: float = CHECKPOINT_S, track: bool = True) -> RunResult:
+                checkpoint_s: float = CHECKPOINT_S, track: bool = True,
+                summary_progress: Callable[[int, int], None] | None = None) -> RunResult:
     """Run detection + pose over every frame of the session at ``session_dir``.
 
     Resumes: rows already in ``results.csv`` whose fingerprints match are kept unless ``force``.
@@ -399,11 +400,14 @@ def run_session(session_dir, workers: int | None = None, force: bool = False,
     ``track``: a video session's frames are tracked from frame to frame in segments of
     :data:`SEGMENT_FRAMES` (each row's ``tracked`` says whether its points were tracked or
     detected); False detects every frame from scratch. Image folders are always detected.
+    ``summary_progress(done, total)`` counts the per-configuration joint fits that follow the frames
+    (:func:`workbench.sessions.summary.joint_marker_estimates`).
     """
     folder = Path(session_dir)
     load_session_config(folder)  # a folder that is no session gets that message, and no lock file
     with session_lock(folder, "run"), sigterm_as_interrupt():
-        return _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_every, checkpoint_s, track)
+        return _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_every, checkpoint_s, track,
+                           summary_progress)
 
 
 # ---- the loop both session kinds share ----------------------------------------------------
@@ -448,7 +452,7 @@ def keeping_done_frames(folder: Path, ckpt: "Checkpoint", rows: dict, finish: Ca
 
 
 def _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_every, checkpoint_s,
-                track: bool = True) -> RunResult:
+                track: bool = True, summary_progress=None) -> RunResult:
     session = load_session(folder)
     cfg = session.config
     whole_marker_refiner(cfg.refine)  # fail early when the mode is unknown
@@ -495,17 +499,18 @@ def _run_locked(folder, workers, force, progress, cancel, on_row, checkpoint_eve
         if not rows:
             raise UserError(f"{folder}: no frames were processed")
         summary = _finish(session, rows, points, R_ref, setup, frame_sha, pool, results_path, points_path,
-                          summary_path)
+                          summary_path, summary_progress)
     return RunResult(results_path, summary_path, n, len(rows), n_new, cancelled, summary, resume)
 
 
-def _finish(session, rows, points, R_ref, setup, frame_sha, pool, results_path, points_path, summary_path):
+def _finish(session, rows, points, R_ref, setup, frame_sha, pool, results_path, points_path, summary_path,
+            progress=None):
     """Rewrite both CSVs sorted and write the summary from exactly the rows written, with the
     fingerprint of that results.csv. ``pool`` None: interrupted, no joint whole-marker step."""
     df = results_frame(list(rows.values()))
     write_points_csv(points, points_path)
     write_results_csv(df, results_path)
     summary = summarize(df, session, points, R_ref, complete=len(rows) == len(session.frames), pool=pool,
-                        setup=setup, frame_sha=frame_sha, results_path=results_path)
+                        setup=setup, frame_sha=frame_sha, results_path=results_path, progress=progress)
     write_summary(summary, summary_path)
     return summary

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import cv2
 import numpy as np
@@ -186,14 +186,14 @@ def mean_pose(g: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
 
 
 def joint_marker_estimates(df: pd.DataFrame, session, points: dict[int, FramePoints], R_ref,
-                           pool=None) -> dict:
+                           pool=None, progress: Callable[[int, int], None] | None = None) -> dict:
     """Per configuration label: the joint whole-marker pose of all its frames with a pose
     (``{}`` when no joint refiner is available or ``pool`` is None: an interrupted run).
 
     No refinement is repeated: a configuration with one frame reuses that frame's refined pose;
     one with several starts from the mean of its frames' refined poses and runs only the fine
     joint stages (:func:`workbench.pose.image.joint_pose_from_images` ``fine_only``), one job per
-    configuration on ``pool``.
+    configuration on ``pool``; ``progress(done, total)`` counts those jobs as they finish.
     """
     from workbench.pose.image import joint_marker_refiner
 
@@ -217,7 +217,9 @@ def joint_marker_estimates(df: pd.DataFrame, session, points: dict[int, FramePoi
         jobs.append(_JointJob(frames, paths, images, views, session.layout, session.camera,
                               session.config.robust, session.config.refine, np.asarray(R_ref), mean_pose(g)))
         labels.append(label)
-    for label, job, (pose, refined) in zip(labels, jobs, pool.imap(_joint_marker, jobs)):
+    for done, (label, job, (pose, refined)) in enumerate(zip(labels, jobs, pool.imap(_joint_marker, jobs)), 1):
+        if progress:
+            progress(done, len(jobs))
         truth = session.truth[job.frames[0]]
         out[label] = (pose_record(pose, truth, R_ref, n_frames=len(job.frames), refined=refined)
                       if pose.ok else {"ok": False, "n_frames": len(job.frames), "error": pose.error})
@@ -379,12 +381,13 @@ def run_inputs(session, setup: SetupFingerprint, frame_sha: list[str]) -> dict:
 
 def summarize(df: pd.DataFrame, session, points: dict[int, FramePoints], R_ref, complete: bool = True,
               pool=None, setup: SetupFingerprint | None = None, frame_sha: list[str] | None = None,
-              results_path: Path | None = None) -> RunSummary:
+              results_path: Path | None = None, progress: Callable[[int, int], None] | None = None) -> RunSummary:
     """The :class:`RunSummary` of a run's rows ``df`` (exactly the rows of ``results_path``, whose
     fingerprint it records). ``pool`` (a :class:`~workbench.parallel.WorkerPool`) runs the joint
-    whole-marker estimates; without it they are left out (an interrupted run)."""
+    whole-marker estimates, reported to ``progress(done, total)`` per configuration; without a
+    pool they are left out (an interrupted run)."""
     ok = df[df["ok"] == 1]
-    marker_joint = joint_marker_estimates(df, session, points, R_ref, pool)
+    marker_joint = joint_marker_estimates(df, session, points, R_ref, pool, progress)
     configs = []
     for label, g in df[df["config"] != ""].groupby("config", sort=False):
         frames = g["frame"].tolist()
