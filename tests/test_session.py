@@ -94,6 +94,9 @@ def test_ground_truth_validation(tmp_path):
         "config,frames,true_depth_mm,true_pitch_deg\na,0-3,1,0\nb,3,1,0\n": "line 3: frame 3 .* already",
         "config,frames,true_depth_mm,true_pitch_deg\na,9,1,0\n": "frame 9 does not exist",
         "config,frames,true_depth_mm,true_pitch_deg,colour\na,1,1,0,red\n": "unknown column",
+        # a spreadsheet set to a European locale saves with ';' (was: "missing column(s) config, ...")
+        "config;frames;true_depth_mm;true_pitch_deg\na;0-1;2000;0\n":
+            "line 1: columns are separated by ';'; save the table comma-separated",
     }
     for text, msg in cases.items():
         gt.write_text(text)
@@ -466,3 +469,16 @@ def test_capture_from_a_missing_camera_index_is_one_line(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("workbench: error: 7: OpenCV cannot open this camera"), lines
     assert not (tmp_path / "s" / "frames").exists()
+
+
+def test_a_session_whose_camera_or_marker_file_is_missing_names_the_session_toml_line(session_copy):
+    """session.toml's `camera = "cam.yaml"` (a typo) was told "make one with `workbench calibrate`",
+    though the fix is the line in session.toml (the same for the marker)."""
+    toml = session_copy / "session.toml"
+    text = toml.read_text()
+    toml.write_text(text.replace('camera = "camera.yaml"', 'camera = "cam.yaml"'))
+    with pytest.raises(UserError, match=r"cam\.yaml: no such camera file; fix camera = \.\.\. in .*session\.toml"):
+        run_session(session_copy, workers=1)
+    toml.write_text(text.replace('marker = "marker.json"', 'marker = "m.json"'))
+    with pytest.raises(UserError, match=r"m\.json: no such marker file; fix marker = \.\.\. in .*session\.toml"):
+        run_session(session_copy, workers=1)

@@ -50,6 +50,10 @@ def load_session(folder: str | Path, check_size: bool = True) -> Session:
     if cfg.rig:
         raise UserError(f"{cfg.folder / 'session.toml'}: a rig session (rig = {cfg.rig!r}); run it with "
                         "`workbench run` or in the Joints tab (docs/rig.md)")
+    for key, path in (("camera", cfg.camera_path), ("marker", cfg.marker_path)):
+        if not path.exists():
+            raise UserError(f"{path}: no such {key} file; fix {key} = ... in {cfg.folder / 'session.toml'} "
+                            f"or copy the {key} file there")
     camera = load_camera(cfg.camera_path)
     layout = load_marker(cfg.marker_path)
     if cfg.video:

@@ -147,6 +147,9 @@ def read_truth_lines(path: str | Path, frame_names: list[str], required: tuple[s
     hline = numbered[0][0]
     missing = [c for c in ("config",) + required if c not in header]
     if missing or not ({"frames", "image"} & set(header)):
+        if len(header) == 1 and ";" in header[0]:
+            raise UserError(f"{path} line {hline}: columns are separated by ';'; save the table comma-separated "
+                            "(CSV with ',', as docs/sessions.md shows)")
         need = missing + ([] if {"frames", "image"} & set(header) else ["frames or image"])
         raise UserError(f"{path} line {hline}: missing column(s) {', '.join(need)}")
     unknown = [c for c in header if c not in allowed]
