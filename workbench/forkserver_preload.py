@@ -9,3 +9,6 @@ to the parent, which stops the pool and writes its checkpoint. It has no other u
 import signal
 
 signal.signal(signal.SIGINT, signal.SIG_IGN)
+# the parent blocks both while it starts the server (workbench.parallel._stop_signals_deferred), so a
+# Ctrl-C cannot reach the interpreter before the line above; the workers forked later need SIGTERM
+signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))

@@ -217,17 +217,26 @@ def _unguarded_script_hint() -> str | None:
 @contextlib.contextmanager
 def _stop_signals_deferred() -> Iterator[None]:
     """Hold SIGINT and SIGTERM that arrive inside the block and deliver them, to the handlers that
-    were in place, when it ends (main thread only: elsewhere signals cannot be handled anyway)."""
+    were in place, when it ends (main thread only: elsewhere signals cannot be handled anyway).
+
+    They are also blocked in this thread's signal mask, which the fork server started in the block
+    inherits across its exec: a Ctrl-C to the terminal's process group that reached the server
+    while its interpreter started, before :mod:`workbench.forkserver_preload` could ignore SIGINT,
+    printed the server's KeyboardInterrupt traceback (1 in 3 at load 12). The preload ignores SIGINT
+    and unblocks both; a signal the mask held for this process is delivered when the block ends."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     held: list[int] = []
-    before = {sig: signal.signal(sig, lambda s, _frame: held.append(s)) for sig in (signal.SIGINT, signal.SIGTERM)}
+    stops = (signal.SIGINT, signal.SIGTERM)
+    before = {sig: signal.signal(sig, lambda s, _frame: held.append(s)) for sig in stops}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
     try:
         yield
     finally:
         for sig, handler in before.items():
             signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         for number in dict.fromkeys(held):
             signal.raise_signal(number)
 
