@@ -295,6 +295,17 @@ def test_pose_command_unreadable_images(smoke, tmp_path, capsys):
     assert len(err.strip().splitlines()) == 2 and "not a readable image" in err
 
 
+def test_pose_with_the_camera_file_of_another_camera_is_bad_input(smoke, tmp_path, capsys):
+    """`workbench pose frame.png --camera calibration.yml` with a 640 x 480 camera for a 1280 x 960
+    frame is bad input (the wrong camera file), not "no pose found": it exited 1; now 2."""
+    img = smoke / "frames" / "00000_near_p00.png"
+    other = save_camera(from_values(530, 530, 319.5, 239.5, 640, 480), tmp_path / "calibration.yml")
+    assert main(["pose", str(img), "--camera", str(other), "--marker", str(smoke / "marker.json"),
+                 "--refine", "off"]) == 2
+    err = capsys.readouterr().err
+    assert "image is 1280 x 960 px but the camera is 640 x 480; pass the camera file calibrated for it" in err
+
+
 def test_pose_files_in_parallel_equal_one_by_one(smoke):
     from workbench.caltag.matfile import load_marker
     from workbench.camera import load_camera

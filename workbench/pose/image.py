@@ -170,7 +170,8 @@ class PoseFileJob:
 @dataclass
 class PoseFileResult:
     """``result`` the pose (None when the file failed); ``error`` the one-line reason;
-    ``readable`` whether the file could be read as an image at all."""
+    ``readable`` whether the file could be used at all: read as an image of the camera's size
+    (False is bad input, exit 2 when no file is usable; True with no pose is a finding)."""
 
     path: str
     result: ImagePose | None
@@ -182,10 +183,10 @@ def pose_file(job: PoseFileJob) -> PoseFileResult:
     """Pose of one image file; bad files give ``result=None`` and the error instead of raising."""
     try:
         image = grey8(read_image(job.path))
+        _check_size(job.path, image, job.camera)
     except UserError as exc:
         return PoseFileResult(job.path, None, str(exc), readable=False)
     try:
-        _check_size(job.path, image, job.camera)
         pose = pose_from_image(image, job.layout, job.camera, robust=job.robust, refine=job.refine,
                                unmirror=job.unmirror)
     except UserError as exc:

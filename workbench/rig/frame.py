@@ -166,12 +166,9 @@ def rig_image(job: RigImageJob) -> RigImageResult:
 
     try:
         image = grey8(read_image(job.path))
+        _check_size(job.path, image, job.camera)  # another camera's file: bad input, as in pose_file
     except UserError as exc:
         return RigImageResult(job.path, None, str(exc), readable=False)
-    try:
-        _check_size(job.path, image, job.camera)
-    except UserError as exc:
-        return RigImageResult(job.path, None, str(exc))
     return RigImageResult(job.path, rig_frame(image, job.rig, job.camera, robust=job.robust, refine=job.refine))
 
 
