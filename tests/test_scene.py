@@ -359,3 +359,10 @@ def test_a_camera_too_small_to_render_is_refused(tmp_path):
     tiny = from_values(100, 100, 0, 0, 1, 1)
     with pytest.raises(UserError, match="1 x 1 px; rendering needs at least 16 px"):
         render_at(create_layout(4, 4, 45.6), 3000, camera=tiny)
+
+
+def test_an_unknown_preset_lists_every_preset(tmp_path, capsys):
+    """`simulate session --preset nope` offered "paper-2021 or smoke", leaving out excavator-rig."""
+    assert main(["simulate", "session", "--preset", "nope", "--out", str(tmp_path / "s")]) == 2
+    assert "choose paper-2021, smoke or excavator-rig" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()

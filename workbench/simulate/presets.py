@@ -111,7 +111,7 @@ def preset(name: str, parts=None) -> SessionSpec:
                            [ConfigSpec("near_p00", 2000.0), ConfigSpec("mid_p30", 3000.0, 30.0),
                             ConfigSpec("far_y10", 4000.0, 0.0, 0.0, 10.0)], SMOKE_OPTIONS, frames_per_config=2,
                            notes="small set-up for tests")
-    raise UserError(f"--preset {name!r} is unknown; choose paper-2021 or smoke, or pass --spec FILE.toml")
+    raise UserError(f"--preset {name!r} is unknown; choose paper-2021, smoke or excavator-rig, or pass --spec FILE.toml")
 
 
 # ---- TOML specs -----------------------------------------------------------------------
