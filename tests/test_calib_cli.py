@@ -54,6 +54,9 @@ def test_json_camera_file_and_report(photos, tmp_path, capsys):
     assert summary["design_effect"] > 3 and any(r.startswith("Design effect") for r in summary["recommendations"])
     assert "Design effect" in text  # the report's recommendations are the same core list
     assert sorted(p.name for p in tmp_path.iterdir()) == ["blank.png", "calib.pdf", "cam.yaml"]
+    # the camera file is written last: a Ctrl-C while the report (seconds of figures) was built left
+    # the camera without its report, and the rerun was refused ("cam.yaml already exists")
+    assert report.stat().st_mtime_ns < out.stat().st_mtime_ns
     # a guess from that file, principal point held at the guess: the same camera again
     again = tmp_path / "again.yaml"
     assert main(["calibrate", *photos, "--target", SPEC, "--out", str(again), "--guess", str(out), *FLAGS]) == 0

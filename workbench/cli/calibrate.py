@@ -75,11 +75,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                              progress=bar.callback)
     bar.close()
     redo = None if args.allow_redo else result.redo_error(args.out)
-    if redo is None:
-        save_camera(result.camera, args.out, force=args.force)
-    if args.report:
+    if args.report:  # first: a Ctrl-C during its seconds of figures must not leave a camera file alone
         from workbench.reports.calibration import build_calibration_report
         build_calibration_report(result, args.report, force=args.force)
+    if redo is None:
+        save_camera(result.camera, args.out, force=args.force)
     if args.json:
         print_json(result.summary())
     else:
