@@ -10,6 +10,7 @@ import scipy.io
 from workbench.caltag.layout import load_layout
 from workbench.camera import paper_camera, save_camera
 from workbench.cli import main
+from tests.conftest import ROOT
 
 
 def run(capsys, *argv):
@@ -168,3 +169,15 @@ def test_every_help_has_an_example(capsys, sub):
     with pytest.raises(SystemExit):
         main(["marker", sub, "--help"])
     assert "example:\n  workbench marker " + sub in capsys.readouterr().out
+
+
+def test_fit_never_rounds_a_maximum_depth_up_to_the_required_one(capsys):
+    """The guide's `marker fit --manipulator-width-mm 300 --margin-mm 20 --camera paper-2021.yaml
+    --max-depth-m 11` printed the 3 x 3 grid's maximum decode depth as 13.75 m, the required
+    11 m x 1.25 = 13.75 m, and recommended the 2 x 2: the 3 x 3 reaches 13.746 m, just short. A
+    range is now shown rounded down, so a grid shown as reaching the depth does reach it."""
+    assert main(["marker", "fit", "--manipulator-width-mm", "300", "--margin-mm", "20", "--camera",
+                 str(ROOT / "calib_data" / "paper-2021.yaml"), "--max-depth-m", "11"]) == 0
+    rows = {line.split()[0] + line.split()[1]: line.split() for line in capsys.readouterr().out.splitlines()
+            if line.lstrip()[:1].isdigit()}
+    assert rows["3x3"][8] == "13.74" and rows["2x2"][8] == "17.18" and rows["2x2"][-2] == "<-"

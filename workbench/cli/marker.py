@@ -7,6 +7,8 @@ writer, OpenCV and scipy are imported by the commands that use them, so that
 
 from __future__ import annotations
 
+import math
+
 from workbench.caltag.layout import LAYOUT_KINDS, create_layout, save_layout
 from workbench.cli import marker_measured
 from workbench.cli.common import HelpFormatter, Progress, add_command, output_file, output_option, print_json
@@ -155,6 +157,11 @@ def _fmt(value, spec: str) -> str:
     return "-" if value is None else format(value, spec)
 
 
+def _fmt_range_m(value: float | None) -> str:
+    """A predicted range, 2 decimals, rounded down: 13.746 m is not shown as the 13.75 m it misses."""
+    return "-" if value is None else f"{math.floor(value * 100) / 100:.2f}"
+
+
 def cmd_fit(args) -> int:
     from workbench.camera import load_camera
     from workbench.printing.pdf import write_marker
@@ -189,7 +196,7 @@ def cmd_fit(args) -> int:
                 f"{c.plate_width_mm:>9.1f} {c.n_points:>7}")
         if camera is not None:
             s = (c.predicted or {}).get("sigma", {})
-            line += (f" {_fmt(c.px_per_dot, '.2f'):>9} {_fmt(c.max_decode_depth_m, '.2f'):>12}"
+            line += (f" {_fmt(c.px_per_dot, '.2f'):>9} {_fmt_range_m(c.max_decode_depth_m):>12}"
                      f" {_fmt(s.get('depth_mm'), '.1f'):>15} {_fmt(s.get('pitch_deg'), '.2f'):>16}")
         print(line + mark)
     print(f"recommended {result.reason}")
