@@ -2,7 +2,10 @@
 
 import json
 import math
+import os
 import shutil
+import subprocess
+import sys
 import threading
 import tomllib
 
@@ -91,6 +94,9 @@ def test_ground_truth_validation(tmp_path):
         "config,frames,true_depth_mm,true_pitch_deg\na,0-3,1,0\nb,3,1,0\n": "line 3: frame 3 .* already",
         "config,frames,true_depth_mm,true_pitch_deg\na,9,1,0\n": "frame 9 does not exist",
         "config,frames,true_depth_mm,true_pitch_deg,colour\na,1,1,0,red\n": "unknown column",
+        # a spreadsheet set to a European locale saves with ';' (was: "missing column(s) config, ...")
+        "config;frames;true_depth_mm;true_pitch_deg\na;0-1;2000;0\n":
+            "line 1: columns are separated by ';'; save the table comma-separated",
     }
     for text, msg in cases.items():
         gt.write_text(text)
@@ -289,6 +295,17 @@ def test_pose_command_unreadable_images(smoke, tmp_path, capsys):
     assert len(err.strip().splitlines()) == 2 and "not a readable image" in err
 
 
+def test_pose_with_the_camera_file_of_another_camera_is_bad_input(smoke, tmp_path, capsys):
+    """`workbench pose frame.png --camera calibration.yml` with a 640 x 480 camera for a 1280 x 960
+    frame is bad input (the wrong camera file), not "no pose found": it exited 1; now 2."""
+    img = smoke / "frames" / "00000_near_p00.png"
+    other = save_camera(from_values(530, 530, 319.5, 239.5, 640, 480), tmp_path / "calibration.yml")
+    assert main(["pose", str(img), "--camera", str(other), "--marker", str(smoke / "marker.json"),
+                 "--refine", "off"]) == 2
+    err = capsys.readouterr().err
+    assert "image is 1280 x 960 px but the camera is 640 x 480; pass the camera file calibrated for it" in err
+
+
 def test_pose_files_in_parallel_equal_one_by_one(smoke):
     from workbench.caltag.matfile import load_marker
     from workbench.camera import load_camera
@@ -450,3 +467,29 @@ def test_truncated_results_csv_is_refused(tmp_path):
     path.write_text(text[: len(text) - 40])  # cut mid-line, as a crash of a foreign writer would
     with pytest.raises(UserError, match="truncated"):
         read_results_csv(path)
+
+
+@pytest.mark.skipif(os.path.exists("/dev/video7"), reason="this machine has a camera at index 7")
+def test_capture_from_a_missing_camera_index_is_one_line(tmp_path):
+    """`workbench capture --source 7` with no such camera printed OpenCV's own two `[ WARN:0...]`
+    lines (V4L2, FFmpeg) on stderr before the one-line error; capture now opens its source with
+    the live view's one opener (workbench.live.source.open_capture), which keeps OpenCV quiet."""
+    proc = subprocess.run([sys.executable, "-m", "workbench", "capture", "--source", "7", "--out",
+                           str(tmp_path / "s"), "--count", "1"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("workbench: error: 7: OpenCV cannot open this camera"), lines
+    assert not (tmp_path / "s" / "frames").exists()
+
+
+def test_a_session_whose_camera_or_marker_file_is_missing_names_the_session_toml_line(session_copy):
+    """session.toml's `camera = "cam.yaml"` (a typo) was told "make one with `workbench calibrate`",
+    though the fix is the line in session.toml (the same for the marker)."""
+    toml = session_copy / "session.toml"
+    text = toml.read_text()
+    toml.write_text(text.replace('camera = "camera.yaml"', 'camera = "cam.yaml"'))
+    with pytest.raises(UserError, match=r"cam\.yaml: no such camera file; fix camera = \.\.\. in .*session\.toml"):
+        run_session(session_copy, workers=1)
+    toml.write_text(text.replace('marker = "marker.json"', 'marker = "m.json"'))
+    with pytest.raises(UserError, match=r"m\.json: no such marker file; fix marker = \.\.\. in .*session\.toml"):
+        run_session(session_copy, workers=1)
