@@ -108,3 +108,41 @@ def test_a_script_without_a_main_guard_is_told_the_fix(tmp_path):
     told = [line for line in done.stderr.splitlines()
             if line.startswith(f"workbench.errors.UserError: {script}: the worker processes could not start")]
     assert told and all('if __name__ == "__main__":' in line for line in told), done.stderr
+
+
+_POOL_IN_A_TEXTUAL_APP = """
+from textual.app import App
+from workbench.parallel import WorkerPool
+
+class PoolApp(App):
+    def on_mount(self) -> None:
+        import sys
+        self.stderr_fileno = sys.stderr.fileno()
+        with WorkerPool(2) as pool:
+            self.squares = list(pool.imap(abs, [-1, -2, -3]))
+        self.exit()
+
+async def main():
+    app = PoolApp()
+    async with app.run_test():
+        pass
+    print(app.stderr_fileno, app.squares)
+
+if __name__ == "__main__":
+    import asyncio
+    asyncio.run(main())
+"""
+
+
+def test_the_first_pool_of_a_textual_app_starts(tmp_path):
+    """Inside a Textual app sys.stderr's fileno() is -1; multiprocessing's resource tracker, started
+    by a process's first pool, passed it to its child and the TUI's first run failed with 'bad
+    value(s) in fds_to_keep' (a fresh process: the test suite's own process has its tracker)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "pool_in_app.py"
+    script.write_text(_POOL_IN_A_TEXTUAL_APP)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split("\n")[-2] == "-1 [1, 2, 3]", done.stdout

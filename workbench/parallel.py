@@ -214,6 +214,28 @@ def _unguarded_script_hint() -> str | None:
     return None if here.startswith(package + os.sep) or os.path.basename(here) == "workbench" else path
 
 
+def _start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker (the pool's semaphores start it otherwise) with the
+    process's own stderr. A front end may have replaced ``sys.stderr``: inside a Textual app it is an
+    object whose ``fileno()`` is -1, which the tracker passes on to its child, so the TUI's first
+    pool failed with "bad value(s) in fds_to_keep". The swap lasts only the tracker's start."""
+    from multiprocessing import resource_tracker
+
+    replaced = sys.stderr
+    try:
+        usable = replaced is not None and replaced.fileno() >= 0
+    except (AttributeError, OSError, ValueError):
+        usable = False
+    if usable:
+        resource_tracker.ensure_running()
+        return
+    try:
+        sys.stderr = sys.__stderr__ if sys.__stderr__ is not None else replaced
+        resource_tracker.ensure_running()
+    finally:
+        sys.stderr = replaced
+
+
 @contextlib.contextmanager
 def _stop_signals_deferred() -> Iterator[None]:
     """Hold SIGINT and SIGTERM that arrive inside the block and deliver them, to the handlers that
@@ -256,6 +278,7 @@ class WorkerPool:
     def __enter__(self) -> "WorkerPool":
         if self.workers > 1:
             _one_thread_env()
+            _start_resource_tracker()
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=_context(),
                                              initializer=_init_worker, initargs=(os.getpid(),))
             try:
