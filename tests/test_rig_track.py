@@ -158,3 +158,20 @@ def test_a_results_file_of_other_columns_is_run_again_not_refused(runs, tmp_path
     res = run_rig_session(copy, workers=1, cancel=stop)
     assert res.resume.n_changed_setup == N_FRAMES and res.resume.changed_setup == [OTHER_COLUMNS]
     assert "boom_tracked" in pd.read_csv(copy / "results.csv", skiprows=1).columns
+
+
+def test_the_report_of_a_tracked_run_is_not_called_stale(runs, tmp_path):
+    """`workbench report` compares the set-up with the one the run used, tracking included: a
+    tracked video session's report was refused as stale right after its run (the set-up was
+    fingerprinted untracked), and a rerun could not help (every row is kept)."""
+    from workbench.errors import UserError
+    from workbench.reports.rig import write_rig_report
+
+    folder, _, _ = runs
+    copy = tmp_path / "report"
+    shutil.copytree(folder, copy)
+    summary, files = write_rig_report(copy)
+    assert summary["fingerprints"]["setup"]["track"] is True and files.pdf.is_file()
+    (copy / "camera.yaml").write_text((copy / "camera.yaml").read_text() + "\n# edited\n")
+    with pytest.raises(UserError, match="stale"):
+        write_rig_report(copy, force=True)

@@ -293,7 +293,10 @@ def _check_fresh(session, summary: dict, folder: Path) -> None:
     changed = []
     if fp.get("results_sha256") != sha_file(folder / RESULTS_FILE):
         changed.append("results.csv")
-    if fp.get("setup_sha256") != setup_fingerprint(session):
+    recorded = fp.get("setup")
+    recorded = recorded if isinstance(recorded, dict) else {}
+    # tracking is the run's choice (run --no-track), not an input: compare with what the run used
+    if fp.get("setup_sha256") != setup_fingerprint(session, track=bool(recorded.get("track"))):
         changed.append("the camera, rig or layout files or the pose options")
     if fp.get("truth_sha256") != truth_fingerprint(session.config.truth_path):
         changed.append("the ground truth")
