@@ -175,3 +175,21 @@ def test_the_report_of_a_tracked_run_is_not_called_stale(runs, tmp_path):
     (copy / "camera.yaml").write_text((copy / "camera.yaml").read_text() + "\n# edited\n")
     with pytest.raises(UserError, match="stale"):
         write_rig_report(copy, force=True)
+
+
+def test_a_video_spec_of_two_stations_is_refused_before_anything_is_deleted(tmp_path):
+    """A rig video has one camera position: the refusal comes before the forced overwrite of an
+    existing session (it came after its frames had been deleted)."""
+    from dataclasses import replace
+
+    from workbench.errors import UserError
+    from workbench.simulate.rig_session import rig_preset, simulate_rig_session
+
+    old = tmp_path / "frames" / "00000_d08.png"
+    old.parent.mkdir()
+    old.write_bytes(b"an earlier session's frame")
+    (tmp_path / "session.toml").write_text("# an earlier session\n")
+    spec = replace(rig_preset(frames=2), stations={"d08": 8000.0, "d11": 11000.0}, video=True)
+    with pytest.raises(UserError, match="one station"):
+        simulate_rig_session(spec, tmp_path, force=True, workers=1)
+    assert old.read_bytes() == b"an earlier session's frame"

@@ -109,6 +109,8 @@ def simulate_rig_session(spec: RigSessionSpec, out: str | Path, *, seed: int = 0
     """Render ``spec`` into the session folder ``out`` (module doc); refuses to write into an
     existing session unless ``force``. Returns the folder."""
     out = Path(out)
+    if spec.video and len(spec.stations) != 1:
+        raise UserError("a rig video session has one station (one camera position); give one station")
     check_overwrite(out / SESSION_FILE, force)
     camera = spec.camera or site_camera()
     true, measured = twin(spec.camera_mount)
@@ -117,8 +119,6 @@ def simulate_rig_session(spec: RigSessionSpec, out: str | Path, *, seed: int = 0
         for old in frames_dir.glob("*.png"):
             old.unlink()
     frames_dir.mkdir(parents=True, exist_ok=True)
-    if spec.video and len(spec.stations) != 1:
-        raise UserError("a rig video session has one station (one camera position); give one --parts")
     angles, slew = joint_trajectory(max(spec.cycle_frames or 0, spec.frames_per_station), seed)
     jobs: list[_FrameJob] = []
     labels: list[str] = []
