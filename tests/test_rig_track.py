@@ -158,3 +158,38 @@ def test_a_results_file_of_other_columns_is_run_again_not_refused(runs, tmp_path
     res = run_rig_session(copy, workers=1, cancel=stop)
     assert res.resume.n_changed_setup == N_FRAMES and res.resume.changed_setup == [OTHER_COLUMNS]
     assert "boom_tracked" in pd.read_csv(copy / "results.csv", skiprows=1).columns
+
+
+def test_the_report_of_a_tracked_run_is_not_called_stale(runs, tmp_path):
+    """`workbench report` compares the set-up with the one the run used, tracking included: a
+    tracked video session's report was refused as stale right after its run (the set-up was
+    fingerprinted untracked), and a rerun could not help (every row is kept)."""
+    from workbench.errors import UserError
+    from workbench.reports.rig import write_rig_report
+
+    folder, _, _ = runs
+    copy = tmp_path / "report"
+    shutil.copytree(folder, copy)
+    summary, files = write_rig_report(copy)
+    assert summary["fingerprints"]["setup"]["track"] is True and files.pdf.is_file()
+    (copy / "camera.yaml").write_text((copy / "camera.yaml").read_text() + "\n# edited\n")
+    with pytest.raises(UserError, match="stale"):
+        write_rig_report(copy, force=True)
+
+
+def test_a_video_spec_of_two_stations_is_refused_before_anything_is_deleted(tmp_path):
+    """A rig video has one camera position: the refusal comes before the forced overwrite of an
+    existing session (it came after its frames had been deleted)."""
+    from dataclasses import replace
+
+    from workbench.errors import UserError
+    from workbench.simulate.rig_session import rig_preset, simulate_rig_session
+
+    old = tmp_path / "frames" / "00000_d08.png"
+    old.parent.mkdir()
+    old.write_bytes(b"an earlier session's frame")
+    (tmp_path / "session.toml").write_text("# an earlier session\n")
+    spec = replace(rig_preset(frames=2), stations={"d08": 8000.0, "d11": 11000.0}, video=True)
+    with pytest.raises(UserError, match="one station"):
+        simulate_rig_session(spec, tmp_path, force=True, workers=1)
+    assert old.read_bytes() == b"an earlier session's frame"
