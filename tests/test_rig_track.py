@@ -160,6 +160,21 @@ def test_a_results_file_of_other_columns_is_run_again_not_refused(runs, tmp_path
     assert "boom_tracked" in pd.read_csv(copy / "results.csv", skiprows=1).columns
 
 
+def test_a_results_csv_that_is_not_a_rig_results_file_is_kept(runs, tmp_path):
+    """Rows of other columns are run again (above), but a results.csv that no rig run wrote - a
+    user's own table - must not be replaced without --force."""
+    from workbench.errors import UserError
+
+    folder, _, _ = runs
+    copy = tmp_path / "own"
+    shutil.copytree(folder, copy)
+    own = "frame,my_note\n0,boom looked loose\n"
+    (copy / "results.csv").write_text(own)
+    with pytest.raises(UserError, match="not a workbench rig results file.*--force"):
+        run_rig_session(copy, workers=1)
+    assert (copy / "results.csv").read_text() == own
+
+
 def test_the_report_of_a_tracked_run_is_not_called_stale(runs, tmp_path):
     """`workbench report` compares the set-up with the one the run used, tracking included: a
     tracked video session's report was refused as stale right after its run (the set-up was

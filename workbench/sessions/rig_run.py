@@ -255,7 +255,8 @@ def read_results(path: Path, rig: Rig, partial: bool = False) -> pd.DataFrame:
     except (pd.errors.EmptyDataError, pd.errors.ParserError) as exc:
         raise UserError(f"{path}: not a rig results file ({exc}); rerun with --force")
     if list(df.columns) != result_columns(rig):
-        raise UserError(f"{path}: its columns do not match the rig (markers or joints changed); rerun with --force")
+        raise UserError(f"{path}: its columns do not match the rig (its markers or joints changed, or an "
+                        "older workbench wrote it); run the session again (workbench run) to redo it")
     df[text_cols] = df[text_cols].fillna("")
     return df
 
@@ -379,6 +380,9 @@ def _kept_rows(session: RigSession, path: Path, points: dict[int, PointRows], fr
     unchanged and whose markers' points are all in ``points``, and why the others are run again."""
     rows: dict[int, dict] = {}
     lines = _whole_lines(path).getvalue().splitlines()
+    if lines and not lines[0].startswith(HEADER[:HEADER.index(":")]):
+        raise UserError(f"{path}: not a workbench rig results file, so the run will not replace it; "
+                        "move it out of the session folder, or pass --force to overwrite it")
     if len(lines) >= 2 and next(csv.reader([lines[1]])) != result_columns(session.rig):
         # another rig's markers or joints, or an older workbench's columns: nothing can be kept
         return rows, ResumeReport(n_changed_setup=len(lines) - 2, changed_setup=[OTHER_COLUMNS])
