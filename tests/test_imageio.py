@@ -96,3 +96,13 @@ def test_a_folder_given_as_an_image_is_named_as_a_folder(tmp_path):
     """`workbench detect photos/` said "photos/: no such image file" although the folder exists."""
     with pytest.raises(UserError, match=r"is a folder, not an image; give the images in it"):
         read_image(tmp_path)
+
+
+def test_a_png_cut_short_is_told_to_be_copied_again(tmp_path):
+    """A half-copied frame (user6 walk-through): the fix is to copy it again, not to delete it
+    (deleting a session frame shifts the frame indices ground_truth.csv refers to)."""
+    path = tmp_path / "frame.png"
+    _write(str(path), np.random.default_rng(1).integers(0, 255, (64, 64), dtype=np.uint8))
+    path.write_bytes(path.read_bytes()[:40])
+    with pytest.raises(UserError, match=r"frame\.png: not a readable image \(empty, cut short .*copy it again"):
+        read_image(path)

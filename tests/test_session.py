@@ -327,6 +327,11 @@ def test_run_command_and_bad_session(smoke, tmp_path, capsys):
     assert out["n_done"] == 6 and out["n_ok"] == 6
     assert main(["run", str(tmp_path / "none")]) == 2
     assert "no session file" in capsys.readouterr().err
+    (tmp_path / "camera.yaml").write_text("%YAML:1.0\n")  # a file given for the folder (user6 walk-through)
+    assert main(["run", str(tmp_path / "camera.yaml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(f"camera.yaml: a file, not a session folder; give the folder that holds session.toml "
+                        f"(e.g. {tmp_path})") and "\n" not in err
 
 
 def test_simulate_session_frames_per_config_zero_is_refused(tmp_path, capsys):

@@ -54,8 +54,8 @@ def read_image(path: str | os.PathLike, mode: ImageMode = "grey", *,
         raise UserError(f"{shown}: not a readable image (its header claims a size OpenCV refuses to decode); "
                         f"give a {READABLE} file") from None
     if img is None or img.size == 0:
-        raise UserError(f"{shown}: not a readable image (empty, corrupt or not an image file); "
-                        f"give a {READABLE} file")
+        raise UserError(f"{shown}: not a readable image (empty, cut short or not an image file); "
+                        f"copy it again from the camera if it was cut short, else give a {READABLE} file")
     return img
 
 

@@ -152,14 +152,22 @@ def _toml_string(bad, key: str, value) -> str:
     return value
 
 
+def no_session_file(folder: Path) -> UserError:
+    """The one-line error for a session folder without its session.toml (or a path that is a file)."""
+    if folder.is_file():
+        return UserError(f"{folder}: a file, not a session folder; give the folder that holds session.toml "
+                         f"(e.g. {folder.parent})")
+    hint = "" if folder.is_dir() else " (no such folder)"
+    return UserError(f"{folder / SESSION_FILE}: no session file{hint}; create one with `workbench session new "
+                     f"{folder}` or `workbench simulate session --out {folder}`")
+
+
 def load_session_config(folder: str | Path) -> SessionConfig:
     """Read and validate ``FOLDER/session.toml``; errors name the file and line."""
     folder = Path(folder)
     path = folder / SESSION_FILE
     if not path.is_file():
-        hint = ("" if folder.is_dir() else " (no such folder)")
-        raise UserError(f"{path}: no session file{hint}; create one with `workbench session new {folder}` "
-                        f"or `workbench simulate session --out {folder}`")
+        raise no_session_file(folder)
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Iterator
 
 from workbench.errors import UserError
+from workbench.sessions.config import no_session_file
 
 LOCK_FILE = ".workbench.lock"
 _held: set[int] = set()  # lock descriptors of this process
@@ -48,8 +49,7 @@ def session_lock(folder: str | Path, command: str) -> Iterator[Path]:
     folder = Path(folder)
     path = folder / LOCK_FILE
     if not folder.is_dir():
-        raise UserError(f"{folder / 'session.toml'}: no session file (no such folder); create one with "
-                        f"`workbench session new {folder}` or `workbench simulate session --out {folder}`")
+        raise no_session_file(folder)
     try:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     except OSError as exc:
