@@ -208,3 +208,19 @@ def test_a_video_spec_of_two_stations_is_refused_before_anything_is_deleted(tmp_
     with pytest.raises(UserError, match="one station"):
         simulate_rig_session(spec, tmp_path, force=True, workers=1)
     assert old.read_bytes() == b"an earlier session's frame"
+
+
+def test_the_run_command_with_no_track_detects_every_frame(runs, tmp_path, capsys):
+    """`workbench run --no-track` on a tracked rig video session (the CLI's pass-through, review6):
+    every frame re-run with the reason, no marker tracked, the rows of the untracked run."""
+    from workbench.cli import main
+
+    folder, _, untracked = runs
+    copy = tmp_path / "cli"
+    shutil.copytree(folder, copy)
+    assert main(["run", str(copy), "--no-track", "--workers", "1"]) == 0
+    assert "tracking (run --no-track) changed" in capsys.readouterr().err
+    rows = pd.read_csv(copy / "results.csv", skiprows=1)
+    assert len(rows) == N_FRAMES and not rows.filter(like="_tracked").to_numpy().any()
+    angles = [c for c in rows.columns if c.endswith("_deg") and not c.startswith(("sigma_", "true_", "err_"))]
+    assert np.allclose(rows[angles].to_numpy(float), untracked[angles].to_numpy(float), atol=1e-9, equal_nan=True)
