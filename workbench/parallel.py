@@ -223,14 +223,12 @@ def _start_resource_tracker() -> None:
 
     replaced = sys.stderr
     try:
-        usable = replaced is not None and replaced.fileno() >= 0
-    except (AttributeError, OSError, ValueError):
+        usable = replaced.fileno() >= 0
+    except (AttributeError, OSError, ValueError):  # None, or a stream without a descriptor
         usable = False
-    if usable:
-        resource_tracker.ensure_running()
-        return
     try:
-        sys.stderr = sys.__stderr__ if sys.__stderr__ is not None else replaced
+        if not usable and sys.__stderr__ is not None:
+            sys.stderr = sys.__stderr__
         resource_tracker.ensure_running()
     finally:
         sys.stderr = replaced

@@ -69,6 +69,7 @@ OTHER_COLUMNS = "the results.csv columns (the rig's markers or joints, or the wo
 POINT_COLUMNS = ("frame", "marker", "row", "col", "board_x_mm", "board_y_mm", "u_px", "v_px")
 HEADER = ("# workbench rig results: joint angles deg (rig convention, docs/rig.md), errors |true - est|; "
           "tip mm in the root link frame; marker poses X_cam = R X_board + t (mm), angles as workbench.pose.angles")
+HEADER_MARK = HEADER[:HEADER.index(":")]  # what tells a rig results.csv from another file of that name
 MARKER_FIELDS = ("ok", "n_points", "n_ids", "tracked", "rms_px", "ambiguous", "rvec_x", "rvec_y", "rvec_z", "t_x_mm", "t_y_mm",
                  "t_z_mm", "roll_deg", "pitch_deg", "yaw_deg", "depth_mm", "sigma_roll_deg", "sigma_pitch_deg",
                  "sigma_yaw_deg", "sigma_depth_mm")
@@ -249,9 +250,14 @@ def read_results(path: Path, rig: Rig, partial: bool = False) -> pd.DataFrame:
     ``partial``: a file a killed run left, its last line cut short (that line is left out)."""
     if not path.is_file():
         return pd.DataFrame(columns=result_columns(rig))
+    return _results_table(_whole_lines(path) if partial else path, path, rig)
+
+
+def _results_table(source: Path | io.StringIO, path: Path, rig: Rig) -> pd.DataFrame:
+    """:func:`read_results` of the file at ``path``, or of its text already read (``source``)."""
     text_cols = ["image", "config", "error", "frame_sha256", "setup_sha256"] + [f"gap_{j.name}" for j in rig.joints]
     try:
-        df = pd.read_csv(_whole_lines(path) if partial else path, skiprows=1, dtype={c: str for c in text_cols})
+        df = pd.read_csv(source, skiprows=1, dtype={c: str for c in text_cols})
     except (pd.errors.EmptyDataError, pd.errors.ParserError) as exc:
         raise UserError(f"{path}: not a rig results file ({exc}); rerun with --force")
     if list(df.columns) != result_columns(rig):
@@ -379,15 +385,16 @@ def _kept_rows(session: RigSession, path: Path, points: dict[int, PointRows], fr
     """Rows of an earlier (maybe killed) run whose frame (by name and content) and set-up are
     unchanged and whose markers' points are all in ``points``, and why the others are run again."""
     rows: dict[int, dict] = {}
-    lines = _whole_lines(path).getvalue().splitlines()
-    if lines and not lines[0].startswith(HEADER[:HEADER.index(":")]):
+    text = _whole_lines(path)  # read once: the checks below and the table
+    lines = text.getvalue().splitlines()
+    if lines and not lines[0].startswith(HEADER_MARK):
         raise UserError(f"{path}: not a workbench rig results file, so the run will not replace it; "
                         "move it out of the session folder, or pass --force to overwrite it")
     if len(lines) >= 2 and next(csv.reader([lines[1]])) != result_columns(session.rig):
         # another rig's markers or joints, or an older workbench's columns: nothing can be kept
         return rows, ResumeReport(n_changed_setup=len(lines) - 2, changed_setup=[OTHER_COLUMNS])
     report = ResumeReport(n_damaged=int(_cut_short(path)))
-    for rec in read_results(path, session.rig, partial=True).to_dict("records"):
+    for rec in _results_table(text, path, session.rig).to_dict("records"):
         f = int(rec["frame"])
         if rec["setup_sha256"] != setup.sha256:
             report.n_changed_setup += 1
